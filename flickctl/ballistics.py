@@ -1,0 +1,187 @@
+"""Ballistics of the flicked object in the flick frame (x toward the buckets, z up, z = 0 on the table).
+
+numpy only. The paper describes a flight by the parabola z = a·x² + b·x + c (Sec. III-A, from Tracker) and plans
+with the flight time of a launch and landing at table height, T(H) = 2·sqrt(2H/g) (Sec. IV, Table I).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+G = 9.81  # m/s², the value that reproduces the paper's Table I flight durations
+AIR_DENSITY = 1.204  # kg/m³ at 20 °C
+
+
+def flight_time(height: float, g: float = G) -> float:
+    """Flight time of a launch and landing at table height whose apex is ``height`` above the table: 2·sqrt(2H/g)."""
+    if height <= 0:
+        raise ValueError("height must be positive")
+    return 2.0 * math.sqrt(2.0 * height / g)
+
+
+def range_with_arm(stationary_range: float, arm_speed: float, height: float, g: float = G) -> float:
+    """Landing distance from the flick point when the arm moves at ``arm_speed``: R + v_arm·T(H)."""
+    return stationary_range + arm_speed * flight_time(height, g)
+
+
+@dataclass(frozen=True)
+class Parabola:
+    """z = a·x² + b·x + c in the flick frame (a < 0 for a real flight)."""
+
+    a: float
+    b: float
+    c: float
+
+    def z(self, x):
+        return self.a * np.asarray(x) ** 2 + self.b * np.asarray(x) + self.c
+
+    @property
+    def apex_x(self) -> float:
+        return -self.b / (2.0 * self.a)
+
+    @property
+    def max_height(self) -> float:
+        return self.c - self.b**2 / (4.0 * self.a)
+
+    @property
+    def range(self) -> float:
+        """The forward root: where the flight comes down to table height (z = 0)."""
+        disc = self.b**2 - 4.0 * self.a * self.c
+        if self.a >= 0 or disc < 0:
+            raise ValueError(f"parabola a={self.a:.4g}, b={self.b:.4g}, c={self.c:.4g} never comes down to the table")
+        return (-self.b - math.sqrt(disc)) / (2.0 * self.a)
+
+    def as_dict(self) -> dict[str, float]:
+        return {"a": self.a, "b": self.b, "c": self.c}
+
+
+def parabola_from_height_range(height: float, range_: float, c: float = 0.0) -> Parabola:
+    """The parabola with apex ``height`` above the table that passes z = ``c`` at x = 0 and lands at x = ``range_``.
+
+    With c = 0 this is the paper's symmetric target: a = −4H/R², b = 4H/R.
+    """
+    if height <= 0 or range_ <= 0:
+        raise ValueError("height and range must be positive")
+    if not 0 <= c < height:
+        raise ValueError("c must lie in [0, height)")
+    # z = H − k (x − xv)²;  z(R) = 0 and z(0) = c
+    xv = range_ / (1.0 + math.sqrt(height / (height - c)))
+    k = height / (range_ - xv) ** 2
+    return Parabola(a=-k, b=2.0 * k * xv, c=c)
+
+
+def fit_parabola(x, z) -> tuple[Parabola, float]:
+    """Least-squares z = a·x² + b·x + c; returns the parabola and the RMS residual [m]."""
+    x = np.asarray(x, dtype=float)
+    z = np.asarray(z, dtype=float)
+    if x.shape != z.shape or x.size < 3:
+        raise ValueError("need at least three points to fit a parabola")
+    if np.ptp(x) <= 0:
+        raise ValueError("the points do not spread along x")
+    A = np.column_stack([x**2, x, np.ones_like(x)])
+    coef, *_ = np.linalg.lstsq(A, z, rcond=None)
+    resid = z - A @ coef
+    return Parabola(float(coef[0]), float(coef[1]), float(coef[2])), float(np.sqrt(np.mean(resid**2)))
+
+
+def launch_velocity(height: float, range_: float, arm_speed: float = 0.0, g: float = G) -> tuple[float, float]:
+    """Launch velocity (vx, vz) of a table-height launch with apex ``height`` and stationary range ``range_``."""
+    t = flight_time(height, g)
+    return range_ / t + arm_speed, g * t / 2.0
+
+
+@dataclass(frozen=True)
+class Drag:
+    """Quadratic air drag F = −½·ρ·Cd·A·|v|·v on a body of mass ``mass``."""
+
+    mass: float
+    cd: float
+    area: float
+    rho: float = AIR_DENSITY
+
+    @property
+    def k(self) -> float:
+        return 0.5 * self.rho * self.cd * self.area / self.mass
+
+
+def sample_trajectory(
+    x0: float,
+    z0: float,
+    vx: float,
+    vz: float,
+    *,
+    drag: Drag | None = None,
+    dt: float = 1e-3,
+    z_end: float = 0.0,
+    t_max: float = 5.0,
+    g: float = G,
+) -> np.ndarray:
+    """Integrate a point-mass flight (RK4) until it comes down through ``z_end``; rows of (t, x, z, vx, vz).
+
+    The last row is interpolated onto z = ``z_end``. Without drag the samples lie on the exact parabola.
+    """
+    k = drag.k if drag is not None else 0.0
+
+    def f(s):
+        vx_, vz_ = s[2], s[3]
+        sp = math.hypot(vx_, vz_)
+        return np.array([vx_, vz_, -k * sp * vx_, -g - k * sp * vz_])
+
+    s = np.array([x0, z0, vx, vz], dtype=float)
+    t = 0.0
+    rows = [(t, *s)]
+    n_max = int(t_max / dt)
+    for _ in range(n_max):
+        k1 = f(s)
+        k2 = f(s + 0.5 * dt * k1)
+        k3 = f(s + 0.5 * dt * k2)
+        k4 = f(s + dt * k3)
+        s_new = s + dt / 6.0 * (k1 + 2 * k2 + 2 * k3 + k4)
+        t_new = t + dt
+        if s_new[1] < z_end and s_new[3] < 0:
+            frac = (s[1] - z_end) / (s[1] - s_new[1]) if s[1] != s_new[1] else 1.0
+            last = s + frac * (s_new - s)
+            rows.append((t + frac * dt, *last))
+            break
+        s, t = s_new, t_new
+        rows.append((t, *s))
+    return np.array(rows)
+
+
+def bar_clearance(path: np.ndarray, bar_x: float, bar_height: float, bar_thickness: float, half_size: float) -> float:
+    """Smallest vertical gap [m] between the object (a ball of radius ``half_size`` round the path) and the bar top.
+
+    ``path`` has columns (t, x, z, ...). Negative means the object hits the bar. A path that never reaches the bar's
+    x-span returns −inf (it falls short of the bar).
+    """
+    x, z = path[:, 1], path[:, 2]
+    lo, hi = bar_x - bar_thickness / 2 - half_size, bar_x + bar_thickness / 2 + half_size
+    inside = (x >= lo) & (x <= hi)
+    if not inside.any():
+        if x.max() < lo:
+            return -math.inf
+        # the span was jumped between samples: interpolate z at the bar's centre line
+        zc = float(np.interp(bar_x, x, z))
+        return zc - half_size - bar_height
+    return float(z[inside].min() - half_size - bar_height)
+
+
+def crossing_x(path: np.ndarray, z_level: float) -> float | None:
+    """x where the path comes down through ``z_level`` (None if it never does)."""
+    x, z, vz = path[:, 1], path[:, 2], path[:, 4]
+    for i in range(1, len(z)):
+        if z[i - 1] >= z_level > z[i] or (z[i] == z_level and vz[i] < 0 and i == len(z) - 1):
+            if z[i - 1] == z[i]:
+                return float(x[i])
+            frac = (z[i - 1] - z_level) / (z[i - 1] - z[i])
+            return float(x[i - 1] + frac * (x[i] - x[i - 1]))
+    return None
+
+
+def enters_bucket(path: np.ndarray, bucket_range: float, opening_diameter: float, rim_height: float) -> bool:
+    """Whether the path comes down through the rim plane inside the opening."""
+    xc = crossing_x(path, rim_height)
+    return xc is not None and abs(xc - bucket_range) <= opening_diameter / 2

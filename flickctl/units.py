@@ -1,0 +1,133 @@
+"""Unit strings in profiles: "50 cm", "24 g", "20 deg", "1.0 m/s" -> SI floats.
+
+Code works in SI only (m, kg, rad, s, N·m). YAML may carry either a plain number (taken as SI) or a string with a
+number and a unit of the field's dimension. A unit of the wrong dimension ("24 m" for a mass) is an error that names
+the unit and the dimension that was expected.
+"""
+
+from __future__ import annotations
+
+import math
+import re
+from typing import Annotated
+
+from pydantic import BeforeValidator, PlainSerializer
+
+# dimension -> {unit spelling: factor to SI}
+_UNITS: dict[str, dict[str, float]] = {
+    "length": {"m": 1.0, "cm": 1e-2, "mm": 1e-3, "km": 1e3, "in": 0.0254},
+    "mass": {"kg": 1.0, "g": 1e-3, "mg": 1e-6},
+    "angle": {"rad": 1.0, "deg": math.pi / 180.0, "°": math.pi / 180.0, "mrad": 1e-3},
+    "time": {"s": 1.0, "ms": 1e-3, "us": 1e-6, "min": 60.0},
+    "speed": {"m/s": 1.0, "cm/s": 1e-2, "mm/s": 1e-3},
+    "acceleration": {"m/s^2": 1.0, "m/s²": 1.0, "m/s2": 1.0, "g0": 9.80665},
+    "angular_speed": {"rad/s": 1.0, "deg/s": math.pi / 180.0, "rpm": 2 * math.pi / 60.0},
+    "torque": {"Nm": 1.0, "N m": 1.0, "N·m": 1.0, "mNm": 1e-3},
+    "stiffness": {"Nm/rad": 1.0, "N m/rad": 1.0, "N·m/rad": 1.0},
+    "damping": {"Nm s/rad": 1.0, "N m s/rad": 1.0, "N·m·s/rad": 1.0, "Nms/rad": 1.0},
+    "inertia": {"kg m^2": 1.0, "kg·m²": 1.0, "kg m2": 1.0, "g cm^2": 1e-7, "g·cm²": 1e-7},
+    "density": {"kg/m^3": 1.0, "kg/m³": 1.0, "g/cm^3": 1e3},
+    "frequency": {"Hz": 1.0, "kHz": 1e3},
+    "dimensionless": {"": 1.0, "%": 1e-2},
+}
+
+_NUMBER = r"[-+]?(?:\d+\.?\d*|\.\d+)(?:[eE][-+]?\d+)?"
+_QUANTITY = re.compile(rf"^\s*(?P<num>{_NUMBER})\s*(?P<unit>.*?)\s*$")
+
+
+def _normalise_unit(unit: str) -> str:
+    return re.sub(r"\s+", " ", unit.strip())
+
+
+def _lookup(unit: str) -> tuple[str, float] | None:
+    for dim, table in _UNITS.items():
+        if unit in table:
+            return dim, table[unit]
+    return None
+
+
+def parse_quantity(value: object, dimension: str) -> float:
+    """Return ``value`` in SI units of ``dimension``.
+
+    ``value`` is a number (already SI) or a string ``"<number> <unit>"``; a bare numeric string is SI too.
+    Raises ``ValueError`` with a message fit for a user when the string is malformed or the unit belongs to another
+    dimension.
+    """
+    if dimension not in _UNITS:
+        raise KeyError(f"unknown dimension {dimension!r}")
+    if isinstance(value, bool):
+        raise ValueError(f"expected a {dimension} (a number or a string like {_example(dimension)!r}), got {value!r}")
+    if isinstance(value, (int, float)):
+        result = float(value)
+    elif isinstance(value, str):
+        m = _QUANTITY.match(value)
+        if not m:
+            raise ValueError(f"{value!r} is not a number with a unit (for example {_example(dimension)!r})")
+        unit = _normalise_unit(m.group("unit"))
+        table = _UNITS[dimension]
+        if unit == "" and dimension != "dimensionless":
+            factor = 1.0
+        elif unit in table:
+            factor = table[unit]
+        else:
+            found = _lookup(unit)
+            if found is not None:
+                raise ValueError(
+                    f"{value!r} has a unit of {found[0]} ({unit!r}); this field is a {dimension}, "
+                    f"use one of {', '.join(repr(u) for u in table if u)}"
+                )
+            raise ValueError(
+                f"unknown unit {unit!r} in {value!r}; a {dimension} takes one of "
+                f"{', '.join(repr(u) for u in table if u)}"
+            )
+        result = float(m.group("num")) * factor
+    else:
+        raise ValueError(f"expected a {dimension} (a number or a string like {_example(dimension)!r}), got {value!r}")
+    if not math.isfinite(result):
+        raise ValueError(f"{value!r} is not a finite number")
+    return result
+
+
+def _example(dimension: str) -> str:
+    examples = {
+        "length": "50 cm",
+        "mass": "24 g",
+        "angle": "20 deg",
+        "speed": "1.0 m/s",
+        "time": "0.2 s",
+        "acceleration": "5 m/s^2",
+        "torque": "0.4 Nm",
+        "stiffness": "12 Nm/rad",
+        "damping": "0.6 Nm s/rad",
+        "inertia": "3e-5 kg m^2",
+    }
+    return examples.get(dimension, "1.0")
+
+
+def _quantity(dimension: str):
+    return Annotated[
+        float,
+        BeforeValidator(lambda v, _d=dimension: parse_quantity(v, _d)),
+        PlainSerializer(lambda v: float(v), return_type=float),
+    ]
+
+
+Length = _quantity("length")
+Mass = _quantity("mass")
+Angle = _quantity("angle")
+Time = _quantity("time")
+Speed = _quantity("speed")
+Acceleration = _quantity("acceleration")
+AngularSpeed = _quantity("angular_speed")
+Torque = _quantity("torque")
+Stiffness = _quantity("stiffness")
+Damping = _quantity("damping")
+Inertia = _quantity("inertia")
+Density = _quantity("density")
+Frequency = _quantity("frequency")
+Ratio = _quantity("dimensionless")
+
+
+def format_si(value: float, unit: str, digits: int = 4) -> str:
+    """Format an SI value for human output, e.g. ``format_si(0.5, "m") -> "0.5 m"``."""
+    return f"{value:.{digits}g} {unit}"

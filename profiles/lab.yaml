@@ -1,0 +1,150 @@
+# The paper's cell (Ahn et al., "Dynamic Scoop-and-Flick Manipulation for Rapid Non-Prehensile High-Arc Object
+# Transfer"). Numbers may be SI floats or unit strings; flickctl works in SI internally.
+# Frame: origin on the table at the flick point, x toward the buckets, z up.
+name: lab
+
+cell:
+  table_height: 75 cm          # assumption: a standard lab bench; only the rendering uses it
+  bar:
+    x: 60 cm                   # assumption: the paper gives only the bar's height; placed between flick point and bucket 1
+    height: 50 cm              # paper, Sec. IV-C
+    thickness: 2 cm            # assumption
+  buckets:
+    - name: bucket1
+      range: 115 cm            # paper, Sec. IV-C
+      opening_diameter: 18 cm  # assumption: two buckets 20 cm apart cannot be wider than that
+      rim_height: 5 cm         # assumption: low trays on the table
+    - name: bucket2
+      range: 135 cm            # paper, Sec. IV-C
+      opening_diameter: 18 cm
+      rim_height: 5 cm
+
+arm:
+  max_speed: 1.5 m/s           # a UR-class arm's TCP; the paper ran up to 1.0 m/s (Table I)
+  max_acceleration: 4 m/s^2
+  follow_through: 0.2 s        # paper, Sec. IV-A
+  approach_speed: 0.3 m/s      # assumption: the fingertip's speed when it slides under the object
+  object_offset: 12 cm         # object's near edge to the flick point at the start of a throw
+  start_gap: 3 cm              # fingertip edge to the object's near edge at the start
+
+finger:
+  geometry:                    # links of the lab's public five-bar fingers (about 50 mm and 35 mm, ~100 mm tip)
+    proximal: 50 mm
+    crank: 35 mm
+    distal: 50 mm              # elbow to the L's inner corner; with the blade a 100 mm tip
+    blade_length: 50 mm
+    blade_angle: -10 deg       # chosen so that alpha_s(alpha_i) = 29.2-42.7 deg, near the paper's 29.7-43.3 deg
+    wall_angle: 90 deg
+    blade_thickness: 3.5 mm    # a 1.5 mm blade plus pybullet's 1 mm link collision margin on each side
+    width: 50 mm
+    wall_height: 20 mm
+    link_mass: 20 g
+    distal_mass: 30 g
+  delta_i: 83 deg              # paper, Sec. III-A
+  delta_s: 25 deg
+  delta_f: 25 deg
+  alpha_i_range: [20 deg, 40 deg]
+  alpha_f_range: [-10 deg, 5 deg]
+  gains:
+    p_low: 12 Nm/rad           # paper: 12, raised to 48 past (alpha_s, delta_s)
+    p_high: 48 Nm/rad
+    d: 0.6 Nm s/rad
+  torque_limit: 0.4 Nm         # T-Motor GB54-2: Kt ~0.04 Nm/A at ~10 A
+  rotor_inertia: 5e-5          # kg m^2, assumption for a GB54-2 outrunner rotor with its hub
+  sensor:
+    window_min: 4 mm           # paper, Sec. II-B
+    window_max: 11 mm
+    sponge_thickness: 7 mm
+    height: 6 mm
+
+contact:
+  table_friction: 0.35
+  finger_friction: 0.6         # sets the scoop threshold tan(alpha) = 1/mu of Eq. (1): about 59 deg
+  restitution: 0.0
+
+objects:
+  disc14:                      # training object, 3D-printed 70 x 16 mm at 14 g (Sec. III-A)
+    shape: disc
+    diameter: 70 mm
+    thickness: 16 mm
+    chamfer: 3 mm
+    mass: 14 g
+    trained: true
+    description: 3D-printed 70x16 mm, 14 g (training set)
+  disc24:                      # training object; also Table II column 1 (3D-printed, used for training)
+    shape: disc
+    diameter: 70 mm
+    thickness: 16 mm
+    chamfer: 3 mm
+    mass: 24 g
+    trained: true
+    description: 3D-printed 70x16 mm, 24 g (training set; Table II column 1)
+  disc33:                      # training object, 33 g
+    shape: disc
+    diameter: 70 mm
+    thickness: 16 mm
+    chamfer: 3 mm
+    mass: 33 g
+    trained: true
+    description: 3D-printed 70x16 mm, 33 g (training set)
+  disc43:                      # training object, 43 g
+    shape: disc
+    diameter: 70 mm
+    thickness: 16 mm
+    chamfer: 3 mm
+    mass: 43 g
+    trained: true
+    description: 3D-printed 70x16 mm, 43 g (training set)
+  disc35:                      # Table II column 2: 3D-printed 70 x 16 mm, 35 g, not used for training
+    shape: disc
+    diameter: 70 mm
+    thickness: 16 mm
+    chamfer: 3 mm
+    mass: 35 g
+    description: 3D-printed 70x16 mm, 35 g (Table II column 2)
+  thin19:                      # Table II column 3: 3D-printed 82 x 8 mm, 19 g
+    shape: disc
+    diameter: 82 mm
+    thickness: 8 mm
+    chamfer: 2 mm
+    mass: 19 g
+    description: 3D-printed 82x8 mm, 19 g (Table II column 3)
+  pcb1:                        # Table II column 4: PCB 1, 84 x 12 mm, 21 g (assumption: a square panel)
+    shape: box
+    length: 84 mm
+    width: 84 mm
+    thickness: 12 mm
+    chamfer: 2 mm
+    mass: 21 g
+    drag_coefficient: 1.1
+    description: PCB panel 84x12 mm, 21 g (Table II column 4)
+  pcb2:                        # Table II column 5: PCB 2, 84 x 13 mm, 28 g (assumption: a square panel)
+    shape: box
+    length: 84 mm
+    width: 84 mm
+    thickness: 13 mm
+    chamfer: 2 mm
+    mass: 28 g
+    drag_coefficient: 1.1
+    description: PCB panel 84x13 mm, 28 g (Table II column 5)
+  nut27:                       # Table II column 6: 70 x 16 mm, 27 g with a nut attached off-centre
+    shape: disc
+    diameter: 70 mm
+    thickness: 16 mm
+    chamfer: 3 mm
+    mass: 27 g
+    com_offset: [-8 mm, 6 mm]  # assumption: a ~6 g nut about 25 mm off-centre
+    description: 3D-printed 70x16 mm, 27 g, nut off-centre (Table II column 6)
+  carton:                      # Table II column 7: carton box 118 x 10 mm, 23 g (assumption: 118 x 80 mm face)
+    shape: box
+    length: 118 mm
+    width: 80 mm
+    thickness: 10 mm
+    chamfer: 2 mm
+    mass: 23 g
+    drag_coefficient: 1.2
+    description: carton box 118x10 mm, 23 g (Table II column 7)
+
+planner:
+  bar_clearance_margin: 10 cm  # target apex 0.60 m for the 0.50 m bar
+  range_rule: equal_height     # paper, Sec. IV-C: target range = target height
