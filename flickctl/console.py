@@ -1,0 +1,81 @@
+"""Rich output for the CLI (the only place besides cli.py that prints)."""
+
+from __future__ import annotations
+
+import math
+
+from rich.console import Console
+from rich.table import Table
+
+console = Console()
+err_console = Console(stderr=True)
+
+
+def _fmt(v, unit: str = "", digits: int = 3) -> str:
+    if v is None:
+        return "n/a"
+    if isinstance(v, bool):
+        return "yes" if v else "no"
+    if isinstance(v, float):
+        return f"{v:.{digits}f}{(' ' + unit) if unit else ''}"
+    return str(v)
+
+
+def print_plan(plan: dict) -> None:
+    t = Table(title=f"Plan: {plan['object']} -> {plan['bucket'] or 'explicit target'}", show_header=False)
+    t.add_column("quantity", style="bold")
+    t.add_column("value")
+    rows = [
+        ("target apex", _fmt(plan["target_height_m"], "m")),
+        ("stationary range", _fmt(plan["stationary_range_m"], "m")),
+        ("flight time", _fmt(plan["flight_time_s"], "s")),
+        ("arm speed", _fmt(plan["arm_speed_mps"], "m/s")),
+        ("predicted landing", _fmt(plan["predicted_range_m"], "m")),
+        ("bar clearance", _fmt(plan["bar_clearance_m"], "m") if plan["bar_clearance_m"] is not None
+         else "does not reach the bar"),
+        ("alpha_i", _fmt(plan["alpha_i_deg"], "deg", 2)),
+        ("alpha_f", _fmt(plan["alpha_f_deg"], "deg", 2)),
+    ]
+    if plan.get("enters_bucket") is not None:
+        rows.append(("enters bucket", _fmt(plan["enters_bucket"])))
+    for k, v in rows:
+        t.add_row(k, v)
+    console.print(t)
+    for n in plan.get("notes", []):
+        console.print(f"[yellow]note:[/] {n}")
+
+
+def print_profile(desc: dict) -> None:
+    p = desc["profile"]
+    console.print(f"[bold]{p['name']}[/]  {desc['path']}  hash {desc['profile_hash'][:12]}")
+    cell = Table(title="Cell (flick frame)", show_header=True)
+    for col in ("item", "x / range [m]", "height [m]", "size [m]"):
+        cell.add_column(col)
+    bar = p["cell"]["bar"]
+    cell.add_row("bar", f"{bar['x']:.3f}", f"{bar['height']:.3f}", f"{bar['thickness']:.3f}")
+    for b in p["cell"]["buckets"]:
+        cell.add_row(b["name"], f"{b['range']:.3f}", f"{b['rim_height']:.3f}", f"{b['opening_diameter']:.3f}")
+    console.print(cell)
+    fin = p["finger"]
+    ft = Table(title="Finger", show_header=False)
+    ft.add_column("k", style="bold")
+    ft.add_column("v")
+    for k in ("delta_i", "delta_s", "delta_f"):
+        ft.add_row(k, f"{math.degrees(fin[k]):.1f} deg")
+    for k in ("alpha_i_range", "alpha_f_range"):
+        ft.add_row(k, f"{math.degrees(fin[k][0]):.1f} .. {math.degrees(fin[k][1]):.1f} deg")
+    g = fin["gains"]
+    ft.add_row("gains", f"P {g['p_low']:g} -> {g['p_high']:g} Nm/rad, D {g['d']:g} Nm s/rad")
+    ft.add_row("torque limit", f"{fin['torque_limit']:g} Nm")
+    for name, d in desc["derived"].items():
+        ft.add_row(f"alpha_s at alpha_i {d['alpha_i_deg']:.0f} deg",
+                   f"{d['alpha_s_deg']:.2f} deg (TCP {d['tcp_height_m'] * 1000:.1f} mm above the table)")
+    console.print(ft)
+    ot = Table(title="Objects")
+    for col in ("name", "shape", "size [mm]", "mass [g]", "note"):
+        ot.add_column(col)
+    for name, o in p["objects"].items():
+        size = (f"{o['diameter'] * 1e3:.0f} x {o['thickness'] * 1e3:.0f}" if o["shape"] == "disc"
+                else f"{o['length'] * 1e3:.0f} x {o['width'] * 1e3:.0f} x {o['thickness'] * 1e3:.0f}")
+        ot.add_row(name, o["shape"], size, f"{o['mass'] * 1e3:.1f}", o["description"])
+    console.print(ot)

@@ -1,0 +1,159 @@
+"""The two-step planner of the paper (Sec. IV-C).
+
+Step 1: the finger parameters (α_i, α_f) come from the learned map f: (m, a, b, c) -> (α_i, α_f) of Eq. (2), for a
+target parabola whose apex clears the bar. Step 2: the flight time T of that parabola gives the arm speed that puts
+the landing point on the target, v_arm = (target range − R) / T.
+
+Step 1 is the ``FingerModel`` protocol here; the planner never invents finger parameters: without a model it reports
+them as not available.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import asdict, dataclass, field
+from typing import Protocol
+
+from . import ballistics
+from .errors import PlanningError
+from .profile import Profile
+
+
+class FingerModel(Protocol):
+    """Planner step 1: finger parameters for an object of mass ``mass`` and a target parabola."""
+
+    #: identifies the model in provenance records (a content hash)
+    hash: str
+
+    def predict(self, mass: float, parabola: ballistics.Parabola) -> tuple[float, float]:
+        """Return (α_i, α_f) in radians."""
+        ...
+
+
+@dataclass
+class Plan:
+    object: str
+    mass_kg: float
+    bucket: str | None
+    target_height_m: float
+    stationary_range_m: float
+    flight_time_s: float
+    arm_speed_mps: float
+    predicted_height_m: float
+    predicted_range_m: float
+    bar_clearance_m: float | None
+    enters_bucket: bool | None
+    parabola: dict[str, float]
+    alpha_i_deg: float | None = None
+    alpha_f_deg: float | None = None
+    finger_model: str | None = None
+    notes: list[str] = field(default_factory=list)
+
+    def to_dict(self) -> dict:
+        return asdict(self)
+
+    @property
+    def alpha_i(self) -> float | None:
+        return None if self.alpha_i_deg is None else math.radians(self.alpha_i_deg)
+
+    @property
+    def alpha_f(self) -> float | None:
+        return None if self.alpha_f_deg is None else math.radians(self.alpha_f_deg)
+
+
+def target_for_bucket(profile: Profile, height: float | None = None) -> tuple[float, float]:
+    """Target apex height (bar + margin unless given) and stationary range (from the profile's range rule)."""
+    h = height if height is not None else profile.cell.bar.height + profile.planner.bar_clearance_margin
+    if profile.planner.range_rule == "equal_height":
+        r = h
+    else:
+        r = float(profile.planner.fixed_range)  # type: ignore[arg-type]
+    return h, r
+
+
+def plan_throw(
+    profile: Profile,
+    object_name: str,
+    *,
+    bucket: str | None = None,
+    height: float | None = None,
+    range_: float | None = None,
+    arm_speed: float | None = None,
+    model: FingerModel | None = None,
+) -> Plan:
+    """Plan a throw of ``object_name`` into ``bucket``, or to an explicit (height, range[, arm_speed]) target."""
+    obj = profile.object(object_name)
+    arm = profile.arm
+    notes: list[str] = []
+    if bucket is not None:
+        if arm_speed is not None:
+            raise PlanningError("--arm-speed is computed for a bucket target; give it only with --height/--range")
+        b = profile.cell.bucket(bucket)
+        h, r = target_for_bucket(profile, height)
+        if range_ is not None:
+            r = range_
+        t = ballistics.flight_time(h)
+        v = (b.range - r) / t
+        if v < 0:
+            raise PlanningError(
+                f"bucket {bucket!r} at {b.range:.3f} m is nearer than the stationary range {r:.3f} m; "
+                f"it would need the arm to move backwards at {-v:.3f} m/s"
+            )
+        if v > arm.max_speed:
+            raise PlanningError(
+                f"bucket {bucket!r} at {b.range:.3f} m needs an arm speed of {v:.3f} m/s "
+                f"(apex {h:.3f} m, stationary range {r:.3f} m, flight {t:.3f} s); the arm's limit is "
+                f"{arm.max_speed:.3f} m/s (arm.max_speed)"
+            )
+    else:
+        if height is None or range_ is None:
+            raise PlanningError("give --bucket, or both --height and --range")
+        if height <= 0 or range_ <= 0:
+            raise PlanningError("target height and range must be positive")
+        h, r = height, range_
+        t = ballistics.flight_time(h)
+        v = 0.0 if arm_speed is None else arm_speed
+        if abs(v) > arm.max_speed:
+            raise PlanningError(f"arm speed {v:.3f} m/s exceeds the arm's limit {arm.max_speed:.3f} m/s (arm.max_speed)")
+        b = None
+    vx, vz = ballistics.launch_velocity(h, r, v)
+    path = ballistics.sample_trajectory(0.0, 0.0, vx, vz, dt=1e-3)
+    bar = profile.cell.bar
+    clearance = ballistics.bar_clearance(path, bar.x, bar.height, bar.thickness, obj.half_size)
+    if b is not None and clearance < 0:
+        raise PlanningError(
+            f"the planned flight (apex {h:.3f} m) passes {-clearance:.3f} m too low over the bar for "
+            f"{object_name!r} (half-size {obj.half_size:.3f} m); raise planner.bar_clearance_margin or --height"
+        )
+    enters = (
+        ballistics.enters_bucket(path, b.range, b.opening_diameter, b.rim_height) if b is not None else None
+    )
+    parabola = ballistics.parabola_from_height_range(h, r)
+    plan = Plan(
+        object=object_name,
+        mass_kg=obj.mass,
+        bucket=bucket,
+        target_height_m=h,
+        stationary_range_m=r,
+        flight_time_s=t,
+        arm_speed_mps=v,
+        predicted_height_m=h,
+        predicted_range_m=ballistics.range_with_arm(r, v, h),
+        bar_clearance_m=None if math.isinf(clearance) else clearance,
+        enters_bucket=enters,
+        parabola=parabola.as_dict(),
+        notes=notes,
+    )
+    if model is None:
+        notes.append("finger parameters not available: no learned finger model (planner step 1) is loaded")
+    else:
+        ai, af = model.predict(obj.mass, parabola)
+        plan.alpha_i_deg = math.degrees(ai)
+        plan.alpha_f_deg = math.degrees(af)
+        plan.finger_model = model.hash
+        lo, hi = profile.finger.alpha_i_range
+        lo_f, hi_f = profile.finger.alpha_f_range
+        if not (lo <= ai <= hi and lo_f <= af <= hi_f):
+            notes.append("the model's finger parameters lie outside the commandable ranges; the target is outside "
+                         "the calibrated flicks")
+    return plan
