@@ -305,7 +305,9 @@ def _format_loc(loc: tuple) -> str:
         elif str(part).startswith(("function-", "constrained-")) or part in ("float", "str", "int"):
             continue
         else:
-            out += ("." if out else "") + str(part)
+            name = str(part)
+            # a key with a newline or other control characters would break the one-line message: show it quoted
+            out += ("." if out else "") + (name if name.isprintable() else repr(name))
     return out
 
 

@@ -1,0 +1,224 @@
+"""The throw controller: the 500 Hz state machine of the paper's Sec. IV-A, one for every backend.
+
+  APPROACH  arm at the approach speed, finger held at (α_i, δ_i) with the low gain, blade edge on the table.
+            Contact with the object (a motor torque estimate departing from its running baseline, or the proximity
+            sensor seeing the object) -> EXTEND.
+  EXTEND    finger setpoint (α_s, δ_s), low gain: the blade is pushed under the object, which rides up to the wall.
+            The proximity sensor seeing the object confirms the scoop -> CARRY.
+  CARRY     the arm changes to the planned speed v_arm (acceleration-limited) so that the fingertip reaches the flick
+            point at v_arm. The fingertip x is tracked every period as TCP x + forward kinematics of the measured motor
+            angles; the moment it reaches the flick point -> FLICK.
+  FLICK     setpoint (α_f, δ_f) with the high gain; the arm holds v_arm for the follow-through time -> DECEL.
+  DECEL     the arm brakes at its acceleration limit -> DONE.
+
+Failure exits: SCOOP_FAILED (no scoop confirmed by the end of the approach window) and DROPPED (the sensor loses the
+object for longer than ``lost_after`` while carrying). Every period is logged.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+from enum import Enum
+
+from .backend import CONTROL_PERIOD, Backend, CellState, Command, ThrowSetup
+from .kinematics import FiveBarKinematics
+from .profile import Profile
+
+
+class State(str, Enum):
+    APPROACH = "approach"
+    EXTEND = "extend"
+    CARRY = "carry"
+    FLICK = "flick"
+    DECEL = "decel"
+    DONE = "done"
+    SCOOP_FAILED = "scoop_failed"
+    DROPPED = "dropped"
+
+
+TERMINAL = {State.DONE, State.SCOOP_FAILED, State.DROPPED}
+
+
+@dataclass(frozen=True)
+class ThrowParams:
+    alpha_i: float
+    alpha_f: float
+    arm_speed: float  # v_arm at the flick [m/s]
+    contact_torque: float = 0.03  # torque departure that signals contact [N·m]
+    lost_after: float = 0.03  # sensor silence that counts as a dropped object [s]
+    approach_margin: float = 0.03  # past the object's far edge without a scoop -> failure [m]
+
+
+@dataclass
+class LogRow:
+    t: float
+    state: str
+    tcp_x: float
+    tcp_v: float
+    tip_x: float
+    alpha: float
+    delta: float
+    cmd_arm_v: float
+    cmd_alpha: float
+    cmd_delta: float
+    kp: float
+    torque1: float
+    torque2: float
+    proximity: float | None
+
+
+@dataclass
+class ThrowLog:
+    rows: list[LogRow] = field(default_factory=list)
+    events: dict[str, float] = field(default_factory=dict)
+
+
+class ThrowController:
+    """Turns readings into commands, one call per control period. Knows the cell only through the port."""
+
+    def __init__(self, profile: Profile, params: ThrowParams, setup: ThrowSetup, object_far_x: float):
+        self.profile = profile
+        self.p = params
+        self.kin = FiveBarKinematics.from_finger(profile.finger)
+        f = profile.finger
+        self.alpha_s = self.kin.alpha_s(params.alpha_i, f.delta_i, f.delta_s)
+        self.sp_i = self.kin.motors_from_config(params.alpha_i, f.delta_i)
+        self.sp_s = self.kin.motors_from_config(self.alpha_s, f.delta_s)
+        self.sp_f = self.kin.motors_from_config(params.alpha_f, f.delta_f)
+        self.state = State.APPROACH
+        self.log = ThrowLog()
+        self.object_far_x = object_far_x
+        self._baseline: list[float] | None = None
+        self._last_seen: float | None = None
+        self._t_state = 0.0
+        self._flick_t: float | None = None
+
+    # -- helpers --------------------------------------------------------------------------------------------------
+    def tip_x(self, s: CellState) -> float:
+        ex, _ = self.kin.edge(*s.motor_pos)
+        return s.tcp_x + float(ex)
+
+    def _arm_profile_to_flick(self, s: CellState, tip_x: float) -> float:
+        """Speed command that brings the fingertip to the flick point (x = 0) at v_arm under the acceleration limit."""
+        a = 0.8 * self.profile.arm.max_acceleration
+        v_arm = self.p.arm_speed
+        if v_arm >= s.tcp_v:
+            return min(s.tcp_v + a * CONTROL_PERIOD, v_arm)
+        v_brake = math.sqrt(v_arm * v_arm + 2 * a * max(0.0, -tip_x))
+        v = max(v_arm, min(s.tcp_v, v_brake))
+        # a (near) zero flick speed: creep so that the fingertip still arrives at the flick point
+        return max(v, 0.02) if -tip_x > 0.002 else v
+
+    def _switch(self, st: State, t: float) -> None:
+        self.state = st
+        self._t_state = t
+        self.log.events[st.value] = t
+
+    # -- the state machine ------------------------------------------------------------------------------------------
+    def update(self, s: CellState) -> Command:
+        g = self.profile.finger.gains
+        arm = self.profile.arm
+        tip = self.tip_x(s)
+        seen = s.proximity is not None
+        if seen:
+            self._last_seen = s.t
+        st = self.state
+        if st == State.APPROACH:
+            if self._baseline is None or s.t < 0.02:
+                self._baseline = list(s.motor_torque) if self._baseline is None else [
+                    0.9 * b + 0.1 * m for b, m in zip(self._baseline, s.motor_torque)
+                ]
+            dev = max(abs(m - b) for m, b in zip(s.motor_torque, self._baseline))
+            if (s.t >= 0.02 and dev > self.p.contact_torque) or seen:
+                self._switch(State.EXTEND, s.t)
+            elif tip > self.object_far_x + self.p.approach_margin:
+                self._switch(State.SCOOP_FAILED, s.t)
+        elif st == State.EXTEND:
+            if seen:
+                self._switch(State.CARRY, s.t)
+            elif tip > self.object_far_x + self.p.approach_margin or tip >= 0.0:
+                self._switch(State.SCOOP_FAILED, s.t)
+        elif st == State.CARRY:
+            if self._last_seen is None or s.t - self._last_seen > self.p.lost_after:
+                self._switch(State.DROPPED, s.t)
+            elif tip >= 0.0 or (self.p.arm_speed < 0.02 and tip >= -0.002 and abs(s.tcp_v) < 0.03):
+                self._flick_t = s.t
+                self._switch(State.FLICK, s.t)
+        elif st == State.FLICK:
+            if s.t - self._flick_t >= arm.follow_through:
+                self._switch(State.DECEL, s.t)
+        elif st == State.DECEL:
+            if abs(s.tcp_v) < 1e-3:
+                self._switch(State.DONE, s.t)
+
+        st = self.state
+        if st == State.APPROACH:
+            cmd = Command(arm.approach_speed, self.sp_i, g.p_low, g.d)
+        elif st == State.EXTEND:
+            cmd = Command(arm.approach_speed, self.sp_s, g.p_low, g.d)
+        elif st == State.CARRY:
+            cmd = Command(self._arm_profile_to_flick(s, tip), self.sp_s, g.p_low, g.d)
+        elif st == State.FLICK:
+            cmd = Command(self.p.arm_speed, self.sp_f, g.p_high, g.d)
+        elif st == State.DECEL:
+            cmd = Command(0.0, self.sp_f, g.p_high, g.d)
+        elif st in (State.SCOOP_FAILED, State.DROPPED):
+            cmd = Command(0.0, self.sp_i if st == State.SCOOP_FAILED else self.sp_s, g.p_low, g.d)
+        else:
+            cmd = Command(0.0, self.sp_f, g.p_high, g.d)
+        self._log(s, tip, cmd)
+        return cmd
+
+    def _log(self, s: CellState, tip: float, cmd: Command) -> None:
+        a, d = self.kin.config_from_motors(*s.motor_pos)
+        ca, cd = self.kin.config_from_motors(*cmd.setpoint)
+        self.log.rows.append(LogRow(s.t, self.state.value, s.tcp_x, s.tcp_v, tip, float(a), float(d), cmd.arm_velocity,
+                                    float(ca), float(cd), cmd.kp, s.motor_torque[0], s.motor_torque[1], s.proximity))
+
+
+def throw_setup(profile: Profile, object_name: str, alpha_i: float, seed: int = 0) -> tuple[ThrowSetup, float]:
+    """Start of a throw: finger at (α_i, δ_i) with its edge on the table, the object ahead of it.
+
+    Returns the setup and the object's far-edge x (for the scoop-failure window).
+    """
+    kin = FiveBarKinematics.from_finger(profile.finger)
+    f = profile.finger
+    o = profile.object(object_name)
+    th = kin.motors_from_config(alpha_i, f.delta_i)
+    edge_x, edge_z = kin.edge(*th)
+    near = -profile.arm.object_offset
+    obj_x = near + o.footprint_length / 2
+    tip_x0 = near - profile.arm.start_gap
+    setup = ThrowSetup(
+        object_name=object_name,
+        start_motor_pos=(float(th[0]), float(th[1])),
+        tcp_height=-float(edge_z),
+        tcp_x0=tip_x0 - float(edge_x),
+        object_x0=obj_x,
+        seed=seed,
+    )
+    return setup, near + o.footprint_length
+
+
+def run_throw(backend: Backend, profile: Profile, object_name: str, params: ThrowParams, seed: int = 0,
+              t_max: float = 4.0) -> tuple[ThrowController, CellState]:
+    """Drive one throw to its end on ``backend``; keep stepping while the backend reports the object in flight."""
+    setup, far_x = throw_setup(profile, object_name, params.alpha_i, seed)
+    s = backend.reset(setup)
+    ctl = ThrowController(profile, params, setup, far_x)
+    while s.t < t_max:
+        cmd = ctl.update(s)
+        backend.send(cmd)
+        if ctl.state in TERMINAL and backend.object_in_flight() is not True:
+            if ctl.state != State.DONE or _landed_or_idle(backend):
+                break
+        s = backend.step()
+    return ctl, s
+
+
+def _landed_or_idle(backend: Backend) -> bool:
+    flight = getattr(backend, "flight", None)
+    if flight is None:
+        return True
+    return flight.landing_t is not None or not flight.release_t

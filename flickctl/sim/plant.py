@@ -1,0 +1,515 @@
+"""The pybullet plant of the scoop-and-flick cell: an adapter of :class:`flickctl.backend.Backend`.
+
+World frame = the flick frame: origin on the table top at the flick point, x toward the buckets, z up.
+
+Bodies (each a pybullet body in one private ``BulletClient(p.DIRECT)``):
+- the table (a static box whose top is z = 0), the bar and the buckets, from the profile;
+- the arm and finger as one multibody: a fixed base at the TCP height, a prismatic carriage along x (the arm's
+  horizontal TCP motion, velocity-controlled with the profile's acceleration limit), and the finger as the
+  *equivalent serial 2R chain* of the parallelogram five-bar: joint 1 is motor 1's angle θ1 (proximal link), joint 2
+  is the relative angle θ2 − θ1 = δ at the elbow. The parallelogram keeps the distal link parallel to motor 2's crank,
+  so the fingertip moves exactly as the five-bar's; motor torques map to joint torques by virtual work,
+  Q1 = τ1 + τ2, Q2 = τ2, and each rotor's inertia is added to the link whose absolute angle it turns with
+  (motor 1 -> proximal link, motor 2 -> distal link). The crank and coupler are light and not modelled as bodies.
+- the fingertip: an L of a blade and a wall with a rigid 7 mm sponge block, all on the distal link. Link collision
+  margins cannot be changed in pybullet 3.2.7, so the blade keeps the default margin; its stated thickness includes it.
+- the object: a chamfered convex hull (disc or box) as a base body, whose collision margin can be set, with its
+  centre of mass shifted by the catalog's offset.
+
+Motors are torque-driven (default motors disabled); the PD law runs at the physics rate, as a motor driver's firmware
+does, with the torque limit of the profile. Air drag on the object is applied every step from its attitude.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from ..backend import CONTROL_PERIOD, Backend, CellState, Command, ThrowSetup
+from ..errors import BackendError
+from ..kinematics import FiveBarKinematics
+from ..profile import ObjectSpec, Profile
+from .noise import NoiseModel, NoiseSample
+
+AIR_DENSITY = 1.204
+
+
+@dataclass(frozen=True)
+class PlantSettings:
+    physics_dt: float = 1.0 / 4000.0
+    solver_iterations: int = 100
+    drag: bool = True
+    object_margin: float = 0.0003
+    blade_margin: float = 0.0002
+    flight_dt: float | None = None  # a coarser step once the object is in free flight (None: keep physics_dt)
+    arm_mass: float = 5.0
+    arm_force: float = 2000.0
+
+
+@dataclass
+class FlightRecord:
+    """What the plant saw of the object: samples every physics step after release, contact events."""
+
+    release_t: float | None = None
+    landing_t: float | None = None
+    landing_body: str | None = None
+    landing_pos: tuple[float, float, float] | None = None
+    samples: list[tuple[float, float, float, float]] = field(default_factory=list)  # (t, x, y, z) of the COM
+    max_z: float = -math.inf
+    last_finger_contact_t: float | None = None
+    launched: bool = False
+
+
+class BulletPlant(Backend):
+    name = "sim"
+
+    def __init__(self, profile: Profile, settings: PlantSettings | None = None, noise: NoiseModel | None = None):
+        self.profile = profile
+        self.settings = settings or PlantSettings()
+        self.noise = noise or NoiseModel.none()
+        self.kin = FiveBarKinematics.from_finger(profile.finger)
+        self._client = None
+        self._p = None
+        self._substeps = max(1, round(CONTROL_PERIOD / self.settings.physics_dt))
+        self.flight = FlightRecord()
+
+    # ----------------------------------------------------------------------------------------------------------
+    @property
+    def connected(self) -> bool:
+        return self._client is not None
+
+    def connect(self) -> None:
+        if self._client is not None:
+            return
+        try:
+            import pybullet as p
+            from pybullet_utils.bullet_client import BulletClient
+        except ImportError as e:  # pragma: no cover - pybullet is a core dependency
+            raise BackendError(f"pybullet is not installed ({e}); pip install pybullet") from None
+        self._p = p
+        self._client = BulletClient(connection_mode=p.DIRECT)
+
+    def disconnect(self) -> None:
+        if self._client is None:
+            return
+        try:
+            self._client.disconnect()
+        finally:
+            self._client = None
+
+    # ----------------------------------------------------------------------------------------------------------
+    def reset(self, setup: ThrowSetup) -> CellState:
+        if self._client is None:
+            self.connect()
+        c = self._client
+        p = self._p
+        s = self.settings
+        c.resetSimulation()
+        c.setPhysicsEngineParameter(
+            fixedTimeStep=s.physics_dt,
+            numSolverIterations=s.solver_iterations,
+            deterministicOverlappingPairs=1,
+            numSubSteps=0,
+        )
+        c.setGravity(0, 0, -9.81)
+        self.setup = setup
+        self.obj_spec: ObjectSpec = self.profile.object(setup.object_name)
+        self.ns: NoiseSample = self.noise.sample(setup.seed)
+        self._rng = np.random.default_rng([setup.seed, 7])
+        self.t = 0.0
+        self.flight = FlightRecord()
+        self._build_static()
+        self._build_finger(setup)
+        self._build_object(setup)
+        self._cmd = Command(0.0, setup.start_motor_pos, self.profile.finger.gains.p_low, self.profile.finger.gains.d)
+        self._arm_v_cmd = 0.0
+        self._last_torque = (0.0, 0.0)
+        self._prox_queue: list[float | None] = []
+        self._in_flight_dt = False
+        return self._read()
+
+    # --- world -------------------------------------------------------------------------------------------------
+    def _box(self, half, pos, mass=0.0, rgba=(0.7, 0.7, 0.7, 1), friction=None, orn=(0, 0, 0, 1)):
+        c, p = self._client, self._p
+        col = c.createCollisionShape(p.GEOM_BOX, halfExtents=half)
+        body = c.createMultiBody(baseMass=mass, baseCollisionShapeIndex=col, basePosition=pos, baseOrientation=orn)
+        c.changeVisualShape(body, -1, rgbaColor=rgba)
+        if friction is not None:
+            c.changeDynamics(body, -1, lateralFriction=friction, restitution=self.profile.contact.restitution)
+        return body
+
+    def _build_static(self) -> None:
+        cell = self.profile.cell
+        fr = self.profile.contact.table_friction
+        self.table = self._box([2.0, 0.6, 0.05], [0.3, 0, -0.05], friction=fr, rgba=(0.55, 0.45, 0.35, 1))
+        bar = cell.bar
+        self.bar = self._box([bar.thickness / 2, 0.5, bar.thickness / 2], [bar.x, 0, bar.height - bar.thickness / 2],
+                             friction=fr, rgba=(0.8, 0.1, 0.1, 1))
+        self.buckets: dict[int, str] = {}
+        self.bucket_floor: dict[int, str] = {}
+        for b in cell.buckets:
+            r = b.opening_diameter / 2
+            wall_t = 0.004
+            n = 16
+            seg = 2 * (r + wall_t) * math.tan(math.pi / n) + 0.002
+            for k in range(n):
+                ang = 2 * math.pi * k / n
+                pos = [b.range + (r + wall_t / 2) * math.cos(ang), (r + wall_t / 2) * math.sin(ang), b.rim_height / 2]
+                orn = self._p.getQuaternionFromEuler([0, 0, ang])
+                body = self._box([wall_t / 2, seg / 2, b.rim_height / 2], pos, friction=fr, orn=orn,
+                                 rgba=(0.2, 0.3, 0.8, 1))
+                self.buckets[body] = b.name
+            floor = self._box([r, r, 0.001], [b.range, 0, 0.001], friction=fr, rgba=(0.2, 0.3, 0.8, 1))
+            self.buckets[floor] = b.name
+            self.bucket_floor[floor] = b.name
+        self._landing_names = {self.table: "table", self.bar: "bar", **self.buckets}
+
+    def _build_finger(self, setup: ThrowSetup) -> None:
+        c, p = self._client, self._p
+        f = self.profile.finger
+        g = f.geometry
+        kin = self.kin
+        contact = self.profile.contact
+        # link frames: x along the link at zero joint angle; joints rotate about -y (positive lifts +x to +z)
+        prox_col = c.createCollisionShape(p.GEOM_BOX, halfExtents=[g.proximal / 2, 0.004, 0.004])
+        # fingertip shapes in the distal link frame (origin at the elbow, x along the distal link)
+        blade_dir = g.blade_angle
+        ux = np.array([math.cos(blade_dir), math.sin(blade_dir)])  # blade direction, in (x, z) of the distal frame
+        nz = np.array([-ux[1], ux[0]])  # blade normal (toward the wall side)
+        corner = np.array([g.distal, 0.0])
+        t = g.blade_thickness
+        sponge = f.sensor.sponge_thickness
+        wall_t = 0.002
+        wall_c = corner - ux * wall_t / 2 + nz * (g.wall_height / 2 - t / 2)
+        sponge_c = corner + ux * sponge / 2 + nz * (g.wall_height / 2)
+        distal_bar_len = g.distal
+        shapes = [
+            ([wall_t / 2, g.width / 2, g.wall_height / 2], wall_c, blade_dir),
+            ([sponge / 2, g.width / 2 * 0.9, g.wall_height / 2], sponge_c, blade_dir),
+            ([distal_bar_len / 2, 0.004, 0.004], np.array([distal_bar_len / 2, 0.0]) + nz * g.wall_height, 0.0),
+        ]
+        self._blade_frame = (corner, ux, nz)
+        box_col = c.createCollisionShapeArray(
+            shapeTypes=[p.GEOM_BOX] * len(shapes),
+            halfExtents=[s[0] for s in shapes],
+            collisionFramePositions=[[s[1][0], 0.0, s[1][1]] for s in shapes],
+            collisionFrameOrientations=[p.getQuaternionFromEuler([0, -s[2], 0]) for s in shapes],
+        )
+        # the blade: flat on top (the scooping surface, at the angle of attack) and bevelled underneath to a thin
+        # leading edge, like a spatula; a convex hull. Its kinematic edge E is the edge's underside at (L, 0).
+        L, t_edge = g.blade_length, 0.0003
+        bevel = min(0.6 * L, (t - t_edge) / math.tan(math.radians(12.0)))
+        outline = [(0.0, -t), (L - bevel, -t), (L, -t_edge), (L, 0.0), (0.0, 0.0)]
+        verts = []
+        for (u, n) in outline:
+            pt = corner + ux * u + nz * n
+            for yy in (-g.width / 2, g.width / 2):
+                verts.append([float(pt[0]), yy, float(pt[1])])
+        blade_col = c.createCollisionShape(p.GEOM_MESH, vertices=verts)
+        blade_mid = corner + ux * L / 2 - nz * t / 2
+        self._blade_mid = (float(blade_mid[0]), float(blade_mid[1]))
+        dist_col = box_col
+        carriage_col = c.createCollisionShape(p.GEOM_SPHERE, radius=0.001)
+        th1, th2 = setup.start_motor_pos
+        self.body = c.createMultiBody(
+            baseMass=0,
+            baseCollisionShapeIndex=-1,
+            basePosition=[0, 0, setup.tcp_height],
+            linkMasses=[self.settings.arm_mass, g.link_mass, g.distal_mass * 0.8],
+            linkCollisionShapeIndices=[carriage_col, prox_col, dist_col],
+            linkVisualShapeIndices=[-1, -1, -1],
+            linkPositions=[[0, 0, 0], [0, 0, 0], [g.proximal, 0, 0]],
+            linkOrientations=[[0, 0, 0, 1]] * 3,
+            linkInertialFramePositions=[[0, 0, 0], [g.proximal / 2, 0, 0], [g.distal * 0.7, 0, 0]],
+            linkInertialFrameOrientations=[[0, 0, 0, 1]] * 3,
+            linkParentIndices=[0, 1, 2],
+            linkJointTypes=[p.JOINT_PRISMATIC, p.JOINT_REVOLUTE, p.JOINT_REVOLUTE],
+            linkJointAxis=[[1, 0, 0], [0, -1, 0], [0, -1, 0]],
+        )
+        # rotor inertia folded into the links (about y); link inertia of thin bars about their COM
+        J = f.rotor_inertia
+        i_prox = g.link_mass * g.proximal**2 / 12 + J
+        i_dist = g.distal_mass * 0.8 * g.distal**2 / 12 + J
+        i_blade = g.distal_mass * 0.2 * g.blade_length**2 / 12
+        c.changeDynamics(self.body, 1, localInertiaDiagonal=[1e-6, i_prox, 1e-6])
+        c.changeDynamics(self.body, 2, localInertiaDiagonal=[1e-6, i_dist, 1e-6])
+        for link in (0, 1, 2):
+            c.changeDynamics(self.body, link, linearDamping=0, angularDamping=0, jointDamping=0,
+                             restitution=contact.restitution)
+        for link in (1, 2):
+            c.changeDynamics(self.body, link, lateralFriction=contact.finger_friction)
+        # the carriage must not collide with anything; the proximal link neither (it sits above the table)
+        for other in [self.table, self.bar, *self.buckets]:
+            c.setCollisionFilterPair(self.body, other, 0, -1, 0)
+            c.setCollisionFilterPair(self.body, other, 1, -1, 0)
+        # disable default motors
+        c.setJointMotorControlArray(self.body, [1, 2], p.VELOCITY_CONTROL, forces=[0, 0])
+        # joint states: carriage at tcp_x0, finger at the start angles
+        c.resetJointState(self.body, 0, setup.tcp_x0, 0.0)
+        c.resetJointState(self.body, 1, th1, 0.0)
+        c.resetJointState(self.body, 2, th2 - th1, 0.0)
+        # the blade is its own body held to the distal link by a fixed constraint: a base's collision margin can
+        # be set (a link's cannot in pybullet 3.2.7), which keeps its leading edge thin
+        ls = c.getLinkState(self.body, 2, computeForwardKinematics=True)
+        self.blade = c.createMultiBody(baseMass=g.distal_mass * 0.2, baseCollisionShapeIndex=blade_col,
+                                       basePosition=ls[4], baseOrientation=ls[5],
+                                       baseInertialFramePosition=[float(blade_mid[0]), 0, float(blade_mid[1])])
+        c.changeDynamics(self.blade, -1, collisionMargin=self.settings.blade_margin, linearDamping=0,
+                         angularDamping=0, lateralFriction=contact.finger_friction, restitution=contact.restitution,
+                         localInertiaDiagonal=[1e-6, i_blade, 1e-6])
+        # constraint frames are given relative to each body's centre of mass
+        self._blade_cid = c.createConstraint(self.body, 2, self.blade, -1, p.JOINT_FIXED, [0, 0, 0],
+                                             [-g.distal * 0.7, 0, 0], [-float(blade_mid[0]), 0, -float(blade_mid[1])])
+        c.changeConstraint(self._blade_cid, maxForce=1e4)
+        for link in (-1, 0, 1, 2):
+            c.setCollisionFilterPair(self.body, self.blade, link, -1, 0)
+        self.finger_bodies = {self.body, self.blade}
+        if setup.extras.get("finger_on_table", True):
+            self._place_finger_on_table(setup)
+        else:  # held in the air (finger-only tests such as the PD step response)
+            self._snap_blade()
+            self.tcp_height = setup.tcp_height
+
+    def _snap_blade(self) -> None:
+        """Put the blade body exactly where its fixed constraint holds it (its COM in the distal link's frame)."""
+        c = self._client
+        ls = c.getLinkState(self.body, 2, computeForwardKinematics=True)
+        m = np.array(c.getMatrixFromQuaternion(ls[5])).reshape(3, 3)
+        com = np.array(ls[4]) + m @ np.array([self._blade_mid[0], 0.0, self._blade_mid[1]])
+        c.resetBasePositionAndOrientation(self.blade, com.tolist(), ls[5])
+        c.resetBaseVelocity(self.blade, [0, 0, 0], [0, 0, 0])
+
+    def _place_finger_on_table(self, setup: ThrowSetup) -> None:
+        """Set the TCP height so the blade touches the table with an exact zero gap (no initial overlap)."""
+        c = self._client
+        z = setup.tcp_height
+        for _ in range(20):
+            c.resetBasePositionAndOrientation(self.body, [0, 0, z], [0, 0, 0, 1])
+            self._snap_blade()
+            pts = c.getClosestPoints(self.blade, self.table, 0.05)
+            if not pts:
+                z -= 0.01
+                continue
+            d = min(pt[8] for pt in pts)
+            if abs(d) < 1e-7:
+                break
+            z -= d
+        self.tcp_height = z
+
+    def _object_hull(self, o: ObjectSpec) -> list[list[float]]:
+        t = o.thickness
+        ch = o.chamfer
+        verts = []
+        if o.shape == "disc":
+            r = o.diameter / 2
+            n = 32
+            for k in range(n):
+                a = 2 * math.pi * k / n
+                ca, sa = math.cos(a), math.sin(a)
+                for (rr, zz) in ((r - ch, -t / 2), (r, -t / 2 + ch), (r, t / 2 - ch), (r - ch, t / 2)):
+                    verts.append([rr * ca, rr * sa, zz])
+        else:
+            hl, hw = o.length / 2, o.width / 2
+            for sx in (-1, 1):
+                for sy in (-1, 1):
+                    for (dx, zz) in ((ch, -t / 2), (0.0, -t / 2 + ch), (0.0, t / 2 - ch), (ch, t / 2)):
+                        verts.append([sx * (hl - dx), sy * (hw - dx), zz])
+        return verts
+
+    def _build_object(self, setup: ThrowSetup) -> None:
+        c, p = self._client, self._p
+        o = self.obj_spec
+        ns = self.ns
+        col = c.createCollisionShape(p.GEOM_MESH, vertices=self._object_hull(o))
+        yaw = ns.object_yaw
+        orn = p.getQuaternionFromEuler([0, 0, yaw])
+        x0 = setup.object_x0 + ns.object_dx
+        com = [o.com_offset[0], o.com_offset[1], 0.0]
+        self.obj = c.createMultiBody(baseMass=o.mass * ns.mass_scale, baseCollisionShapeIndex=col,
+                                     basePosition=[x0, ns.object_dy, o.thickness / 2 + 0.002],
+                                     baseOrientation=orn, baseInertialFramePosition=com)
+        c.changeDynamics(self.obj, -1, collisionMargin=self.settings.object_margin, linearDamping=0,
+                         angularDamping=0, lateralFriction=1.0, restitution=self.profile.contact.restitution)
+        # friction of a pair is the product of the two bodies' coefficients: object 1.0 x table/finger values
+        c.changeDynamics(self.table, -1, lateralFriction=self.profile.contact.table_friction * ns.table_friction_scale)
+        for body, link in ((self.body, 1), (self.body, 2), (self.blade, -1)):
+            c.changeDynamics(body, link, lateralFriction=self.profile.contact.finger_friction * ns.finger_friction_scale)
+        # drop onto the table with an exact zero gap
+        for _ in range(20):
+            pos, q = c.getBasePositionAndOrientation(self.obj)
+            pts = c.getClosestPoints(self.obj, self.table, 0.05)
+            d = min(pt[8] for pt in pts)
+            if abs(d) < 1e-7:
+                break
+            c.resetBasePositionAndOrientation(self.obj, [pos[0], pos[1], pos[2] - d], q)
+        self._inertial_offset = np.array(com)
+
+    # --- stepping ----------------------------------------------------------------------------------------------
+    def send(self, command: Command) -> Command:
+        f = self.profile.finger
+        a_lo, a_hi = f.alpha_limits
+        d_lo, d_hi = f.delta_limits
+        alpha, delta = self.kin.config_from_motors(*command.setpoint)
+        alpha_c = float(min(max(alpha, a_lo), a_hi))
+        delta_c = float(min(max(delta, d_lo), d_hi))
+        sp = tuple(float(x) for x in self.kin.motors_from_config(alpha_c, delta_c))
+        v = float(min(max(command.arm_velocity, -self.profile.arm.max_speed), self.profile.arm.max_speed))
+        sent = Command(v, sp, command.kp, command.kd)  # type: ignore[arg-type]
+        self._cmd = sent
+        return sent
+
+    def _motor_state(self):
+        c = self._client
+        js = c.getJointStates(self.body, [0, 1, 2])
+        x, xd = js[0][0], js[0][1]
+        q1, q1d = js[1][0], js[1][1]
+        q2, q2d = js[2][0], js[2][1]
+        return x, xd, (q1, q1 + q2), (q1d, q1d + q2d)
+
+    def _physics_step(self) -> None:
+        c, p = self._client, self._p
+        cmd = self._cmd
+        tl = self.profile.finger.torque_limit
+        _, _, th, thd = self._motor_state()
+        tau = []
+        for i in range(2):
+            u = cmd.kp * (cmd.setpoint[i] - th[i]) - cmd.kd * thd[i] + self._torque_noise[i]
+            tau.append(min(max(u, -tl), tl))
+        self._last_torque = (tau[0], tau[1])
+        c.setJointMotorControlArray(self.body, [1, 2], p.TORQUE_CONTROL, forces=[tau[0] + tau[1], tau[1]])
+        if self.settings.drag:
+            self._apply_drag()
+        c.stepSimulation()
+        self.t += self._dt
+
+    def _apply_drag(self) -> None:
+        c, p = self._client, self._p
+        o = self.obj_spec
+        v, _ = c.getBaseVelocity(self.obj)
+        sp = math.sqrt(v[0] * v[0] + v[1] * v[1] + v[2] * v[2])
+        if sp < 1e-3:
+            return
+        pos, q = c.getBasePositionAndOrientation(self.obj)
+        m = c.getMatrixFromQuaternion(q)
+        n = (m[2], m[5], m[8])  # body z axis (face normal) in world
+        cos_n = abs(n[0] * v[0] + n[1] * v[1] + n[2] * v[2]) / sp
+        sin_n = math.sqrt(max(0.0, 1.0 - cos_n * cos_n))
+        area = cos_n * o.face_area + sin_n * o.footprint_length * o.thickness
+        k = 0.5 * AIR_DENSITY * o.drag_coefficient * area * sp
+        c.applyExternalForce(self.obj, -1, [-k * v[0], -k * v[1], -k * v[2]], pos, p.WORLD_FRAME)
+
+    def _update_arm(self) -> None:
+        a_max = self.profile.arm.max_acceleration
+        target = self._cmd.arm_velocity * self.ns.arm_speed_scale
+        dv = target - self._arm_v_cmd
+        step = a_max * CONTROL_PERIOD
+        self._arm_v_cmd += min(max(dv, -step), step)
+        self._client.setJointMotorControl2(self.body, 0, self._p.VELOCITY_CONTROL, targetVelocity=self._arm_v_cmd,
+                                           force=self.settings.arm_force)
+
+    def step(self) -> CellState:
+        self._update_arm()
+        self._torque_noise = self._rng.normal(0.0, self.ns.torque_noise_std, 2) if self.ns.torque_noise_std else (0, 0)
+        n = self._substeps
+        self._dt = self.settings.physics_dt
+        if self.settings.flight_dt and self._free_flight():
+            n = max(1, round(CONTROL_PERIOD / self.settings.flight_dt))
+            self._dt = CONTROL_PERIOD / n
+            if not self._in_flight_dt:
+                self._client.setPhysicsEngineParameter(fixedTimeStep=self._dt)
+                self._in_flight_dt = True
+        for _ in range(n):
+            self._physics_step()
+            self._observe()
+            if self.flight.landing_t is not None and self._in_flight_dt:
+                break
+        return self._read()
+
+    def _free_flight(self) -> bool:
+        f = self.flight
+        return f.release_t is not None and f.landing_t is None and self.t - f.release_t > 0.01
+
+    def _observe(self) -> None:
+        c = self._client
+        f = self.flight
+        contacts = {pt[2] for pt in c.getContactPoints(self.obj)}
+        pos, _ = c.getBasePositionAndOrientation(self.obj)
+        if contacts & self.finger_bodies:
+            f.last_finger_contact_t = self.t
+            f.release_t = None
+            f.samples.clear()
+            f.max_z = -math.inf
+            return
+        if f.landing_t is not None:
+            return
+        if f.last_finger_contact_t is None:
+            return  # never touched the finger yet
+        if f.release_t is None:
+            f.release_t = f.last_finger_contact_t
+        f.samples.append((self.t, pos[0], pos[1], pos[2]))
+        f.max_z = max(f.max_z, pos[2])
+        # landing: first contact with table, bar or a bucket after release
+        for body in contacts:
+            name = self._landing_names.get(body)
+            if name is not None:
+                f.landing_t = self.t
+                f.landing_body = name
+                f.landing_pos = pos
+                break
+
+    def _read(self) -> CellState:
+        x, xd, th, thd = self._motor_state()
+        prox = self._proximity()
+        # sensor latency: a queue of readings
+        lat = self.ns.sensor_latency_periods
+        self._prox_queue.append(prox)
+        if len(self._prox_queue) > lat:
+            prox = self._prox_queue.pop(0)
+        else:
+            prox = None
+        return CellState(
+            t=self.t,
+            tcp_x=x,
+            tcp_v=xd,
+            motor_pos=th,
+            motor_vel=thd,
+            motor_torque=self._last_torque,
+            proximity=prox,
+        )
+
+    def _proximity(self) -> float | None:
+        """Ray from the sensor in the wall, along the blade, through the sponge; distance if the object is in range."""
+        c = self._client
+        sensor = self.profile.finger.sensor
+        corner, ux, nz = self._blade_frame
+        # the sensor sits in the wall behind the sponge; the ray starts at the sponge's face (a ray that starts
+        # inside the sponge would report the sponge), so distances are measured from the sensor itself
+        face = sensor.sponge_thickness + 1e-4
+        if face >= sensor.window_max:
+            return None
+        start_l = corner + nz * sensor.height + ux * face
+        end_l = corner + nz * sensor.height + ux * sensor.window_max
+        ls = c.getLinkState(self.body, 2, computeForwardKinematics=True)
+        pos, orn = ls[4], ls[5]
+        m = np.array(c.getMatrixFromQuaternion(orn)).reshape(3, 3)
+        a = np.array(pos) + m @ np.array([start_l[0], 0.0, start_l[1]])
+        b = np.array(pos) + m @ np.array([end_l[0], 0.0, end_l[1]])
+        hit = c.rayTest(a.tolist(), b.tolist())[0]
+        if hit[0] != self.obj:
+            return None
+        d = face + hit[2] * (sensor.window_max - face) + self.ns.sensor_noise(self._rng)
+        if sensor.window_min <= d <= sensor.window_max:
+            return d
+        return None
+
+    def object_in_flight(self) -> bool | None:
+        f = self.flight
+        return f.release_t is not None and f.landing_t is None
+
+    def object_pose(self):
+        return self._client.getBasePositionAndOrientation(self.obj)
+
+    def safe_stop(self, reason: str) -> None:
+        self._cmd = Command(0.0, self._cmd.setpoint, self._cmd.kp, self._cmd.kd)
