@@ -10,6 +10,7 @@ from .errors import PlanningError
 from .kinematics import FiveBarKinematics
 from .planner import plan_throw
 from .profile import LoadedProfile, load_profile
+from .errors import ProfileError
 from .provenance import provenance
 
 
@@ -19,7 +20,12 @@ def make_plan(profile: str | os.PathLike | LoadedProfile | None, object_name: st
     lp = profile if isinstance(profile, LoadedProfile) else load_profile(profile)
     if bucket is not None and (range_ is not None and height is None):
         raise PlanningError("with --bucket, --range needs --height too")
-    plan = plan_throw(lp.profile, object_name, bucket=bucket, height=height, range_=range_, arm_speed=arm_speed)
+    try:
+        plan = plan_throw(lp.profile, object_name, bucket=bucket, height=height, range_=range_, arm_speed=arm_speed)
+    except ProfileError as e:  # an unknown object or bucket: name the profile it is not in
+        if e.file is not None:
+            raise
+        raise ProfileError(e.reason, file=str(lp.path), field=e.field) from None
     out = plan.to_dict()
     out["provenance"] = provenance(profile_hash=lp.hash, model_hash=plan.finger_model)
     out["profile"] = str(lp.path)

@@ -159,14 +159,12 @@ def bar_clearance(path: np.ndarray, bar_x: float, bar_height: float, bar_thickne
     """
     x, z = path[:, 1], path[:, 2]
     lo, hi = bar_x - bar_thickness / 2 - half_size, bar_x + bar_thickness / 2 + half_size
-    inside = (x >= lo) & (x <= hi)
-    if not inside.any():
-        if x.max() < lo:
-            return -math.inf
-        # the span was jumped between samples: interpolate z at the bar's centre line
-        zc = float(np.interp(bar_x, x, z))
-        return zc - half_size - bar_height
-    return float(z[inside].min() - half_size - bar_height)
+    if x.max() < lo:
+        return -math.inf
+    # the path's lowest point over the span: the samples inside it and the path interpolated at its two edges
+    inside = z[(x >= lo) & (x <= hi)]
+    edges = [float(np.interp(e, x, z)) for e in (lo, hi) if x.min() <= e <= x.max()]
+    return float(min([*inside.tolist(), *edges]) - half_size - bar_height)
 
 
 def crossing_x(path: np.ndarray, z_level: float) -> float | None:

@@ -48,6 +48,17 @@ def _json_default(o):
     raise TypeError(f"not JSON serialisable: {type(o).__name__}")
 
 
+def _quantity_option(value: str | None, dimension: str, option: str) -> float | None:
+    from .units import parse_quantity
+
+    if value is None:
+        return None
+    try:
+        return parse_quantity(value, dimension)
+    except ValueError as e:
+        raise FlickctlError(str(e), field=option) from None
+
+
 @app.command()
 def plan(
     object: str = typer.Option(..., "--object", "-o", help="Object name from the profile's catalog."),
@@ -65,11 +76,10 @@ def plan(
     Example: flickctl plan --object disc24 --bucket bucket1
     """
     from .api import make_plan
-    from .units import parse_quantity
 
-    h = parse_quantity(height, "length") if height is not None else None
-    r = parse_quantity(range_, "length") if range_ is not None else None
-    v = parse_quantity(arm_speed, "speed") if arm_speed is not None else None
+    h = _quantity_option(height, "length", "--height")
+    r = _quantity_option(range_, "length", "--range")
+    v = _quantity_option(arm_speed, "speed", "--arm-speed")
     result = make_plan(profile, object, bucket=bucket, height=h, range_=r, arm_speed=v)
     if as_json:
         _emit_json(result)

@@ -144,6 +144,8 @@ def plan_throw(
         parabola=parabola.as_dict(),
         notes=notes,
     )
+    if b is None and clearance < 0 and not math.isinf(clearance):
+        notes.append(f"this flight passes {-clearance:.3f} m too low over the bar at x = {bar.x:.3f} m")
     if model is None:
         notes.append("finger parameters not available: no learned finger model (planner step 1) is loaded")
     else:

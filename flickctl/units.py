@@ -58,7 +58,10 @@ def parse_quantity(value: object, dimension: str) -> float:
     if isinstance(value, bool):
         raise ValueError(f"expected a {dimension} (a number or a string like {_example(dimension)!r}), got {value!r}")
     if isinstance(value, (int, float)):
-        result = float(value)
+        try:
+            result = float(value)
+        except OverflowError:
+            raise ValueError(f"{value!r} is too large for a {dimension}") from None
     elif isinstance(value, str):
         m = _QUANTITY.match(value)
         if not m:
@@ -80,7 +83,10 @@ def parse_quantity(value: object, dimension: str) -> float:
                 f"unknown unit {unit!r} in {value!r}; a {dimension} takes one of "
                 f"{', '.join(repr(u) for u in table if u)}"
             )
-        result = float(m.group("num")) * factor
+        try:
+            result = float(m.group("num")) * factor
+        except OverflowError:
+            raise ValueError(f"{value!r} is too large for a {dimension}") from None
     else:
         raise ValueError(f"expected a {dimension} (a number or a string like {_example(dimension)!r}), got {value!r}")
     if not math.isfinite(result):

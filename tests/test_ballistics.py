@@ -213,12 +213,12 @@ def test_bar_clearance_matches_the_parabola(h, r, hs):
     xs = np.linspace(lo, hi, 201)
     expected = float(p.z(xs).min()) - hs - 0.5
     c = B.bar_clearance(path, **BAR, half_size=hs)
-    # the path is sampled every 1 ms, so the minimum over the samples inside the span can miss the span's edge by up
-    # to one sample spacing along the path's slope (and only ever overestimates the gap)
+    # the path is sampled every 1 ms and interpolated linearly at the span's edges: a chord of the (concave) flight
+    # lies below it by at most |a|·dx²/4, and the samples inside the span never lie below the true minimum
     dx = B.launch_velocity(h, r)[0] * 1e-3
-    slope = float(np.abs(p.b + 2 * p.a * xs).max())
-    tol = slope * dx + 1e-6
-    assert expected - 1e-6 <= c <= expected + tol
+    chord = abs(p.a) * dx * dx / 4
+    tol = chord + 1e-6
+    assert expected - tol <= c <= expected + tol
     if abs(expected) > tol:
         assert (c > 0) == (expected > 0)
 

@@ -244,7 +244,6 @@ def test_target_for_bucket_fixed_rule():
     assert target_for_bucket(prof, 0.8) == (0.8, 0.8)
 
 
-@pytest.mark.xfail(strict=True, reason="library bug: cli.plan lets parse_quantity's ValueError escape (a traceback)")
 def test_bad_unit_on_the_command_line_is_a_clean_error():
     proc = subprocess.run(
         [sys.executable, "-m", "flickctl", "plan", "--profile", str(LAB), "--object", "disc24", "--height", "50 kg",

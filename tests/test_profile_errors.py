@@ -175,7 +175,6 @@ def test_unknown_bucket_name(capsys):
     assert_clean_error(code, out, err, "cell.buckets", "unknown bucket 'bucket9'", "bucket1, bucket2")
 
 
-@pytest.mark.xfail(strict=True, reason="library gap: Profile.object()/Cell.bucket() raise ProfileError without file=")
 @pytest.mark.parametrize(("obj", "bucket"), [("disc99", "bucket1"), ("disc24", "bucket9")], ids=["object", "bucket"])
 def test_unknown_name_message_names_the_file(capsys, obj, bucket):
     code, out, err = run(capsys, "plan", "--profile", LAB, "--object", obj, "--bucket", bucket)
@@ -235,7 +234,6 @@ def test_real_console_stderr(tmp_path):
     assert "Traceback" not in proc.stderr
 
 
-@pytest.mark.xfail(strict=True, reason="library bug: units.parse_quantity lets float(int)'s OverflowError escape")
 def test_huge_integer_mass(capsys, tmp_path):
     p = variant(tmp_path, "huge.yaml", "    mass: 24 g", "    mass: 1" + "0" * 400)
     validate(capsys, p, "objects.disc24.mass")
@@ -279,7 +277,7 @@ CONTAINERS = _containers(BASE)
 scalars = st.one_of(
     st.none(),
     st.booleans(),
-    st.integers(min_value=-(10**12), max_value=10**12),  # a bigger int hits the known OverflowError bug (xfail above)
+    st.integers(min_value=-(10**500), max_value=10**500),
     st.floats(allow_nan=True, allow_infinity=True),
     st.text(max_size=12),
     st.sampled_from(["24 g", "24 m", "50 cm", "-1 cm", "0", "20 deg", "1.0 m/s", "nan", "inf g", "1e400 m", "disc",

@@ -183,7 +183,6 @@ def test_round_trip_integers(x, case):
     assert parse_quantity(f"{x} {unit}", dim) == float(x) * factor
 
 
-@pytest.mark.xfail(strict=True, reason="library bug: float(int) overflows and escapes as OverflowError (units.py)")
 def test_huge_integer_is_a_value_error():
     with pytest.raises(ValueError):
         parse_quantity(10**400, "mass")
