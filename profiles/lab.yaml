@@ -58,8 +58,8 @@ finger:
     height: 6 mm
 
 contact:
-  table_friction: 0.35
-  finger_friction: 0.6         # sets the scoop threshold tan(alpha) = 1/mu of Eq. (1): about 59 deg
+  table_friction: 0.6          # PLA on a laminate bench; the plant's scoop needs the far edge to grip the table
+  finger_friction: 0.3         # a smooth blade; Eq. (1)'s threshold tan(alpha) = 1/mu is then about 73 deg
   restitution: 0.0
 
 objects:
