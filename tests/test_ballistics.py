@@ -247,16 +247,7 @@ def test_crossing_x_at_the_rim_is_before_the_landing():
 
 # --- Table I (paper Sec. IV) ------------------------------------------------------------------------------------------
 
-TABLE_I = [
-    # arm speed, height = stationary range, flight time, predicted range
-    (0.2, 0.30, 0.495, 0.399),
-    (0.2, 0.40, 0.571, 0.514),
-    (0.2, 0.50, 0.639, 0.628),
-    (0.0, 0.50, 0.639, 0.500),
-    (0.2, 0.50, 0.639, 0.628),
-    (0.5, 0.50, 0.639, 0.819),
-    (1.0, 0.50, 0.639, 1.139),
-]
+from paper import TABLE_I  # noqa: E402
 
 
 @pytest.mark.parametrize(("v", "h", "t", "r"), TABLE_I)
