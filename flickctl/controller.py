@@ -211,14 +211,6 @@ def run_throw(backend: Backend, profile: Profile, object_name: str, params: Thro
         cmd = ctl.update(s)
         backend.send(cmd)
         if ctl.state in TERMINAL and backend.object_in_flight() is not True:
-            if ctl.state != State.DONE or _landed_or_idle(backend):
-                break
+            break
         s = backend.step()
     return ctl, s
-
-
-def _landed_or_idle(backend: Backend) -> bool:
-    flight = getattr(backend, "flight", None)
-    if flight is None:
-        return True
-    return flight.landing_t is not None or not flight.release_t

@@ -624,7 +624,7 @@ def test_units_round_trip(x):
 
 
 def test_module_imports_stdlib_only():
-    allowed = {"__future__", "math", "struct", "dataclasses", "enum", "typing"}
+    allowed = {"__future__", "abc", "math", "struct", "dataclasses", "enum", "typing"}
     for path in (MODULE_DIR / "__init__.py", MODULE_DIR / "odrive_can.py"):
         tree = ast.parse(path.read_text(encoding="utf-8"))
         for node in ast.walk(tree):

@@ -68,6 +68,7 @@ Units: ODrive works in turns (the DBC spells them "rev"); our code works in radi
 
 from __future__ import annotations
 
+import abc
 import math
 import struct
 from dataclasses import dataclass
@@ -580,14 +581,15 @@ class Version:
         return cls(node, *_VERSION.unpack(raw))
 
 
-class _FloatPair:
+class _FloatPair(abc.ABC):
     """Mixin for the many messages that are two float32 at bytes 0 and 4."""
 
     CMD: ClassVar[CmdId]
     node_id: int
 
-    def _values(self) -> tuple[float, float]:  # pragma: no cover - overridden
-        raise NotImplementedError
+    @abc.abstractmethod
+    def _values(self) -> tuple[float, float]:
+        """The message's two values, in the order of its signals."""
 
     def encode(self) -> Frame:
         a, b = self._values()
@@ -818,15 +820,16 @@ class SetTrajAccelLimits(_FloatPair):
         return _nonneg("accel_limit", self.accel_limit), _nonneg("decel_limit", self.decel_limit)
 
 
-class _SingleFloat:
+class _SingleFloat(abc.ABC):
     """Mixin: one float32 at byte 0, frame padded to 8 bytes (the DBC's DLC)."""
 
     CMD: ClassVar[CmdId]
     node_id: int
     _NONNEG: ClassVar[bool] = False
 
-    def _value(self) -> float:  # pragma: no cover - overridden
-        raise NotImplementedError
+    @abc.abstractmethod
+    def _value(self) -> float:
+        """The message's value."""
 
     def encode(self) -> Frame:
         name = LAYOUTS[self.CMD].signals[0].name

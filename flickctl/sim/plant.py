@@ -27,13 +27,13 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from ..ballistics import AIR_DENSITY
 from ..backend import CONTROL_PERIOD, Backend, CellState, Command, ThrowSetup
 from ..errors import BackendError
 from ..kinematics import FiveBarKinematics
 from ..profile import ObjectSpec, Profile
 from .noise import NoiseModel, NoiseSample
 
-AIR_DENSITY = 1.204
 
 
 @dataclass(frozen=True)
@@ -43,7 +43,6 @@ class PlantSettings:
     drag: bool = True
     object_margin: float = 0.0003
     blade_margin: float = 0.0002
-    flight_dt: float | None = None  # a coarser step once the object is in free flight (None: keep physics_dt)
     arm_mass: float = 5.0
     arm_force: float = 2000.0
 
@@ -59,7 +58,6 @@ class FlightRecord:
     samples: list[tuple[float, float, float, float]] = field(default_factory=list)  # (t, x, y, z) of the COM
     max_z: float = -math.inf
     last_finger_contact_t: float | None = None
-    launched: bool = False
 
 
 class BulletPlant(Backend):
@@ -127,7 +125,6 @@ class BulletPlant(Backend):
         self._arm_v_cmd = 0.0
         self._last_torque = (0.0, 0.0)
         self._prox_queue: list[float | None] = []
-        self._in_flight_dt = False
         return self._read()
 
     # --- world -------------------------------------------------------------------------------------------------
@@ -148,7 +145,6 @@ class BulletPlant(Backend):
         self.bar = self._box([bar.thickness / 2, 0.5, bar.thickness / 2], [bar.x, 0, bar.height - bar.thickness / 2],
                              friction=fr, rgba=(0.8, 0.1, 0.1, 1))
         self.buckets: dict[int, str] = {}
-        self.bucket_floor: dict[int, str] = {}
         for b in cell.buckets:
             r = b.opening_diameter / 2
             wall_t = 0.004
@@ -163,7 +159,6 @@ class BulletPlant(Backend):
                 self.buckets[body] = b.name
             floor = self._box([r, r, 0.001], [b.range, 0, 0.001], friction=fr, rgba=(0.2, 0.3, 0.8, 1))
             self.buckets[floor] = b.name
-            self.bucket_floor[floor] = b.name
         self._landing_names = {self.table: "table", self.bar: "bar", **self.buckets}
 
     def _build_finger(self, setup: ThrowSetup) -> None:
@@ -191,7 +186,7 @@ class BulletPlant(Backend):
             ([distal_bar_len / 2, 0.004, 0.004], np.array([distal_bar_len / 2, 0.0]) + nz * g.wall_height, 0.0),
         ]
         self._blade_frame = (corner, ux, nz)
-        box_col = c.createCollisionShapeArray(
+        dist_col = c.createCollisionShapeArray(
             shapeTypes=[p.GEOM_BOX] * len(shapes),
             halfExtents=[s[0] for s in shapes],
             collisionFramePositions=[[s[1][0], 0.0, s[1][1]] for s in shapes],
@@ -210,7 +205,6 @@ class BulletPlant(Backend):
         blade_col = c.createCollisionShape(p.GEOM_MESH, vertices=verts)
         blade_mid = corner + ux * L / 2 - nz * t / 2
         self._blade_mid = (float(blade_mid[0]), float(blade_mid[1]))
-        dist_col = box_col
         carriage_col = c.createCollisionShape(p.GEOM_SPHERE, radius=0.001)
         th1, th2 = setup.start_motor_pos
         self.body = c.createMultiBody(
@@ -344,7 +338,6 @@ class BulletPlant(Backend):
             if abs(d) < 1e-7:
                 break
             c.resetBasePositionAndOrientation(self.obj, [pos[0], pos[1], pos[2] - d], q)
-        self._inertial_offset = np.array(com)
 
     # --- stepping ----------------------------------------------------------------------------------------------
     def send(self, command: Command) -> Command:
@@ -382,7 +375,7 @@ class BulletPlant(Backend):
         if self.settings.drag:
             self._apply_drag()
         c.stepSimulation()
-        self.t += self._dt
+        self.t += self.settings.physics_dt
 
     def _apply_drag(self) -> None:
         c, p = self._client, self._p
@@ -412,24 +405,10 @@ class BulletPlant(Backend):
     def step(self) -> CellState:
         self._update_arm()
         self._torque_noise = self._rng.normal(0.0, self.ns.torque_noise_std, 2) if self.ns.torque_noise_std else (0, 0)
-        n = self._substeps
-        self._dt = self.settings.physics_dt
-        if self.settings.flight_dt and self._free_flight():
-            n = max(1, round(CONTROL_PERIOD / self.settings.flight_dt))
-            self._dt = CONTROL_PERIOD / n
-            if not self._in_flight_dt:
-                self._client.setPhysicsEngineParameter(fixedTimeStep=self._dt)
-                self._in_flight_dt = True
-        for _ in range(n):
+        for _ in range(self._substeps):
             self._physics_step()
             self._observe()
-            if self.flight.landing_t is not None and self._in_flight_dt:
-                break
         return self._read()
-
-    def _free_flight(self) -> bool:
-        f = self.flight
-        return f.release_t is not None and f.landing_t is None and self.t - f.release_t > 0.01
 
     def _observe(self) -> None:
         c = self._client
