@@ -45,6 +45,7 @@ class ThrowSetup:
     tcp_height: float  # TCP above the table that puts the blade's edge on the table at the start [m]
     tcp_x0: float  # TCP x in the flick frame at the start [m]
     object_x0: float  # object's centre x in the flick frame at the start [m]
+    tcp_v0: float = 0.0  # TCP speed along x at the start (the approach is already under way) [m/s]
     seed: int = 0
     extras: dict = field(default_factory=dict)
 

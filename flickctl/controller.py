@@ -48,6 +48,7 @@ class ThrowParams:
     contact_torque: float = 0.03  # torque departure that signals contact [N·m]
     lost_after: float = 0.03  # sensor silence that counts as a dropped object [s]
     approach_margin: float = 0.03  # past the object's far edge without a scoop -> failure [m]
+    extend_after: float = 0.005  # fingertip travel past the object's known near edge that starts the extension [m]
 
 
 @dataclass
@@ -77,7 +78,8 @@ class ThrowLog:
 class ThrowController:
     """Turns readings into commands, one call per control period. Knows the cell only through the port."""
 
-    def __init__(self, profile: Profile, params: ThrowParams, setup: ThrowSetup, object_far_x: float):
+    def __init__(self, profile: Profile, params: ThrowParams, setup: ThrowSetup, object_far_x: float,
+                 object_near_x: float | None = None):
         self.profile = profile
         self.p = params
         self.kin = FiveBarKinematics.from_finger(profile.finger)
@@ -89,6 +91,7 @@ class ThrowController:
         self.state = State.APPROACH
         self.log = ThrowLog()
         self.object_far_x = object_far_x
+        self.object_near_x = object_near_x
         self._baseline: list[float] | None = None
         self._last_seen: float | None = None
         self._t_state = 0.0
@@ -130,7 +133,10 @@ class ThrowController:
                     0.9 * b + 0.1 * m for b, m in zip(self._baseline, s.motor_torque)
                 ]
             dev = max(abs(m - b) for m, b in zip(s.motor_torque, self._baseline))
-            if (s.t >= 0.02 and dev > self.p.contact_torque) or seen:
+            # contact: a torque estimate departing from its baseline, the sensor, or the fingertip reaching the
+            # object's known near edge (a light object barely loads the motors)
+            reached = self.object_near_x is not None and tip >= self.object_near_x + self.p.extend_after
+            if (s.t >= 0.02 and dev > self.p.contact_torque) or seen or reached:
                 self._switch(State.EXTEND, s.t)
             elif tip > self.object_far_x + self.p.approach_margin:
                 self._switch(State.SCOOP_FAILED, s.t)
@@ -196,21 +202,24 @@ def throw_setup(profile: Profile, object_name: str, alpha_i: float, seed: int = 
         tcp_height=-float(edge_z),
         tcp_x0=tip_x0 - float(edge_x),
         object_x0=obj_x,
+        tcp_v0=profile.arm.approach_speed,
         seed=seed,
     )
     return setup, near + o.footprint_length
 
 
 def run_throw(backend: Backend, profile: Profile, object_name: str, params: ThrowParams, seed: int = 0,
-              t_max: float = 4.0) -> tuple[ThrowController, CellState]:
+              t_max: float = 4.0, on_step=None) -> tuple[ThrowController, CellState]:
     """Drive one throw to its end on ``backend``; keep stepping while the backend reports the object in flight."""
     setup, far_x = throw_setup(profile, object_name, params.alpha_i, seed)
     s = backend.reset(setup)
-    ctl = ThrowController(profile, params, setup, far_x)
+    ctl = ThrowController(profile, params, setup, far_x, object_near_x=-profile.arm.object_offset)
     while s.t < t_max:
         cmd = ctl.update(s)
         backend.send(cmd)
         if ctl.state in TERMINAL and backend.object_in_flight() is not True:
             break
         s = backend.step()
+        if on_step is not None:
+            on_step(backend, s)
     return ctl, s

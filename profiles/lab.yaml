@@ -25,7 +25,7 @@ arm:
   follow_through: 0.2 s        # paper, Sec. IV-A
   approach_speed: 0.3 m/s      # assumption: the fingertip's speed when it slides under the object
   object_offset: 12 cm         # object's near edge to the flick point at the start of a throw
-  start_gap: 3 cm              # fingertip edge to the object's near edge at the start
+  start_gap: 3 cm              # fingertip edge to the object's near edge at the start (arm already at approach speed)
 
 finger:
   geometry:                    # links of the lab's public five-bar fingers (about 50 mm and 35 mm, ~100 mm tip)
@@ -49,8 +49,8 @@ finger:
     p_low: 12 Nm/rad           # paper: 12, raised to 48 past (alpha_s, delta_s)
     p_high: 48 Nm/rad
     d: 0.6 Nm s/rad
-  torque_limit: 0.4 Nm         # T-Motor GB54-2: Kt ~0.04 Nm/A at ~10 A
-  rotor_inertia: 5e-5          # kg m^2, assumption for a GB54-2 outrunner rotor with its hub
+  torque_limit: 0.6 Nm         # T-Motor GB54-2, Kt ~0.04 Nm/A: a 15 A peak for the ~0.1 s flick (ODrive current_lim)
+  rotor_inertia: 1.6e-4        # kg m^2, assumption: GB54-2 outrunner rotor with hub and crank; keeps the explicit 4 kHz PD stable
   sensor:
     window_min: 4 mm           # paper, Sec. II-B
     window_max: 11 mm

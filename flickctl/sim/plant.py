@@ -122,7 +122,8 @@ class BulletPlant(Backend):
         self._build_finger(setup)
         self._build_object(setup)
         self._cmd = Command(0.0, setup.start_motor_pos, self.profile.finger.gains.p_low, self.profile.finger.gains.d)
-        self._arm_v_cmd = 0.0
+        self._arm_v_cmd = setup.tcp_v0
+        self._bind_hot_calls()
         self._last_torque = (0.0, 0.0)
         self._prox_queue: list[float | None] = []
         return self._read()
@@ -241,7 +242,7 @@ class BulletPlant(Backend):
         # disable default motors
         c.setJointMotorControlArray(self.body, [1, 2], p.VELOCITY_CONTROL, forces=[0, 0])
         # joint states: carriage at tcp_x0, finger at the start angles
-        c.resetJointState(self.body, 0, setup.tcp_x0, 0.0)
+        c.resetJointState(self.body, 0, setup.tcp_x0, setup.tcp_v0)
         c.resetJointState(self.body, 1, th1, 0.0)
         c.resetJointState(self.body, 2, th2 - th1, 0.0)
         # the blade is its own body held to the distal link by a fixed constraint: a base's collision margin can
@@ -260,11 +261,28 @@ class BulletPlant(Backend):
         for link in (-1, 0, 1, 2):
             c.setCollisionFilterPair(self.body, self.blade, link, -1, 0)
         self.finger_bodies = {self.body, self.blade}
+        self._check_pd_stability()
         if setup.extras.get("finger_on_table", True):
             self._place_finger_on_table(setup)
         else:  # held in the air (finger-only tests such as the PD step response)
             self._snap_blade()
             self.tcp_height = setup.tcp_height
+
+    def _check_pd_stability(self) -> None:
+        """The PD runs explicitly at the physics rate: its damping term is stable only while Kd·dt/I < 2 for the
+        smallest inertia the motors see (and free of sign-alternating chatter below 1). Refuse a finger that would
+        chatter rather than report flicks from a limit cycle."""
+        c = self._client
+        q = [s[0] for s in c.getJointStates(self.body, [0, 1, 2])]
+        m = np.array(c.calculateMassMatrix(self.body, q))[1:, 1:]
+        t_inv = np.array([[1.0, 0.0], [-1.0, 1.0]])  # joint coords (θ1, θ2 − θ1) from motor angles (θ1, θ2)
+        lam = float(np.linalg.eigvalsh(t_inv.T @ m @ t_inv).min())
+        ratio = self.profile.finger.gains.d * self.settings.physics_dt / lam
+        if ratio >= 1.0:
+            raise BackendError(
+                f"the finger's PD would chatter: D·dt/I = {ratio:.2f} >= 1 (D {self.profile.finger.gains.d} N·m·s/rad, "
+                f"dt {self.settings.physics_dt:.2e} s, smallest motor-side inertia {lam:.2e} kg·m²); raise "
+                "finger.rotor_inertia or use a smaller physics step", field="finger.rotor_inertia")
 
     def _snap_blade(self) -> None:
         """Put the blade body exactly where its fixed constraint holds it (its COM in the distal link's frame)."""
@@ -353,16 +371,26 @@ class BulletPlant(Backend):
         self._cmd = sent
         return sent
 
-    def _motor_state(self):
+    def _bind_hot_calls(self) -> None:
+        """Resolve the per-step client calls once (BulletClient looks each attribute up on every use)."""
         c = self._client
-        js = c.getJointStates(self.body, [0, 1, 2])
+        self._getJointStates = c.getJointStates
+        self._setJointMotorControlArray = c.setJointMotorControlArray
+        self._stepSimulation = c.stepSimulation
+        self._getBaseVelocity = c.getBaseVelocity
+        self._getBasePositionAndOrientation = c.getBasePositionAndOrientation
+        self._getContactPoints = c.getContactPoints
+        self._applyExternalForce = c.applyExternalForce
+        self._getMatrixFromQuaternion = c.getMatrixFromQuaternion
+
+    def _motor_state(self):
+        js = self._getJointStates(self.body, [0, 1, 2])
         x, xd = js[0][0], js[0][1]
         q1, q1d = js[1][0], js[1][1]
         q2, q2d = js[2][0], js[2][1]
         return x, xd, (q1, q1 + q2), (q1d, q1d + q2d)
 
     def _physics_step(self) -> None:
-        c, p = self._client, self._p
         cmd = self._cmd
         tl = self.profile.finger.torque_limit
         _, _, th, thd = self._motor_state()
@@ -371,27 +399,26 @@ class BulletPlant(Backend):
             u = cmd.kp * (cmd.setpoint[i] - th[i]) - cmd.kd * thd[i] + self._torque_noise[i]
             tau.append(min(max(u, -tl), tl))
         self._last_torque = (tau[0], tau[1])
-        c.setJointMotorControlArray(self.body, [1, 2], p.TORQUE_CONTROL, forces=[tau[0] + tau[1], tau[1]])
+        self._setJointMotorControlArray(self.body, [1, 2], self._p.TORQUE_CONTROL, forces=[tau[0] + tau[1], tau[1]])
         if self.settings.drag:
             self._apply_drag()
-        c.stepSimulation()
+        self._stepSimulation()
         self.t += self.settings.physics_dt
 
     def _apply_drag(self) -> None:
-        c, p = self._client, self._p
         o = self.obj_spec
-        v, _ = c.getBaseVelocity(self.obj)
+        v, _ = self._getBaseVelocity(self.obj)
         sp = math.sqrt(v[0] * v[0] + v[1] * v[1] + v[2] * v[2])
         if sp < 1e-3:
             return
-        pos, q = c.getBasePositionAndOrientation(self.obj)
-        m = c.getMatrixFromQuaternion(q)
+        pos, q = self._getBasePositionAndOrientation(self.obj)
+        m = self._getMatrixFromQuaternion(q)
         n = (m[2], m[5], m[8])  # body z axis (face normal) in world
         cos_n = abs(n[0] * v[0] + n[1] * v[1] + n[2] * v[2]) / sp
         sin_n = math.sqrt(max(0.0, 1.0 - cos_n * cos_n))
         area = cos_n * o.face_area + sin_n * o.footprint_length * o.thickness
         k = 0.5 * AIR_DENSITY * o.drag_coefficient * area * sp
-        c.applyExternalForce(self.obj, -1, [-k * v[0], -k * v[1], -k * v[2]], pos, p.WORLD_FRAME)
+        self._applyExternalForce(self.obj, -1, [-k * v[0], -k * v[1], -k * v[2]], pos, self._p.WORLD_FRAME)
 
     def _update_arm(self) -> None:
         a_max = self.profile.arm.max_acceleration
@@ -411,10 +438,9 @@ class BulletPlant(Backend):
         return self._read()
 
     def _observe(self) -> None:
-        c = self._client
         f = self.flight
-        contacts = {pt[2] for pt in c.getContactPoints(self.obj)}
-        pos, _ = c.getBasePositionAndOrientation(self.obj)
+        contacts = {pt[2] for pt in self._getContactPoints(self.obj)}
+        pos, _ = self._getBasePositionAndOrientation(self.obj)
         if contacts & self.finger_bodies:
             f.last_finger_contact_t = self.t
             f.release_t = None

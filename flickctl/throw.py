@@ -1,0 +1,112 @@
+"""Running throws: pick a backend, drive the controller, measure the outcome, record what produced it."""
+
+from __future__ import annotations
+
+import math
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Callable
+
+from .backend import Backend
+from .controller import ThrowController, ThrowParams, run_throw
+from .errors import BackendError, FlickctlError
+from .outcome import Outcome, measure
+from .profile import LoadedProfile
+from .provenance import provenance
+
+BACKENDS = ("sim",)
+DEFAULT_NOISE_FILE = Path("simulation") / "noise.yaml"
+
+
+def load_noise(path: str | Path | None, enabled: bool = True):
+    """The noise model: none with ``enabled=False``; else ``path``, else simulation/noise.yaml, else the defaults."""
+    from .sim.noise import NoiseModel
+
+    if not enabled:
+        return NoiseModel.none()
+    if path is not None:
+        if not Path(path).exists():
+            raise FlickctlError("file not found", file=str(path))
+        return NoiseModel.from_file(path)
+    if DEFAULT_NOISE_FILE.exists():
+        return NoiseModel.from_file(DEFAULT_NOISE_FILE)
+    return NoiseModel.default()
+
+
+def make_backend(name: str, lp: LoadedProfile, noise=None, settings=None) -> Backend:
+    if name == "sim":
+        from .sim.plant import BulletPlant
+
+        return BulletPlant(lp.profile, settings=settings, noise=noise)
+    raise BackendError(f"unknown backend {name!r}; available: {', '.join(BACKENDS)}", field="--backend")
+
+
+@dataclass
+class ThrowResult:
+    object: str
+    params: ThrowParams
+    seed: int
+    outcome: Outcome
+    controller: ThrowController
+    sim_time_s: float
+    wall_time_s: float
+    provenance: dict
+    plan: dict | None = None
+    extra: dict = field(default_factory=dict)
+
+    def to_dict(self, with_path: bool = False) -> dict:
+        d = {
+            "object": self.object,
+            "alpha_i_deg": math.degrees(self.params.alpha_i),
+            "alpha_f_deg": math.degrees(self.params.alpha_f),
+            "arm_speed_mps": self.params.arm_speed,
+            **self.outcome.to_dict(with_path=with_path),
+            "events": dict(self.controller.log.events),
+            "seed": self.seed,
+            "sim_time_s": self.sim_time_s,
+            "wall_time_s": self.wall_time_s,
+            "provenance": self.provenance,
+        }
+        if self.plan is not None:
+            d["plan"] = self.plan
+        return d
+
+
+def throw_once(backend: Backend, lp: LoadedProfile, object_name: str, params: ThrowParams, seed: int,
+               target_bucket: str | None = None, on_step: Callable | None = None) -> ThrowResult:
+    """One throw on a connected backend."""
+    profile = lp.profile
+    t0 = time.perf_counter()
+    ctl, state = run_throw(backend, profile, object_name, params, seed=seed, on_step=on_step)
+    wall = time.perf_counter() - t0
+    flight = getattr(backend, "flight", None)
+    if flight is None:
+        raise BackendError(f"backend {backend.name!r} cannot observe the flight; outcomes must be entered")
+    outcome = measure(profile, ctl.state.value, flight, target_bucket)
+    return ThrowResult(
+        object=object_name,
+        params=params,
+        seed=seed,
+        outcome=outcome,
+        controller=ctl,
+        sim_time_s=state.t,
+        wall_time_s=wall,
+        provenance=provenance(profile_hash=lp.hash, seed=seed, backend=backend.name),
+    )
+
+
+def check_params(lp: LoadedProfile, object_name: str, alpha_i: float, alpha_f: float, arm_speed: float) -> None:
+    """Reject commands outside the profile's commandable ranges with a message naming the option."""
+    p = lp.profile
+    p.object(object_name)
+    f = p.finger
+    for opt, val, (lo, hi) in (("--alpha-i", alpha_i, f.alpha_i_range), ("--alpha-f", alpha_f, f.alpha_f_range)):
+        if not lo - 1e-9 <= val <= hi + 1e-9:
+            raise FlickctlError(
+                f"{math.degrees(val):.2f} deg is outside the commandable range "
+                f"{math.degrees(lo):.1f}..{math.degrees(hi):.1f} deg (finger.{opt[2:].replace('-', '_')}_range)",
+                file=str(lp.path), field=opt)
+    if not 0.0 <= arm_speed <= p.arm.max_speed:
+        raise FlickctlError(f"{arm_speed:.3f} m/s is outside 0..{p.arm.max_speed:.3f} m/s (arm.max_speed)",
+                            file=str(lp.path), field="--arm-speed")
