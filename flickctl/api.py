@@ -52,3 +52,62 @@ def describe_profile(profile: str | os.PathLike | LoadedProfile | None) -> dict:
         "profile": p.model_dump(mode="json"),
         "derived": derived,
     }
+
+
+def run_throws(profile, object_name: str, alpha_i: float, alpha_f: float, arm_speed: float, *, backend: str = "sim",
+               seed: int = 0, trials: int = 1, noise: bool = True, noise_file=None, trace=None, plot=None,
+               video=None, on_result=None) -> list[dict]:
+    """Throw ``trials`` times with fixed finger parameters; trial k uses seed + k.
+
+    Each finished trial is handed to ``on_result`` (and appended to ``trace``) before the next one starts, so an
+    interrupted run keeps what it finished. Returns the trials as JSON-ready dicts.
+    """
+    from .controller import ThrowParams
+    from .throw import check_params, load_noise, make_backend, throw_once
+
+    lp = profile if isinstance(profile, LoadedProfile) else load_profile(profile)
+    check_params(lp, object_name, alpha_i, alpha_f, arm_speed)
+    noise_model = load_noise(noise_file, enabled=noise)
+    params = ThrowParams(alpha_i, alpha_f, arm_speed)
+    recorder = None
+    if video is not None:
+        from .sim.video import VideoRecorder
+
+        recorder = VideoRecorder()
+    out: list[dict] = []
+    with_paths: list[dict] = []
+    with make_backend(backend, lp, noise=noise_model) as be:
+        for k in range(trials):
+            res = throw_once(be, lp, object_name, params, seed + k, on_step=recorder if k == 0 else None)
+            d = res.to_dict()
+            d["noise"] = noise
+            out.append(d)
+            with_paths.append(res.to_dict(with_path=True))
+            if trace is not None:
+                _append_trace(trace, res, first=(k == 0))
+            if on_result is not None:
+                on_result(d)
+            if k == 0 and recorder is not None:
+                recorder.save(video)
+    if plot is not None:
+        from .plots import plot_throw
+
+        plot_throw(lp.profile, with_paths, plot,
+                   title=f"{object_name}: alpha_i {math.degrees(alpha_i):.1f} deg, alpha_f "
+                         f"{math.degrees(alpha_f):.1f} deg, arm {arm_speed:.2f} m/s")
+    return out
+
+
+def _append_trace(path, res, first: bool) -> None:
+    import csv
+    from dataclasses import asdict, fields
+
+    from .controller import LogRow
+
+    names = ["seed", *[f.name for f in fields(LogRow)]]
+    with open(path, "w" if first else "a", newline="") as fh:
+        w = csv.DictWriter(fh, fieldnames=names)
+        if first:
+            w.writeheader()
+        for row in res.controller.log.rows:
+            w.writerow({"seed": res.seed, **asdict(row)})

@@ -7,6 +7,7 @@ imported only inside the commands that need them, so ``flickctl --help`` stays f
 from __future__ import annotations
 
 import json
+import math
 import sys
 from pathlib import Path
 from typing import Optional
@@ -87,6 +88,72 @@ def plan(
         from .console import print_plan
 
         print_plan(result)
+
+
+@app.command()
+def throw(
+    object: str = typer.Option(..., "--object", "-o", help="Object name from the profile's catalog."),
+    alpha_i: str = typer.Option(..., "--alpha-i", help="Initial angle of attack α_i, e.g. 30 or '30 deg' (plain numbers are degrees)."),
+    alpha_f: str = typer.Option(..., "--alpha-f", help="Final angle of attack α_f, e.g. 0 or '-5 deg' (plain numbers are degrees)."),
+    arm_speed: str = typer.Option("0", "--arm-speed", help="Arm speed at the flick [m/s]."),
+    backend: str = typer.Option("sim", "--backend", help="Where to throw: 'sim' (the pybullet plant)."),
+    seed: int = typer.Option(0, "--seed", help="Seed of the first trial; trial k uses seed + k."),
+    trials: int = typer.Option(1, "--trials", min=1, help="Number of trials."),
+    no_noise: bool = typer.Option(False, "--no-noise", help="The nominal plant: no placement, friction, torque or sensor noise."),
+    noise: Optional[Path] = typer.Option(None, "--noise", help="Noise model YAML (default: simulation/noise.yaml, else built in)."),
+    profile: Optional[Path] = ProfileOpt,
+    as_json: bool = typer.Option(False, "--json", help="Print one JSON object per trial (one per line)."),
+    trace: Optional[Path] = typer.Option(None, "--trace", help="Write the controller's 500 Hz log of every trial as CSV."),
+    plot: Optional[Path] = typer.Option(None, "--plot", help="Draw the side view of the throws as PNG."),
+    video: Optional[Path] = typer.Option(None, "--video", help="Render the first trial from pybullet's camera as GIF."),
+) -> None:
+    """Throw an object with given finger parameters and measure where it lands (apex, range, bucket).
+
+    Example: flickctl throw --object disc24 --alpha-i 20 --alpha-f 0 --arm-speed 0.5 --trials 5 --plot throws.png
+    """
+    from .api import run_throws
+
+    ai = _angle_option(alpha_i, "--alpha-i")
+    af = _angle_option(alpha_f, "--alpha-f")
+    v = _quantity_option(arm_speed, "speed", "--arm-speed")
+    for path, opt in ((trace, "--trace"), (plot, "--plot"), (video, "--video")):
+        if path is not None and not path.resolve().parent.is_dir():
+            raise FlickctlError("the folder does not exist", file=str(path), field=opt)
+    progress = None
+    if trials > 1 and not as_json:
+        from .console import trial_progress
+
+        progress = trial_progress(trials)
+    results = []
+
+    def on_result(res: dict) -> None:
+        results.append(res)
+        if as_json:
+            sys.stdout.write(json.dumps(res, default=_json_default) + "\n")
+            sys.stdout.flush()
+        if progress is not None:
+            progress.advance(res)
+
+    try:
+        run_throws(profile, object, ai, af, v, backend=backend, seed=seed, trials=trials, noise=not no_noise,
+                   noise_file=noise, trace=trace, plot=plot, video=video, on_result=on_result)
+    finally:
+        if progress is not None:
+            progress.stop()
+    if not as_json:
+        from .console import print_throws
+
+        print_throws(results)
+
+
+def _angle_option(value: str, option: str) -> float:
+    """Angles on the command line: a plain number is degrees; a unit string ('0.5 rad', '20 deg') is converted."""
+    try:
+        return math.radians(float(value))
+    except ValueError:
+        result = _quantity_option(value, "angle", option)
+        assert result is not None
+        return result
 
 
 @profile_app.command("validate")

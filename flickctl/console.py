@@ -79,3 +79,40 @@ def print_profile(desc: dict) -> None:
                 else f"{o['length'] * 1e3:.0f} x {o['width'] * 1e3:.0f} x {o['thickness'] * 1e3:.0f}")
         ot.add_row(name, o["shape"], size, f"{o['mass'] * 1e3:.1f}", o["description"])
     console.print(ot)
+
+
+class _TrialProgress:
+    def __init__(self, total: int):
+        from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeRemainingColumn
+
+        self.counts: dict[str, int] = {}
+        self.progress = Progress(TextColumn("throws"), BarColumn(), MofNCompleteColumn(), TimeRemainingColumn(),
+                                 TextColumn("{task.fields[counts]}"), console=err_console, transient=True)
+        self.task = self.progress.add_task("throws", total=total, counts="")
+        self.progress.start()
+
+    def advance(self, res: dict) -> None:
+        self.counts[res["outcome"]] = self.counts.get(res["outcome"], 0) + 1
+        text = " ".join(f"{k} {v}" for k, v in sorted(self.counts.items()))
+        self.progress.update(self.task, advance=1, counts=text)
+
+    def stop(self) -> None:
+        self.progress.stop()
+
+
+def trial_progress(total: int) -> _TrialProgress:
+    return _TrialProgress(total)
+
+
+def print_throws(results: list[dict]) -> None:
+    t = Table(title="Throws")
+    for col in ("seed", "outcome", "bucket", "apex [m]", "range [m]", "landing x [m]", "flight [s]", "wall [s]"):
+        t.add_column(col)
+    for r in results:
+        t.add_row(str(r["seed"]), r["outcome"], r["bucket"] or "", _fmt(r["max_height_m"]), _fmt(r["range_m"]),
+                  _fmt(r["landing_x_m"]), _fmt(r["flight_time_s"]), _fmt(r["wall_time_s"], digits=2))
+    console.print(t)
+    if results:
+        p = results[0]
+        console.print(f"{p['object']}: alpha_i {p['alpha_i_deg']:.1f} deg, alpha_f {p['alpha_f_deg']:.1f} deg, "
+                      f"arm {p['arm_speed_mps']:.2f} m/s, noise {'on' if p.get('noise', True) else 'off'}")

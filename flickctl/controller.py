@@ -46,8 +46,9 @@ class ThrowParams:
     alpha_f: float
     arm_speed: float  # v_arm at the flick [m/s]
     contact_torque: float = 0.03  # torque departure that signals contact [N·m]
-    lost_after: float = 0.03  # sensor silence that counts as a dropped object [s]
+    lost_after: float = 0.06  # sensor silence that counts as a dropped object [s]
     approach_margin: float = 0.03  # past the object's far edge without a scoop -> failure [m]
+    carry_acceleration_ratio: float = 0.5  # share of the arm's acceleration limit used while carrying
     extend_after: float = 0.005  # fingertip travel past the object's known near edge that starts the extension [m]
 
 
@@ -104,7 +105,7 @@ class ThrowController:
 
     def _arm_profile_to_flick(self, s: CellState, tip_x: float) -> float:
         """Speed command that brings the fingertip to the flick point (x = 0) at v_arm under the acceleration limit."""
-        a = 0.8 * self.profile.arm.max_acceleration
+        a = self.p.carry_acceleration_ratio * self.profile.arm.max_acceleration
         v_arm = self.p.arm_speed
         if v_arm >= s.tcp_v:
             return min(s.tcp_v + a * CONTROL_PERIOD, v_arm)

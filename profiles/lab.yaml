@@ -133,7 +133,7 @@ objects:
     thickness: 16 mm
     chamfer: 3 mm
     mass: 27 g
-    com_offset: [-8 mm, 6 mm]  # assumption: a ~6 g nut about 25 mm off-centre
+    com_offset: [8 mm, 6 mm]   # assumption: a ~6 g nut ~25 mm off-centre on the far side (on the near side it never scoops)
     description: 3D-printed 70x16 mm, 27 g, nut off-centre (Table II column 6)
   carton:                      # Table II column 7: carton box 118 x 10 mm, 23 g (assumption: 118 x 80 mm face)
     shape: box

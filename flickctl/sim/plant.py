@@ -22,7 +22,10 @@ does, with the torque limit of the profile. Air drag on the object is applied ev
 
 from __future__ import annotations
 
+import contextlib
 import math
+import os
+import sys
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -43,6 +46,7 @@ class PlantSettings:
     drag: bool = True
     object_margin: float = 0.0003
     blade_margin: float = 0.0002
+    obstacles: bool = True  # the bar and the buckets; False is the open table of the calibration flicks
     arm_mass: float = 5.0
     arm_force: float = 2000.0
 
@@ -58,6 +62,23 @@ class FlightRecord:
     samples: list[tuple[float, float, float, float]] = field(default_factory=list)  # (t, x, y, z) of the COM
     max_z: float = -math.inf
     last_finger_contact_t: float | None = None
+
+
+@contextlib.contextmanager
+def _quiet_stdout():
+    """Send file descriptors 1 and 2 to /dev/null for the duration (C-level prints bypass sys.stdout/stderr)."""
+    sys.stdout.flush()
+    sys.stderr.flush()
+    saved = [os.dup(1), os.dup(2)]
+    try:
+        with open(os.devnull, "w") as devnull:
+            os.dup2(devnull.fileno(), 1)
+            os.dup2(devnull.fileno(), 2)
+            yield
+    finally:
+        for fd, old in ((1, saved[0]), (2, saved[1])):
+            os.dup2(old, fd)
+            os.close(old)
 
 
 class BulletPlant(Backend):
@@ -81,13 +102,14 @@ class BulletPlant(Backend):
     def connect(self) -> None:
         if self._client is not None:
             return
-        try:
-            import pybullet as p
-            from pybullet_utils.bullet_client import BulletClient
-        except ImportError as e:  # pragma: no cover - pybullet is a core dependency
-            raise BackendError(f"pybullet is not installed ({e}); pip install pybullet") from None
-        self._p = p
-        self._client = BulletClient(connection_mode=p.DIRECT)
+        with _quiet_stdout():  # pybullet's C code prints its build time and argv to stdout (it would spoil --json)
+            try:
+                import pybullet as p
+                from pybullet_utils.bullet_client import BulletClient
+            except ImportError as e:  # pragma: no cover - pybullet is a core dependency
+                raise BackendError(f"pybullet is not installed ({e}); pip install pybullet") from None
+            self._p = p
+            self._client = BulletClient(connection_mode=p.DIRECT)
 
     def disconnect(self) -> None:
         if self._client is None:
@@ -142,10 +164,16 @@ class BulletPlant(Backend):
         cell = self.profile.cell
         fr = self.profile.contact.table_friction
         self.table = self._box([2.0, 0.6, 0.05], [0.3, 0, -0.05], friction=fr, rgba=(0.55, 0.45, 0.35, 1))
-        bar = cell.bar
-        self.bar = self._box([bar.thickness / 2, 0.5, bar.thickness / 2], [bar.x, 0, bar.height - bar.thickness / 2],
-                             friction=fr, rgba=(0.8, 0.1, 0.1, 1))
         self.buckets: dict[int, str] = {}
+        self.bar = -1
+        self._landing_names = {self.table: "table"}
+        if not self.settings.obstacles:
+            return
+        bar = cell.bar
+        # the bar as a barrier from the table up to its top: a flight that would pass under a high-jump bar has
+        # failed just as one that hits it, and this way the plant says so by contact
+        self.bar = self._box([bar.thickness / 2, 0.5, bar.height / 2], [bar.x, 0, bar.height / 2],
+                             friction=fr, rgba=(0.8, 0.1, 0.1, 1))
         for b in cell.buckets:
             r = b.opening_diameter / 2
             wall_t = 0.004
@@ -236,7 +264,7 @@ class BulletPlant(Backend):
         for link in (1, 2):
             c.changeDynamics(self.body, link, lateralFriction=contact.finger_friction)
         # the carriage must not collide with anything; the proximal link neither (it sits above the table)
-        for other in [self.table, self.bar, *self.buckets]:
+        for other in [self.table, *([self.bar] if self.bar >= 0 else []), *self.buckets]:
             c.setCollisionFilterPair(self.body, other, 0, -1, 0)
             c.setCollisionFilterPair(self.body, other, 1, -1, 0)
         # disable default motors

@@ -1,0 +1,152 @@
+"""Side-view GIFs of a simulated throw: a recorder to pass as ``run_throw(..., on_step=recorder)``.
+
+The camera looks along +y from the −y side at the cell (x to the right, z up) through pybullet's software
+TinyRenderer, so it works in the plant's DIRECT client without a display or OpenGL.
+
+TinyRenderer draws a body that has only a collision shape when that shape is a primitive (box, sphere, …): the table,
+the bar, the buckets and the finger's links show as they are. It does not draw convex-hull mesh shapes (found on
+pybullet 3.2.7: they are absent from the image and from the segmentation mask). The object and the blade are such
+hulls, so the recorder adds a visual-only twin of each (no collision shape, no mass: the physics does not see them)
+and moves it onto the real body's centre-of-mass pose before every capture. The twins are primitives (a cylinder or
+box for the object, a box for the blade), which is plenty at a few pixels per centimetre.
+"""
+
+from __future__ import annotations
+
+import math
+from pathlib import Path
+
+from ..backend import CONTROL_PERIOD
+from ..errors import FlickctlError
+
+OBJECT_RGBA = (1.0, 0.55, 0.0, 1.0)
+BLADE_RGBA = (0.25, 0.25, 0.25, 1.0)
+FINGER_RGBA = (0.45, 0.45, 0.45, 1.0)
+
+
+class VideoRecorder:
+    """Grabs a frame every ``every`` control periods; ``save(path)`` writes them as a looping GIF.
+
+    Use one recorder per throw (``frames`` keeps counting across throws otherwise). The camera frames
+    ``x_range`` × ``z_range`` [m] of the flick frame at y = 0, with equal scale on both axes (the longer side fits).
+    """
+
+    def __init__(self, every: int = 10, width: int = 480, height: int = 270,
+                 x_range: tuple[float, float] = (-0.3, 1.5), z_range: tuple[float, float] = (0.0, 1.0),
+                 distance: float = 10.0):
+        if every < 1:
+            raise FlickctlError(f"every must be at least 1, got {every}", field="every")
+        if width < 8 or height < 8:
+            raise FlickctlError(f"image size {width}x{height} is too small", field="width/height")
+        self.every = int(every)
+        self.width = int(width)
+        self.height = int(height)
+        self.x_range = x_range
+        self.z_range = z_range
+        self.distance = float(distance)
+        self.images: list = []  # PIL RGB images, one per captured frame
+        self._calls = 0
+        self._view = None
+        self._proj = None
+        self._scene = None  # (client, flight record) the twins were built for
+        self._twins: list[tuple[int, int]] = []  # (real body, twin body)
+
+    @property
+    def frames(self) -> int:
+        return len(self.images)
+
+    @property
+    def frame_duration_ms(self) -> float:
+        return self.every * CONTROL_PERIOD * 1000.0
+
+    # ----------------------------------------------------------------------------------------------------------
+    def __call__(self, plant, state=None) -> None:
+        k = self._calls
+        self._calls += 1
+        if k % self.every == 0:
+            self.capture(plant)
+
+    def capture(self, plant) -> None:
+        """Render the plant as it is now and keep the frame."""
+        import numpy as np
+        import pybullet as p
+        from PIL import Image
+
+        c = plant._client
+        if c is None:
+            raise FlickctlError("the plant is not connected; nothing to record")
+        self._ensure_twins(plant)
+        for real, twin in self._twins:
+            pos, orn = c.getBasePositionAndOrientation(real)
+            c.resetBasePositionAndOrientation(twin, pos, orn)
+        if self._view is None:
+            self._view, self._proj = self._camera()
+        w, h, rgba, _, _ = c.getCameraImage(self.width, self.height, self._view, self._proj,
+                                            renderer=p.ER_TINY_RENDERER)
+        img = np.reshape(np.asarray(rgba, dtype=np.uint8), (h, w, 4))[:, :, :3]
+        self.images.append(Image.fromarray(np.ascontiguousarray(img), "RGB"))
+
+    def save(self, path: str | Path) -> Path:
+        """Write the frames as an animated GIF (frame duration every × 2 ms, looping) and return its path.
+
+        GIF stores delays in 10 ms steps, so a duration below 10 ms (every < 5) plays as fast as the viewer allows.
+        """
+        out = Path(path)
+        if not self.images:
+            raise FlickctlError("no frames were recorded", file=str(out))
+        if not out.parent.is_dir():
+            raise FlickctlError("folder does not exist", file=str(out))
+        first, *rest = self.images
+        first.save(out, format="GIF", save_all=True, append_images=rest, duration=round(self.frame_duration_ms),
+                   loop=0)
+        return out
+
+    # ----------------------------------------------------------------------------------------------------------
+    def _camera(self):
+        import pybullet as p
+
+        (x0, x1), (z0, z1) = self.x_range, self.z_range
+        aspect = self.width / self.height
+        half_h = max((z1 - z0) / 2, (x1 - x0) / 2 / aspect)
+        cx, cz = (x0 + x1) / 2, (z0 + z1) / 2
+        d = self.distance
+        # a distant, narrow camera: nearly orthographic (TinyRenderer draws nothing with an orthographic matrix)
+        view = p.computeViewMatrix([cx, -d, cz], [cx, 0.0, cz], [0.0, 0.0, 1.0])
+        fov = math.degrees(2.0 * math.atan(half_h / d))
+        proj = p.computeProjectionMatrixFOV(fov, aspect, max(0.1, d - 3.0), d + 3.0)
+        return view, proj
+
+    def _ensure_twins(self, plant) -> None:
+        """Build the twins once per plant reset (``resetSimulation`` removes them with everything else)."""
+        c = plant._client
+        scene = (c, plant.flight)  # the plant makes a new flight record on every reset
+        if self._scene is not None and self._scene[0] is c and self._scene[1] is plant.flight:
+            return
+        import pybullet as p
+
+        self._twins = []
+        o = plant.obj_spec
+        # the object: its geometric centre sits at −com_offset in its centre-of-mass frame
+        off = [-o.com_offset[0], -o.com_offset[1], 0.0]
+        if o.shape == "disc":
+            vis = c.createVisualShape(p.GEOM_CYLINDER, radius=o.diameter / 2, length=o.thickness,
+                                      rgbaColor=OBJECT_RGBA, visualFramePosition=off)
+        else:
+            vis = c.createVisualShape(p.GEOM_BOX, halfExtents=[o.length / 2, o.width / 2, o.thickness / 2],
+                                      rgbaColor=OBJECT_RGBA, visualFramePosition=off)
+        self._twins.append((plant.obj, self._twin_body(c, vis)))
+        # the blade: its centre of mass is the middle of the blade plate, which lies along the blade angle
+        g = plant.profile.finger.geometry
+        vis = c.createVisualShape(p.GEOM_BOX, halfExtents=[g.blade_length / 2, g.width / 2, g.blade_thickness / 2],
+                                  rgbaColor=BLADE_RGBA,
+                                  visualFrameOrientation=p.getQuaternionFromEuler([0.0, -g.blade_angle, 0.0]))
+        self._twins.append((plant.blade, self._twin_body(c, vis)))
+        # the finger's links are drawn from their boxes but default to white; darken them against the background
+        for link in range(c.getNumJoints(plant.body)):
+            c.changeVisualShape(plant.body, link, rgbaColor=FINGER_RGBA)
+        self._scene = scene
+
+    @staticmethod
+    def _twin_body(c, visual: int) -> int:
+        return c.createMultiBody(baseMass=0, baseCollisionShapeIndex=-1, baseVisualShapeIndex=visual,
+                                 basePosition=[0.0, 0.0, -10.0])
