@@ -182,6 +182,16 @@ class Contact(_Model):
     table_friction: Annotated[float, Field(gt=0)] = Field(0.35, description="Object–table Coulomb friction.")
     finger_friction: Annotated[float, Field(gt=0)] = Field(0.6, description="Object–fingertip Coulomb friction.")
     restitution: Annotated[float, Field(ge=0, le=1)] = Field(0.0, description="Restitution of every contact.")
+    corner_friction: Annotated[float, Field(gt=0)] | None = Field(
+        None,
+        description="Effective friction μ at the scoop corner C for the Eq. (1) pre-check (tan α* = 1/μ); the blade's "
+        "edge meets the object where it also bears on the table, so this is a calibrated coefficient, not a material "
+        "value. Default: finger_friction.",
+    )
+
+    @property
+    def scoop_corner_friction(self) -> float:
+        return self.corner_friction if self.corner_friction is not None else self.finger_friction
 
 
 class ObjectSpec(_Model):

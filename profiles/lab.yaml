@@ -59,7 +59,9 @@ finger:
 
 contact:
   table_friction: 0.6          # PLA on a laminate bench; the plant's scoop needs the far edge to grip the table
-  finger_friction: 0.3         # a smooth blade; Eq. (1)'s threshold tan(alpha) = 1/mu is then about 73 deg
+  finger_friction: 0.3         # a smooth blade
+  corner_friction: 0.95        # Eq. (1) pre-check at corner C: tan(alpha*) = 1/0.95, alpha* = 46.5 deg; the plant
+                               # scoops disc24 up to 45 deg and fails from 50 deg (calibrated, see simulation/README.md)
   restitution: 0.0
 
 objects:

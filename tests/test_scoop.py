@@ -136,9 +136,9 @@ def test_threshold_for_0_6_is_about_59_deg():
 
 
 def test_lab_profile_friction_scoops_the_whole_alpha_i_range():
-    """Whatever finger friction the lab profile carries, its commandable α_i range (20–40°) must scoop."""
+    """Whatever corner friction the lab profile carries, its commandable α_i range (20–40°) must scoop."""
     prof = load_profile(LAB).profile
-    mu = prof.contact.finger_friction
+    mu = prof.contact.scoop_corner_friction
     lo, hi = prof.finger.alpha_i_range
     for a in (lo, 0.5 * (lo + hi), hi):
         assert scoop_feasible(a, mu), f"alpha_i {math.degrees(a):.1f} deg does not scoop with mu = {mu}"

@@ -1,0 +1,64 @@
+"""The GIF recorder on a short real throw: frames are grabbed, saved, and show motion; the physics is untouched."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+
+pytest.importorskip("pybullet", reason="pybullet is a core dependency; without it the plant cannot be tested")
+
+from PIL import Image, ImageSequence  # noqa: E402
+
+from flickctl.controller import ThrowParams, run_throw  # noqa: E402
+from flickctl.errors import FlickctlError  # noqa: E402
+from flickctl.profile import load_profile  # noqa: E402
+from flickctl.sim.plant import BulletPlant  # noqa: E402
+from flickctl.sim.video import VideoRecorder  # noqa: E402
+
+PARAMS = ThrowParams(math.radians(20), 0.0, 0.5)
+
+
+@pytest.fixture(scope="module")
+def profile():
+    return load_profile("profiles/lab.yaml").profile
+
+
+def _throw(profile, on_step=None):
+    plant = BulletPlant(profile)
+    try:
+        ctl, _ = run_throw(plant, profile, "disc24", PARAMS, t_max=0.3, on_step=on_step)
+        return [r.tcp_x for r in ctl.log.rows], plant.object_pose()
+    finally:
+        plant.disconnect()
+
+
+def test_recorder_writes_an_animated_gif(profile, tmp_path):
+    rec = VideoRecorder(every=10)
+    with_rec = _throw(profile, rec)
+    assert rec.frames > 5
+    out = rec.save(tmp_path / "throw.gif")
+    with Image.open(out) as im:
+        assert im.format == "GIF"
+        assert im.n_frames > 5
+        assert im.size == (480, 270)
+        assert im.info.get("duration") == 20
+        frames = [np.asarray(f.convert("RGB"), dtype=np.int16) for f in ImageSequence.Iterator(im)]
+    # something moves: every pair of consecutive frames differs
+    assert all(np.abs(a - b).max() > 0 for a, b in zip(frames, frames[1:]))
+    # the object (drawn by its orange twin) is in the picture
+    first = frames[0]
+    orange = (first[:, :, 0] > 150) & (first[:, :, 1] > 50) & (first[:, :, 1] < 150) & (first[:, :, 2] < 60)
+    assert orange.sum() > 5
+    # the visual twins do not change the physics
+    assert _throw(profile) == with_rec
+
+
+def test_save_errors(tmp_path):
+    rec = VideoRecorder()
+    with pytest.raises(FlickctlError):
+        rec.save(tmp_path / "empty.gif")
+    rec.images.append(Image.new("RGB", (rec.width, rec.height)))
+    with pytest.raises(FlickctlError):
+        rec.save(tmp_path / "missing" / "x.gif")
