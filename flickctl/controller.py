@@ -49,6 +49,7 @@ class ThrowParams:
     lost_after: float = 0.06  # sensor silence that counts as a dropped object [s]
     approach_margin: float = 0.03  # past the object's far edge without a scoop -> failure [m]
     carry_acceleration_ratio: float = 0.5  # share of the arm's acceleration limit used while carrying
+    settle_time: float = 0.06  # the arm holds v_arm this long before the flick, so the object settles on the blade
     extend_after: float = 0.005  # fingertip travel past the object's known near edge that starts the extension [m]
 
 
@@ -97,6 +98,7 @@ class ThrowController:
         self._last_seen: float | None = None
         self._t_state = 0.0
         self._flick_t: float | None = None
+        self._stopped_since: float | None = None
 
     # -- helpers --------------------------------------------------------------------------------------------------
     def tip_x(self, s: CellState) -> float:
@@ -109,7 +111,7 @@ class ThrowController:
         v_arm = self.p.arm_speed
         if v_arm >= s.tcp_v:
             return min(s.tcp_v + a * CONTROL_PERIOD, v_arm)
-        v_brake = math.sqrt(v_arm * v_arm + 2 * a * max(0.0, -tip_x))
+        v_brake = math.sqrt(v_arm * v_arm + 2 * a * max(0.0, -tip_x - v_arm * self.p.settle_time))
         v = max(v_arm, min(s.tcp_v, v_brake))
         # a (near) zero flick speed: creep so that the fingertip still arrives at the flick point
         return max(v, 0.02) if -tip_x > 0.002 else v
@@ -149,9 +151,12 @@ class ThrowController:
         elif st == State.CARRY:
             if self._last_seen is None or s.t - self._last_seen > self.p.lost_after:
                 self._switch(State.DROPPED, s.t)
-            elif tip >= 0.0 or (self.p.arm_speed < 0.02 and tip >= -0.002 and abs(s.tcp_v) < 0.03):
-                self._flick_t = s.t
-                self._switch(State.FLICK, s.t)
+            else:
+                if self.p.arm_speed < 0.02 and tip >= -0.002 and abs(s.tcp_v) < 0.03:
+                    self._stopped_since = s.t if self._stopped_since is None else self._stopped_since
+                if tip >= 0.0 or (self._stopped_since is not None and s.t - self._stopped_since >= self.p.settle_time):
+                    self._flick_t = s.t
+                    self._switch(State.FLICK, s.t)
         elif st == State.FLICK:
             if s.t - self._flick_t >= arm.follow_through:
                 self._switch(State.DECEL, s.t)

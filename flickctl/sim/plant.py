@@ -470,8 +470,10 @@ class BulletPlant(Backend):
         contacts = {pt[2] for pt in self._getContactPoints(self.obj)}
         pos, _ = self._getBasePositionAndOrientation(self.obj)
         if contacts & self.finger_bodies:
+            # still (or again) on the finger: whatever happened since the last contact was not the flight
             f.last_finger_contact_t = self.t
             f.release_t = None
+            f.landing_t = f.landing_body = f.landing_pos = None
             f.samples.clear()
             f.max_z = -math.inf
             return
