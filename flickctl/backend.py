@@ -50,6 +50,15 @@ class ThrowSetup:
     extras: dict = field(default_factory=dict)
 
 
+class SafetyStop(Exception):
+    """A backend stopped the cell (watchdog, fault, interrupt): the arm is braking and the motors are safe."""
+
+    def __init__(self, reason: str, t: float | None = None):
+        self.reason = reason
+        self.t = t
+        super().__init__(reason)
+
+
 class Backend(abc.ABC):
     """A cell the throw controller can drive. Use as a context manager; connect/disconnect are idempotent."""
 

@@ -21,7 +21,7 @@ import math
 from dataclasses import dataclass, field
 from enum import Enum
 
-from .backend import CONTROL_PERIOD, Backend, CellState, Command, ThrowSetup
+from .backend import CONTROL_PERIOD, Backend, CellState, Command, SafetyStop, ThrowSetup
 from .kinematics import FiveBarKinematics
 from .profile import Profile
 
@@ -35,9 +35,10 @@ class State(str, Enum):
     DONE = "done"
     SCOOP_FAILED = "scoop_failed"
     DROPPED = "dropped"
+    ABORTED = "aborted"
 
 
-TERMINAL = {State.DONE, State.SCOOP_FAILED, State.DROPPED}
+TERMINAL = {State.DONE, State.SCOOP_FAILED, State.DROPPED, State.ABORTED}
 
 
 @dataclass(frozen=True)
@@ -99,6 +100,7 @@ class ThrowController:
         self._t_state = 0.0
         self._flick_t: float | None = None
         self._stopped_since: float | None = None
+        self.abort_reason: str | None = None
 
     # -- helpers --------------------------------------------------------------------------------------------------
     def tip_x(self, s: CellState) -> float:
@@ -115,6 +117,11 @@ class ThrowController:
         v = max(v_arm, min(s.tcp_v, v_brake))
         # a (near) zero flick speed: creep so that the fingertip still arrives at the flick point
         return max(v, 0.02) if -tip_x > 0.002 else v
+
+    def abort(self, reason: str, t: float) -> None:
+        """The backend stopped the cell: record why and when."""
+        self.abort_reason = reason
+        self._switch(State.ABORTED, t)
 
     def _switch(self, st: State, t: float) -> None:
         self.state = st
@@ -220,12 +227,18 @@ def run_throw(backend: Backend, profile: Profile, object_name: str, params: Thro
     setup, far_x = throw_setup(profile, object_name, params.alpha_i, seed)
     s = backend.reset(setup)
     ctl = ThrowController(profile, params, setup, far_x, object_near_x=-profile.arm.object_offset)
-    while s.t < t_max:
-        cmd = ctl.update(s)
-        backend.send(cmd)
-        if ctl.state in TERMINAL and backend.object_in_flight() is not True:
-            break
-        s = backend.step()
-        if on_step is not None:
-            on_step(backend, s)
+    try:
+        while s.t < t_max:
+            cmd = ctl.update(s)
+            backend.send(cmd)
+            if ctl.state in TERMINAL and backend.object_in_flight() is not True:
+                break
+            s = backend.step()
+            if on_step is not None:
+                on_step(backend, s)
+    except SafetyStop as stop:
+        ctl.abort(stop.reason, stop.t if stop.t is not None else s.t)
+    except KeyboardInterrupt:
+        backend.safe_stop("interrupted (Ctrl-C)")
+        raise
     return ctl, s

@@ -11,6 +11,7 @@ Outcome kinds:
   scoop_failed  the controller never confirmed a scoop
   dropped       the object was lost before the flick
   no_launch     the flick did not put the object into flight (no usable free flight)
+  aborted       the backend stopped the cell (a watchdog or a fault); ``abort_reason`` says why
 """
 
 from __future__ import annotations
@@ -23,7 +24,7 @@ import numpy as np
 from .ballistics import fit_parabola
 from .profile import Profile
 
-OUTCOMES = ("in_bucket", "short", "long", "hit_bar", "scoop_failed", "dropped", "no_launch")
+OUTCOMES = ("in_bucket", "short", "long", "hit_bar", "scoop_failed", "dropped", "no_launch", "aborted")
 MIN_FLIGHT_SAMPLES = 10
 
 
@@ -43,6 +44,7 @@ class Outcome:
     fit_rmse_m: float | None = None
     release_t_s: float | None = None
     landing_t_s: float | None = None
+    abort_reason: str | None = None
     path: list[tuple[float, float, float, float]] = field(default_factory=list, repr=False)
 
     def to_dict(self, with_path: bool = False) -> dict:
@@ -67,8 +69,11 @@ def classify_landing(profile: Profile, landing_body: str, landing_x: float, targ
     return "short" if landing_x < ref else "long"
 
 
-def measure(profile: Profile, final_state: str, flight, target_bucket: str | None = None) -> Outcome:
+def measure(profile: Profile, final_state: str, flight, target_bucket: str | None = None,
+            abort_reason: str | None = None) -> Outcome:
     """Turn the controller's final state and the plant's flight record into an :class:`Outcome`."""
+    if final_state == "aborted":
+        return Outcome("aborted", scooped=False, target_bucket=target_bucket, abort_reason=abort_reason)
     if final_state == "scoop_failed":
         return Outcome("scoop_failed", scooped=False, target_bucket=target_bucket)
     if final_state == "dropped":

@@ -83,7 +83,7 @@ def throw_once(backend: Backend, lp: LoadedProfile, object_name: str, params: Th
     flight = getattr(backend, "flight", None)
     if flight is None:
         raise BackendError(f"backend {backend.name!r} cannot observe the flight; outcomes must be entered")
-    outcome = measure(profile, ctl.state.value, flight, target_bucket)
+    outcome = measure(profile, ctl.state.value, flight, target_bucket, abort_reason=ctl.abort_reason)
     return ThrowResult(
         object=object_name,
         params=params,

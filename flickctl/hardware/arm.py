@@ -1,0 +1,670 @@
+"""The arm that carries the finger: a small :class:`Arm` interface, a UR driver over ur_rtde, and an emulated UR.
+
+The controller only needs a 1-D arm: the TCP moves along the flick frame's +x (toward the buckets) at up to
+~1.5 m/s, commanded by velocity every control period (500 Hz). :class:`Arm` is that interface, so another arm can be
+added without touching the controller. :class:`URArm` implements it over ur_rtde; :class:`RTDEStandIn` is an emulated
+UR controller with the same method names and signatures as ur_rtde's ``RTDEControlInterface`` +
+``RTDEReceiveInterface`` (for the methods used here), so :class:`URArm` can drive it unchanged (tests, cell emulator).
+
+ur_rtde Python API used (signatures from ur_rtde's pybind11 bindings ``src/rtde_python_bindings.cpp`` and header
+``include/ur_rtde/rtde_control_interface.h``, as stored from public copies of the ur_rtde repository, e.g.
+github.com/medra-ai/ur_rtde and github.com/robinsource/ur_rtde; the ur_rtde docs' Python realtime example shows the
+same ``initPeriod`` / ``speedL`` / ``waitPeriod`` / ``speedStop`` / ``stopScript`` loop)::
+
+    rtde_control.RTDEControlInterface(hostname, frequency=-1.0, flags=FLAGS_DEFAULT, ur_cap_port=50002,
+                                      rt_priority=0)
+        speedL(xd, acceleration=0.25, time=0.0) -> bool     # xd = [vx, vy, vz, wx, wy, wz], base frame, m/s, rad/s
+        speedStop(a=10.0) -> bool                           # older bindings have no keyword name: call positionally
+        initPeriod() -> steady_clock time point             # pybind11 turns it into a datetime.timedelta: opaque
+        waitPeriod(t_cycle_start) -> None                   # sleeps + spins the rest of the 1/frequency period
+        setWatchdog(min_frequency=10.0) -> bool             # default action: stop the control script when not kicked
+        kickWatchdog() -> bool
+        isConnected() -> bool,  reconnect() -> bool,  disconnect() -> None,  stopScript() -> None
+        isProgramRunning() -> bool,  reuploadScript() -> bool
+    rtde_receive.RTDEReceiveInterface(hostname, frequency=-1.0, variables=[], verbose=False,
+                                      use_upper_range_registers=False, rt_priority=0)
+        getActualTCPPose() -> [x, y, z, rx, ry, rz]         # m, rotation vector
+        getActualTCPSpeed() -> [vx, vy, vz, wx, wy, wz]     # "actual speed of the tool in Cartesian coordinates"
+        getTimestamp() -> float                             # s since the controller started
+        isConnected() -> bool,  reconnect() -> bool,  disconnect() -> None
+
+Not confirmed from a primary source (so handled defensively): which failures raise ``RuntimeError`` and which
+return ``False`` (both are turned into :class:`~flickctl.errors.BackendError`); the exact ``rt_priority`` default
+(the header says ``RT_PRIORITY_UNDEFINED`` = 0); that CB3 controllers reject ``frequency=500`` (their RTDE tops out
+at 125 Hz); that ``speedL``'s ``time`` only sets how long each re-issued URScript ``speedl`` blocks (ur_rtde's control
+script re-issues the last speed target until ``speedStop``, so a period-long ``time`` keeps the arm moving while we
+keep commanding); and that every RTDE command also feeds the RTDE watchdog (we kick it explicitly anyway).
+"""
+
+from __future__ import annotations
+
+import abc
+import math
+import time
+from dataclasses import dataclass
+from typing import Any, Callable, Sequence
+
+from flickctl.errors import BackendError
+
+__all__ = [
+    "Arm",
+    "ArmState",
+    "URArm",
+    "RTDEStandIn",
+    "UR_TOOL_SPEED_MAX_MPS",
+    "UR_TOOL_ACCEL_MAX_MPS2",
+]
+
+UR_TOOL_SPEED_MAX_MPS = 3.0
+"""ur_rtde's ``UR_TOOL_VELOCITY_MAX`` (rtde_control_interface.h)."""
+UR_TOOL_ACCEL_MAX_MPS2 = 150.0
+"""ur_rtde's ``UR_TOOL_ACCELERATION_MAX`` (rtde_control_interface.h)."""
+
+MISSING_EXTRA = "the hardware extra is not installed: pip install 'flickctl[hardware]' (ur-rtde)"
+
+Vec3 = tuple[float, float, float]
+
+
+@dataclass(frozen=True)
+class ArmState:
+    """The TCP along the flick frame's x: position [m], velocity [m/s] and the time [s] it was sampled at."""
+
+    x_m: float
+    v_mps: float
+    t: float
+
+
+class Arm(abc.ABC):
+    """What the hardware backend needs from the arm that carries the finger (1-D, along the flick frame's +x).
+
+    A control loop looks like::
+
+        with arm:                       # connect() ... disconnect()
+            while running:
+                token = arm.start_period()
+                state = arm.read()
+                arm.command_speed_x(v, a)
+                dt = arm.wait_period(token)
+            arm.stop(decel)
+    """
+
+    @abc.abstractmethod
+    def connect(self) -> None:
+        """Open the connection (a no-op when already connected)."""
+
+    @abc.abstractmethod
+    def disconnect(self) -> None:
+        """Release the connection; idempotent (a second call does nothing)."""
+
+    @property
+    @abc.abstractmethod
+    def connected(self) -> bool:
+        """True between a successful :meth:`connect` and :meth:`disconnect`."""
+
+    @abc.abstractmethod
+    def start_period(self) -> object:
+        """Mark the start of a control period; pass the returned token to :meth:`wait_period`."""
+
+    @abc.abstractmethod
+    def wait_period(self, token: object) -> float:
+        """Wait out the rest of the period begun by ``token``; return how long the period took [s] (wall or virtual)."""
+
+    @abc.abstractmethod
+    def command_speed_x(self, v_mps: float, accel_mps2: float) -> None:
+        """Move the TCP along +x at ``v_mps``, reaching it with at most ``accel_mps2``."""
+
+    @abc.abstractmethod
+    def read(self) -> ArmState:
+        """The TCP's flick-frame x position and velocity now."""
+
+    @abc.abstractmethod
+    def stop(self, decel_mps2: float) -> None:
+        """Decelerate the TCP to rest at ``decel_mps2``."""
+
+    @abc.abstractmethod
+    def kick_watchdog(self) -> None:
+        """Tell the arm controller the host is alive (for periods without a command)."""
+
+    @abc.abstractmethod
+    def healthy(self) -> bool:
+        """True when connected and able to take commands; never raises."""
+
+    def __enter__(self) -> "Arm":
+        self.connect()
+        return self
+
+    def __exit__(self, exc_type: object, exc: object, tb: object) -> None:
+        try:
+            self.disconnect()
+        except BackendError:
+            if exc_type is None:
+                raise  # otherwise the error already in flight is the one to report
+
+
+# --------------------------------------------------------------------------------------------------------------------
+# helpers
+
+
+def _vec3(name: str, value: Sequence[float]) -> Vec3:
+    try:
+        vals = tuple(float(c) for c in value)
+    except (TypeError, ValueError):
+        raise BackendError(f"must be 3 numbers, got {value!r}", field=name) from None
+    if len(vals) != 3 or not all(math.isfinite(c) for c in vals):
+        raise BackendError(f"must be 3 finite numbers, got {value!r}", field=name)
+    return vals  # type: ignore[return-value]
+
+
+def _unit(name: str, value: Sequence[float]) -> Vec3:
+    v = _vec3(name, value)
+    n = math.sqrt(sum(c * c for c in v))
+    if n < 1e-9:
+        raise BackendError(f"must be a non-zero direction, got {value!r}", field=name)
+    return (v[0] / n, v[1] / n, v[2] / n)
+
+
+def _dot(a: Sequence[float], b: Sequence[float]) -> float:
+    return a[0] * b[0] + a[1] * b[1] + a[2] * b[2]
+
+
+@dataclass(frozen=True)
+class _Period:
+    ur_token: Any
+    wall_start: float
+
+
+# --------------------------------------------------------------------------------------------------------------------
+# UR over ur_rtde
+
+
+class URArm(Arm):
+    """A Universal Robots arm over ur_rtde (``pip install 'flickctl[hardware]'``), moved by ``speedL``.
+
+    ``x_axis`` is the direction in the robot base frame that is the flick frame's +x (normalised here); ``x_origin``
+    is the base-frame TCP position that is flick-frame x = 0. Only the translation along ``x_axis`` is commanded;
+    orientation and the other two directions get zero speed.
+
+    ``control_factory`` / ``receive_factory`` replace ``rtde_control.RTDEControlInterface`` /
+    ``rtde_receive.RTDEReceiveInterface`` (same call signature: ``(hostname, frequency, ...)``), e.g. with an
+    :class:`RTDEStandIn`. With both given, ur_rtde is not imported at all.
+
+    ``watchdog_min_frequency`` [Hz] is the RTDE watchdog set on connect (default: ``frequency / 10``, i.e. ten missed
+    periods stop the arm). Every ur_rtde failure, raised or returned as ``False``, becomes a :class:`BackendError`
+    whose reason names the ur_rtde method (also on the error's ``method`` attribute).
+    """
+
+    def __init__(
+        self,
+        host: str,
+        frequency: float = 500.0,
+        x_axis: Sequence[float] = (1.0, 0.0, 0.0),
+        x_origin: Sequence[float] = (0.0, 0.0, 0.0),
+        *,
+        watchdog_min_frequency: float | None = None,
+        control_factory: Callable[..., Any] | None = None,
+        receive_factory: Callable[..., Any] | None = None,
+    ):
+        if not (isinstance(frequency, (int, float)) and math.isfinite(frequency) and frequency > 0):
+            raise BackendError(f"must be a positive number of Hz, got {frequency!r}", field="frequency")
+        wd = frequency / 10.0 if watchdog_min_frequency is None else float(watchdog_min_frequency)
+        if not (math.isfinite(wd) and 0 < wd <= frequency):
+            raise BackendError(
+                f"must be in (0, frequency={frequency:g}] Hz, got {watchdog_min_frequency!r}",
+                field="watchdog_min_frequency",
+            )
+        self.host = host
+        self.frequency = float(frequency)
+        self.period_s = 1.0 / self.frequency
+        self.x_axis: Vec3 = _unit("x_axis", x_axis)
+        self.x_origin: Vec3 = _vec3("x_origin", x_origin)
+        self.watchdog_min_frequency = wd
+        self._control_factory = control_factory
+        self._receive_factory = receive_factory
+        self._c: Any = None
+        self._r: Any = None
+
+    # -- errors -----------------------------------------------------------------------------------------------------
+
+    def _error(self, method: str, reason: str) -> BackendError:
+        err = BackendError(f"UR arm at {self.host}: {method} failed: {reason}")
+        err.method = method  # type: ignore[attr-defined]
+        return err
+
+    def _call(self, iface: Any, method: str, *args: Any) -> Any:
+        """Call a ur_rtde method; an exception or a ``False`` result becomes a BackendError naming the method."""
+        if iface is None:
+            raise self._error(method, "not connected (call connect() first)")
+        try:
+            result = getattr(iface, method)(*args)
+        except BackendError:
+            raise
+        except Exception as exc:  # ur_rtde raises RuntimeError (and pybind11 TypeError) with a text reason
+            raise self._error(method, f"{type(exc).__name__}: {exc}") from exc
+        if result is False:
+            raise self._error(method, "returned False (connection lost, or the control script is not running)")
+        return result
+
+    # -- connection -------------------------------------------------------------------------------------------------
+
+    def _factories(self) -> tuple[Callable[..., Any], Callable[..., Any]]:
+        control, receive = self._control_factory, self._receive_factory
+        if control is None or receive is None:
+            try:
+                import rtde_control  # noqa: PLC0415 - lazy: the hardware extra is optional
+                import rtde_receive  # noqa: PLC0415
+            except ImportError as exc:
+                raise BackendError(MISSING_EXTRA, field="--backend") from exc
+            control = control or rtde_control.RTDEControlInterface
+            receive = receive or rtde_receive.RTDEReceiveInterface
+        return control, receive
+
+    def connect(self) -> None:
+        if self.connected:
+            return
+        control_factory, receive_factory = self._factories()
+        try:
+            try:
+                self._c = control_factory(self.host, self.frequency)
+            except Exception as exc:
+                raise self._error("RTDEControlInterface", f"{type(exc).__name__}: {exc}") from exc
+            try:
+                self._r = receive_factory(self.host, self.frequency)
+            except Exception as exc:
+                raise self._error("RTDEReceiveInterface", f"{type(exc).__name__}: {exc}") from exc
+            self._call(self._c, "setWatchdog", self.watchdog_min_frequency)
+        except BackendError:
+            self._release(stop_script=True)  # best effort; the first failure is the one worth reporting
+            raise
+
+    def _release(self, *, stop_script: bool) -> list[BackendError]:
+        c, r = self._c, self._r
+        self._c = self._r = None
+        errors: list[BackendError] = []
+        steps: list[tuple[Any, str]] = []
+        if c is not None:
+            if stop_script:
+                steps.append((c, "stopScript"))
+            steps.append((c, "disconnect"))
+        if r is not None and r is not c:
+            steps.append((r, "disconnect"))
+        for iface, method in steps:
+            try:
+                self._call(iface, method)
+            except BackendError as err:
+                errors.append(err)
+        return errors
+
+    def disconnect(self) -> None:
+        """Stop the control script (which stops the arm) and close both interfaces; a second call does nothing.
+
+        Everything is released even if a step fails; the first failure is raised afterwards.
+        """
+        if self._c is None and self._r is None:
+            return
+        errors = self._release(stop_script=True)
+        if errors:
+            raise errors[0]
+
+    @property
+    def connected(self) -> bool:
+        return self._c is not None and self._r is not None
+
+    def healthy(self) -> bool:
+        """Both interfaces report ``isConnected()`` (and the control script runs, where the interface can tell)."""
+        if not self.connected:
+            return False
+        try:
+            ok = bool(self._c.isConnected()) and bool(self._r.isConnected())
+            running = getattr(self._c, "isProgramRunning", None)
+            if ok and running is not None:
+                ok = bool(running())
+            return ok
+        except Exception:
+            return False
+
+    # -- timing -----------------------------------------------------------------------------------------------------
+
+    def start_period(self) -> object:
+        wall = time.perf_counter()
+        return _Period(self._call(self._c, "initPeriod"), wall)
+
+    def wait_period(self, token: object) -> float:
+        if not isinstance(token, _Period):
+            raise self._error("waitPeriod", f"token {token!r} does not come from start_period()")
+        result = self._call(self._c, "waitPeriod", token.ur_token)
+        # ur_rtde's waitPeriod returns None; the stand-in reports the (virtual) period it took
+        if isinstance(result, (int, float)) and not isinstance(result, bool):
+            return float(result)
+        return time.perf_counter() - token.wall_start
+
+    # -- motion -----------------------------------------------------------------------------------------------------
+
+    def command_speed_x(self, v_mps: float, accel_mps2: float) -> None:
+        v, a = float(v_mps), float(accel_mps2)
+        if not (math.isfinite(v) and abs(v) <= UR_TOOL_SPEED_MAX_MPS):
+            raise self._error("speedL", f"speed {v_mps!r} m/s is outside the UR tool limit ±{UR_TOOL_SPEED_MAX_MPS}")
+        if not (math.isfinite(a) and 0 < a <= UR_TOOL_ACCEL_MAX_MPS2):
+            raise self._error(
+                "speedL", f"acceleration {accel_mps2!r} m/s^2 is outside the UR tool limit (0, {UR_TOOL_ACCEL_MAX_MPS2}]"
+            )
+        ax, ay, az = self.x_axis
+        xd = [v * ax, v * ay, v * az, 0.0, 0.0, 0.0]
+        self._call(self._c, "speedL", xd, a, self.period_s)
+        self._call(self._c, "kickWatchdog")
+
+    def stop(self, decel_mps2: float) -> None:
+        a = float(decel_mps2)
+        if not (math.isfinite(a) and a > 0):
+            raise self._error("speedStop", f"deceleration {decel_mps2!r} m/s^2 must be positive")
+        self._call(self._c, "speedStop", a)
+
+    def kick_watchdog(self) -> None:
+        self._call(self._c, "kickWatchdog")
+
+    def read(self) -> ArmState:
+        pose = self._vector("getActualTCPPose")
+        speed = self._vector("getActualTCPSpeed")
+        t = self._call(self._r, "getTimestamp")
+        rel = (pose[0] - self.x_origin[0], pose[1] - self.x_origin[1], pose[2] - self.x_origin[2])
+        return ArmState(x_m=_dot(rel, self.x_axis), v_mps=_dot(speed, self.x_axis), t=float(t))
+
+    def _vector(self, method: str) -> list[float]:
+        values = self._call(self._r, method)
+        try:
+            out = [float(c) for c in values]
+        except (TypeError, ValueError):
+            raise self._error(method, f"returned {values!r}, not a vector") from None
+        if len(out) < 3:
+            raise self._error(method, f"returned {len(out)} values, expected 6 (no data received yet?)")
+        return out
+
+
+# --------------------------------------------------------------------------------------------------------------------
+# emulated UR controller
+
+
+class RTDEStandIn:
+    """An emulated UR controller: one object with ur_rtde's ``RTDEControlInterface`` + ``RTDEReceiveInterface``
+    method names and signatures (for the methods :class:`URArm` uses), moving a 1-D TCP along ``axis``.
+
+    * The TCP sits at ``origin + x * axis`` (base frame) with zero orientation; ``speedL`` sets a target speed (the
+      component of ``xd[:3]`` along ``axis``) that is reached at the commanded acceleration and held until the next
+      command, ``speedStop`` or a watchdog trip (like ur_rtde's control script, which keeps re-issuing ``speedl``).
+    * Virtual clock (default): ``initPeriod()`` returns the virtual time; ``waitPeriod(t0)`` steps the TCP, advances the
+      clock to ``t0 + 1/frequency``, calls ``on_period(dt)`` and returns the period it took (also ``last_period_s``).
+      ``realtime=True``: ``waitPeriod`` sleeps until ``t0 + period`` on ``time.perf_counter`` (spinning the last
+      ~0.2 ms) and the virtual time is wall time since construction.
+    * ``set_tcp_source(fn)``: take the TCP ``(x, v)`` from ``fn()`` (e.g. the cell emulator's physics) instead of
+      integrating; the emulator reads the commands from :attr:`target_speed_mps` / :attr:`target_accel_mps2`.
+    * Watchdog (after ``setWatchdog``): not kicked within ``1/min_frequency`` of virtual time -> the TCP stops dead,
+      ``watchdog_tripped`` is set and the control script counts as stopped (``isProgramRunning()`` False, motion
+      commands and kicks return False) until ``reuploadScript()``. ``isConnected()`` stays True.
+    * Faults: ``disconnect_at(t)`` (from virtual time t every call returns False, ``isConnected()`` False; the TCP
+      keeps its last command, as a real arm does until its watchdog trips), ``slow_period_at(t, extra_s)`` (the first
+      period starting at or after t takes ``extra_s`` longer, and says so).
+    * :meth:`advance` steps virtual time without a client (to watch what the arm does after a disconnect).
+
+    Use it as ``URArm(host, control_factory=s.control_factory, receive_factory=s.receive_factory)`` (which also
+    "uploads the script" on each connect) or with factories returning the instance directly.
+    """
+
+    SPIN_S = 0.0002
+    """The last part of a realtime period is busy-waited instead of slept, for accuracy."""
+
+    def __init__(
+        self,
+        frequency: float = 500.0,
+        *,
+        axis: Sequence[float] = (1.0, 0.0, 0.0),
+        origin: Sequence[float] = (0.0, 0.0, 0.0),
+        x0: float = 0.0,
+        realtime: bool = False,
+        on_period: Callable[[float], None] | None = None,
+    ):
+        if not (math.isfinite(frequency) and frequency > 0):
+            raise ValueError(f"frequency must be positive, got {frequency!r}")
+        self.frequency = float(frequency)
+        self.axis: Vec3 = _unit("axis", axis)
+        self.origin: Vec3 = _vec3("origin", origin)
+        self.realtime = bool(realtime)
+        self.on_period = on_period
+
+        self._x = float(x0)
+        self._v = 0.0
+        self.target_speed_mps = 0.0
+        self.target_accel_mps2 = 1.0
+        self.last_speedL: tuple[list[float], float, float] | None = None
+        self._tcp_source: Callable[[], tuple[float, float]] | None = None
+
+        self._epoch = time.perf_counter()
+        self._time = 0.0
+        self.last_period_s = 0.0
+        self.periods = 0
+
+        self._client_connected = True
+        self.script_running = True
+        self._disconnect_t: float | None = None
+        self._slow: list[tuple[float, float]] = []
+
+        self._wd_timeout: float | None = None
+        self._wd_last_kick = 0.0
+        self.watchdog_tripped = False
+
+    # -- emulator side ----------------------------------------------------------------------------------------------
+
+    @property
+    def now(self) -> float:
+        """Virtual time [s] (wall time since construction in realtime mode)."""
+        return time.perf_counter() - self._epoch if self.realtime else self._time
+
+    def tcp(self) -> tuple[float, float]:
+        """The TCP's ``(x, v)`` along the axis (from the external source when one is set)."""
+        if self._tcp_source is not None:
+            x, v = self._tcp_source()
+            return float(x), float(v)
+        return self._x, self._v
+
+    def set_tcp_source(self, source: Callable[[], tuple[float, float]] | None) -> None:
+        """Follow ``source() -> (x, v)`` for the TCP; ``None`` goes back to integrating from its last value."""
+        if source is None and self._tcp_source is not None:
+            self._x, self._v = self.tcp()
+        self._tcp_source = source
+
+    def disconnect_at(self, t: float) -> None:
+        self._disconnect_t = float(t)
+
+    def slow_period_at(self, t: float, extra_s: float) -> None:
+        self._slow.append((float(t), float(extra_s)))
+        self._slow.sort()
+
+    def advance(self, dt: float) -> None:
+        """Step the emulated controller by ``dt`` [s] of virtual time, whatever the connection."""
+        self._step(float(dt))
+
+    @property
+    def _fault_disconnected(self) -> bool:
+        return self._disconnect_t is not None and self.now >= self._disconnect_t
+
+    @property
+    def _online(self) -> bool:
+        return self._client_connected and not self._fault_disconnected
+
+    def _step(self, dt: float) -> None:
+        if dt > 0 and self._tcp_source is None:
+            self._integrate(dt)
+        self._time += dt
+        self._check_watchdog()
+        if self.on_period is not None and dt > 0:
+            self.on_period(dt)
+
+    def _integrate(self, dt: float) -> None:
+        v0, target, a = self._v, self.target_speed_mps, self.target_accel_mps2
+        gap = target - v0
+        t_reach = abs(gap) / a if a > 0 else math.inf
+        if t_reach >= dt:
+            v1 = v0 + math.copysign(a * dt, gap)
+            self._x += 0.5 * (v0 + v1) * dt
+            self._v = v1
+        else:
+            self._x += 0.5 * (v0 + target) * t_reach + target * (dt - t_reach)
+            self._v = target
+
+    def _check_watchdog(self) -> None:
+        if self._wd_timeout is None or self.watchdog_tripped:
+            return
+        if self.now - self._wd_last_kick > self._wd_timeout + 1e-9:
+            self.watchdog_tripped = True
+            self._halt()
+
+    def _halt(self) -> None:
+        """The control script stops: the TCP stops dead."""
+        self.script_running = False
+        self.target_speed_mps = 0.0
+        self._v = 0.0
+
+    # -- ur_rtde constructors ---------------------------------------------------------------------------------------
+
+    def control_factory(
+        self, hostname: str, frequency: float = -1.0, flags: int = 1, ur_cap_port: int = 50002, rt_priority: int = 0
+    ) -> "RTDEStandIn":
+        """Like ``RTDEControlInterface(...)``: connects and uploads the control script; returns this stand-in."""
+        if self._fault_disconnected:
+            raise RuntimeError(f"could not connect to the robot at {hostname}")
+        if frequency > 0:
+            self.frequency = float(frequency)
+        self._client_connected = True
+        self.script_running = True
+        self.watchdog_tripped = False
+        self._wd_timeout = None
+        return self
+
+    def receive_factory(
+        self,
+        hostname: str,
+        frequency: float = -1.0,
+        variables: Sequence[str] = (),
+        verbose: bool = False,
+        use_upper_range_registers: bool = False,
+        rt_priority: int = 0,
+    ) -> "RTDEStandIn":
+        """Like ``RTDEReceiveInterface(...)``; returns this stand-in."""
+        if self._fault_disconnected:
+            raise RuntimeError(f"could not connect to the robot at {hostname}")
+        self._client_connected = True
+        return self
+
+    # -- RTDEControlInterface ---------------------------------------------------------------------------------------
+
+    def isConnected(self) -> bool:  # noqa: N802 - ur_rtde's names
+        return self._online
+
+    def reconnect(self) -> bool:
+        if self._fault_disconnected:
+            return False
+        self._client_connected = True
+        return True
+
+    def disconnect(self) -> None:
+        self._client_connected = False
+
+    def isProgramRunning(self) -> bool:  # noqa: N802
+        return self._online and self.script_running
+
+    def stopScript(self) -> None | bool:  # noqa: N802
+        if not self._online:
+            return False
+        self._halt()
+        return None
+
+    def reuploadScript(self) -> bool:  # noqa: N802
+        if not self._online:
+            return False
+        self.script_running = True
+        self.watchdog_tripped = False
+        self._wd_last_kick = self.now
+        return True
+
+    def setWatchdog(self, min_frequency: float = 10.0) -> bool:  # noqa: N802
+        if not self._online or not (math.isfinite(min_frequency) and min_frequency > 0):
+            return False
+        self._wd_timeout = 1.0 / float(min_frequency)
+        self._wd_last_kick = self.now
+        self.watchdog_tripped = False
+        return True
+
+    def kickWatchdog(self) -> bool:  # noqa: N802
+        if not self._online or not self.script_running:
+            return False
+        self._wd_last_kick = self.now
+        return True
+
+    def speedL(self, xd: Sequence[float], acceleration: float = 0.25, time: float = 0.0) -> bool:  # noqa: N802
+        xd = [float(c) for c in xd]
+        if len(xd) != 6:
+            raise TypeError(f"speedL: xd must have 6 elements, got {len(xd)}")
+        if not self._online or not self.script_running:
+            return False
+        if not all(math.isfinite(c) for c in xd) or not (math.isfinite(acceleration) and acceleration > 0):
+            return False
+        self.last_speedL = (xd, float(acceleration), float(time))
+        self.target_speed_mps = _dot(xd, self.axis)
+        self.target_accel_mps2 = float(acceleration)
+        return True
+
+    def speedStop(self, a: float = 10.0) -> bool:  # noqa: N802
+        if not self._online:
+            return False
+        if not (math.isfinite(a) and a > 0):
+            return False
+        self.target_speed_mps = 0.0
+        self.target_accel_mps2 = float(a)
+        return True
+
+    def initPeriod(self) -> float | bool:  # noqa: N802
+        if not self._online:
+            return False
+        return self.now
+
+    def waitPeriod(self, t_cycle_start: float) -> float | bool:  # noqa: N802
+        """Wait out the period begun at ``t_cycle_start``; returns how long it took (ur_rtde returns None)."""
+        if not self._online:
+            return False
+        t0 = float(t_cycle_start)
+        period = 1.0 / self.frequency
+        extra = 0.0
+        if self._slow and self.now >= self._slow[0][0] - 1e-12:
+            extra = self._slow.pop(0)[1]
+        if self.realtime:
+            deadline = self._epoch + t0 + period + extra
+            while True:
+                left = deadline - time.perf_counter()
+                if left <= 0:
+                    break
+                if left > self.SPIN_S:
+                    time.sleep(left - self.SPIN_S)
+            new_time = time.perf_counter() - self._epoch
+        else:
+            new_time = max(self._time, t0 + period) + extra
+        self.last_period_s = new_time - t0
+        self.periods += 1
+        self._step(new_time - self._time)
+        return self.last_period_s
+
+    # -- RTDEReceiveInterface ---------------------------------------------------------------------------------------
+
+    def getActualTCPPose(self) -> list[float] | bool:  # noqa: N802
+        if not self._online:
+            return False
+        x, _ = self.tcp()
+        return [self.origin[i] + x * self.axis[i] for i in range(3)] + [0.0, 0.0, 0.0]
+
+    def getActualTCPSpeed(self) -> list[float] | bool:  # noqa: N802
+        if not self._online:
+            return False
+        _, v = self.tcp()
+        return [v * self.axis[i] for i in range(3)] + [0.0, 0.0, 0.0]
+
+    def getTimestamp(self) -> float | bool:  # noqa: N802
+        if not self._online:
+            return False
+        return self.now

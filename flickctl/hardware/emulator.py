@@ -1,0 +1,240 @@
+"""An emulated cell: the real drivers talk to emulated devices that are driven by the pybullet plant.
+
+- two ODrive axes answering CAN Simple (firmware 0.6) on a python-can ``virtual`` bus;
+- the UR controller as :class:`~flickctl.hardware.arm.RTDEStandIn` (ur_rtde's method signatures), whose
+  ``waitPeriod`` steps the plant one control period (virtual clock) or paces it in real time;
+- the IR sensor as :class:`~flickctl.hardware.ir_sensor.EmulatedIRSensor` on a pseudo-terminal.
+
+So :class:`~flickctl.hardware.backend.HardwareBackend`, its CAN/RTDE/serial drivers, the frame encoders and the
+safety logic run exactly as on a cell; only the far ends of the wires are emulated. Faults can be injected (frame
+loss and delay, a motor error in the heartbeat, sensor dropout, RTDE disconnect, a slow period). The emulated world
+starts each throw at its start state (the run-up of a real arm to the approach speed is not emulated).
+"""
+
+from __future__ import annotations
+
+import itertools
+from dataclasses import dataclass
+
+from ..backend import Command
+from ..profile import Profile
+from . import odrive_can as oc
+from .config import HardwareConfig, Motor
+
+_channels = itertools.count()
+
+
+@dataclass(frozen=True)
+class Fault:
+    """A fault to inject, at ``at`` seconds into a throw.
+
+    kinds: ``frame_loss`` (no telemetry from ``node`` for ``periods``; node None = both), ``frame_delay`` (telemetry
+    held back ``delay`` periods for ``periods``), ``motor_error`` (``node``'s heartbeat reports an axis error from
+    then on), ``sensor_dropout`` (the sensor stops sending), ``rtde_disconnect`` (the arm controller drops the
+    connection), ``slow_period`` (one period takes ``extra_s`` longer).
+    """
+
+    kind: str
+    at: float
+    node: int | None = None
+    periods: int = 10_000
+    delay: int = 3
+    extra_s: float = 0.01
+
+    KINDS = ("frame_loss", "frame_delay", "motor_error", "sensor_dropout", "rtde_disconnect", "slow_period")
+
+    def __post_init__(self):
+        if self.kind not in self.KINDS:
+            raise ValueError(f"unknown fault {self.kind!r}; one of {', '.join(self.KINDS)}")
+
+
+class EmulatedAxis:
+    """One ODrive axis: keeps what the host commanded and reports the plant's motor as telemetry."""
+
+    def __init__(self, motor: Motor):
+        self.motor = motor
+        self.state = oc.AxisState.IDLE
+        self.error = 0
+        self.control_mode = oc.ControlMode.POSITION_CONTROL
+        self.input_mode = oc.InputMode.PASSTHROUGH
+        self.input_pos_turns = 0.0
+        self.pos_gain = 20.0
+        self.vel_gain = 0.1
+        self.received: list[object] = []
+
+    def handle(self, arb: int, data: bytes) -> None:
+        m = oc.decode(arb, data)
+        self.received.append(m)
+        if isinstance(m, oc.SetAxisState):
+            if self.error and int(m.requested_state) == oc.AxisState.CLOSED_LOOP_CONTROL:
+                return  # an axis in error refuses closed loop until the error is cleared
+            self.state = oc.AxisState(int(m.requested_state))
+        elif isinstance(m, oc.SetControllerMode):
+            self.control_mode, self.input_mode = m.control_mode, m.input_mode
+        elif isinstance(m, oc.SetInputPos):
+            self.input_pos_turns = m.input_pos_turns
+        elif isinstance(m, oc.SetPosGain):
+            self.pos_gain = m.pos_gain
+        elif isinstance(m, oc.SetVelGains):
+            self.vel_gain = m.vel_gain
+        elif isinstance(m, oc.Estop):
+            self.state = oc.AxisState.IDLE
+            self.error |= int(oc.ODriveError.ESTOP_REQUESTED)
+        elif isinstance(m, oc.ClearErrors):
+            self.error = 0
+
+    @property
+    def closed_loop(self) -> bool:
+        return self.state == oc.AxisState.CLOSED_LOOP_CONTROL and not self.error
+
+    def setpoint_angle(self) -> float:
+        return self.motor.angle_from_turns(self.input_pos_turns)
+
+    def gains(self) -> tuple[float, float]:
+        return oc.pd_from_odrive_gains(self.pos_gain, self.vel_gain)
+
+    def telemetry(self, angle: float, vel: float, torque: float) -> list[tuple[int, bytes]]:
+        node = self.motor.node_id
+        d = self.motor.direction
+        return [
+            oc.EncoderEstimates(node, self.motor.turns_from_angle(angle), d * oc.rad_to_turns(vel)).encode(),
+            oc.Torques(node, d * torque, d * torque).encode(),
+            oc.Heartbeat(node, self.error, self.state, oc.ProcedureResult.SUCCESS, False).encode(),
+        ]
+
+
+class EmulatedCell:
+    """The devices of a cell around one pybullet plant. ``make_backend()`` gives the real hardware backend on it."""
+
+    def __init__(self, profile: Profile, hw: HardwareConfig, *, noise=None, settings=None, realtime: bool = False,
+                 faults: tuple[Fault, ...] = ()):
+        import can
+
+        from ..sim.plant import BulletPlant
+        from .arm import RTDEStandIn
+        from .ir_sensor import EmulatedIRSensor
+
+        self.profile = profile
+        self.hw = hw
+        self.plant = BulletPlant(profile, settings=settings, noise=noise)
+        self.channel = f"flickctl-emulator-{next(_channels)}"
+        self._can = can
+        self.device_bus = can.Bus(interface="virtual", channel=self.channel, receive_own_messages=False)
+        self.axes = {m.node_id: EmulatedAxis(m) for m in hw.motors}
+        self.rtde = RTDEStandIn(hw.arm.frequency, axis=hw.arm.x_axis, origin=hw.arm.x_origin, realtime=realtime,
+                                on_period=self._on_period)
+        self.rtde.set_tcp_source(self._tcp)
+        s = profile.finger.sensor
+        self.sensor = EmulatedIRSensor(window=(s.window_min, s.window_max))
+        self.faults = tuple(faults)
+        self.flight = self.plant.flight
+        self._state = None
+        self._held: list[tuple[int, int, bytes]] = []  # (release period, arb, data) of delayed frames
+        self._period = 0
+        self._t0_rtde = 0.0
+
+    # -- wiring the real drivers ---------------------------------------------------------------------------------
+    def host_bus(self):
+        return self._can.Bus(interface="virtual", channel=self.channel, receive_own_messages=False)
+
+    def make_backend(self):
+        from .arm import URArm
+        from .backend import HardwareBackend
+        from .ir_sensor import IRSensor
+
+        a = self.hw.arm
+        arm = URArm(a.host, frequency=a.frequency, x_axis=a.x_axis, x_origin=a.x_origin,
+                    control_factory=self.rtde.control_factory, receive_factory=self.rtde.receive_factory)
+        sensor = IRSensor(self.sensor.port, baudrate=self.hw.sensor.baudrate, stale_after_s=self.hw.sensor.stale_after,
+                          clock=lambda: self.rtde.now)
+        return HardwareBackend(self.profile, self.hw, bus_factory=self.host_bus, arm=arm, sensor=sensor, world=self)
+
+    def close(self) -> None:
+        self.plant.disconnect()
+        self.sensor.close()
+        self.device_bus.shutdown()
+
+    # -- the world -------------------------------------------------------------------------------------------------
+    def reset(self, setup) -> None:
+        self.plant.connect()
+        self._state = self.plant.reset(setup)
+        self.flight = self.plant.flight
+        self._period = 0
+        self._held = []
+        self._t0_rtde = self.rtde.now
+        self.sensor.paused = False
+        for f in self.faults:
+            if f.kind == "rtde_disconnect":
+                self.rtde.disconnect_at(self._t0_rtde + f.at)
+            elif f.kind == "slow_period":
+                self.rtde.slow_period_at(self._t0_rtde + f.at, f.extra_s)
+        self._drain_commands()
+        self._emit(self._state)
+
+    def object_in_flight(self):
+        return self.plant.object_in_flight()
+
+    def _tcp(self) -> tuple[float, float]:
+        if self._state is None:
+            return 0.0, 0.0
+        return self._state.tcp_x, self._state.tcp_v
+
+    def _drain_commands(self) -> None:
+        while True:
+            msg = self.device_bus.recv(timeout=0.0)
+            if msg is None:
+                return
+            if msg.is_remote_frame:
+                continue  # cyclic telemetry is sent every period anyway
+            node, _ = oc.split_arbitration_id(msg.arbitration_id)
+            axis = self.axes.get(node)
+            if axis is not None:
+                axis.handle(msg.arbitration_id, bytes(msg.data))
+
+    def _on_period(self, dt: float) -> None:
+        """One control period of the devices: take the host's frames, step the plant, answer with telemetry."""
+        if self._state is None:
+            return
+        self._drain_commands()
+        m1, m2 = (self.axes[m.node_id] for m in self.hw.motors)
+        if m1.closed_loop and m2.closed_loop:
+            kp, kd = m1.gains()
+            setpoint = (m1.setpoint_angle(), m2.setpoint_angle())
+        else:  # an idle axis gives no torque
+            kp, kd = 0.0, 0.0
+            setpoint = self._state.motor_pos
+        self.plant.send(Command(self.rtde.target_speed_mps, setpoint, kp, kd))
+        self._state = self.plant.step()
+        self._period += 1
+        self._emit(self._state)
+
+    def _active(self, kind: str):
+        t = self._period * self.plant.period
+        for f in self.faults:
+            if f.kind == kind and f.at <= t + 1e-12 and (t - f.at) < f.periods * self.plant.period:
+                yield f
+
+    def _emit(self, s) -> None:
+        for f in self._active("motor_error"):
+            axis = self.axes[f.node if f.node is not None else self.hw.motors[0].node_id]
+            axis.error |= int(oc.ODriveError.DRV_FAULT)
+        lost = {f.node for f in self._active("frame_loss")}
+        delays = list(self._active("frame_delay"))
+        for i, m in enumerate(self.hw.motors):
+            frames = self.axes[m.node_id].telemetry(s.motor_pos[i], s.motor_vel[i], s.motor_torque[i])
+            if None in lost or m.node_id in lost:
+                continue
+            for arb, data in frames:
+                if delays:
+                    self._held.append((self._period + delays[0].delay, arb, data))
+                else:
+                    self._send(arb, data)
+        due = [h for h in self._held if h[0] <= self._period]
+        self._held = [h for h in self._held if h[0] > self._period]
+        for _, arb, data in due:
+            self._send(arb, data)
+        if not list(self._active("sensor_dropout")):
+            self.sensor.emit(s.proximity)
+
+    def _send(self, arb: int, data: bytes) -> None:
+        self.device_bus.send(self._can.Message(arbitration_id=arb, data=data, is_extended_id=False))

@@ -1,0 +1,584 @@
+"""Fingertip IR proximity sensor: serial frame format, host driver and an emulated device.
+
+The sensor sits in the wall of the finger's L-shaped fingertip behind the 7 mm sponge and reports distances in a
+4-11 mm window (``profile.Sensor.window_min`` / ``window_max``). A small microcontroller samples it and streams one
+frame per sample over a serial port (a UART behind a USB-serial adapter, or USB CDC).
+
+Frame (8 bytes, every multi-byte field little-endian):
+
+====  ======  ============================================================================================
+byte  type    meaning
+====  ======  ============================================================================================
+0     u8      sync, always 0xA5
+1     u8      sequence number, +1 per sample, wraps 255 -> 0
+2-3   u16     distance in 0.01 mm units (0..0xFFFE = 0..655.34 mm); 0xFFFF = nothing in range
+4     u8      status flags: bit 0 in_window, bit 1 saturated, bit 2 sensor fault; bits 3-7 zero
+5     u8      reserved, sent as 0 (ignored by the decoder)
+6-7   u16     CRC-16/CCITT-FALSE (poly 0x1021, init 0xFFFF, no reflection, xorout 0) over bytes 0-5
+====  ======  ============================================================================================
+
+Flag rules (enforced by :func:`encode_frame`): ``in_window`` is set exactly when bytes 2-3 hold a distance; a
+target outside the window is sent as "nothing in range" (0xFFFF). ``saturated`` means the receiver saturated
+(target closer than ``window_min``, or strong ambient IR), the distance is then 0xFFFF. ``fault`` means the device
+does not trust its own reading (sensor not answering, self-test failed); the host ignores the distance.
+
+Rate: :data:`FRAME_RATE_HZ` = 1000 frames/s nominal. At 115200 baud 8N1 a byte is 10 bits on the wire, a frame 80
+bits (694 us), so the stream needs 80 kbit/s of the 115.2 kbit/s: 69 % line use, a 1.44x margin (44 % headroom,
+at most 1440 frames/s).
+
+Only the standard library is imported here; pyserial is imported inside :meth:`IRSensor.open`.
+"""
+
+from __future__ import annotations
+
+import errno
+import os
+import struct
+import time
+from dataclasses import dataclass, replace
+from typing import Callable, Union
+
+from flickctl.errors import BackendError
+
+Payload = Union[bytes, bytearray, memoryview]
+
+# --------------------------------------------------------------------------------------------------------------------
+# Wire format
+
+SYNC = 0xA5
+FRAME_LEN = 8
+CRC_LEN = 2
+_HEADER = struct.Struct("<BBHBB")  # sync, seq, distance, flags, reserved: bytes 0-5, the CRC's input
+_CRC = struct.Struct("<H")
+
+SEQ_MODULUS = 256
+DISTANCE_UNITS_PER_M = 100_000  # one unit = 0.01 mm
+DISTANCE_NONE = 0xFFFF  # "nothing in range"
+DISTANCE_MAX_RAW = 0xFFFE
+DISTANCE_MAX_M = DISTANCE_MAX_RAW / DISTANCE_UNITS_PER_M  # 0.65534 m
+
+FLAG_IN_WINDOW = 0x01
+FLAG_SATURATED = 0x02
+FLAG_FAULT = 0x04
+FLAGS_DEFINED = FLAG_IN_WINDOW | FLAG_SATURATED | FLAG_FAULT
+
+CRC16_POLY = 0x1021
+CRC16_INIT = 0xFFFF
+CRC16_CHECK = 0x29B1  # crc16_ccitt(b"123456789"), the catalogue check value of CRC-16/CCITT-FALSE
+
+# --------------------------------------------------------------------------------------------------------------------
+# Link budget
+
+FRAME_RATE_HZ = 1000
+FRAME_PERIOD_S = 1.0 / FRAME_RATE_HZ
+DEFAULT_BAUDRATE = 115200
+BITS_PER_BYTE_8N1 = 10  # start + 8 data + stop
+BITS_PER_FRAME = FRAME_LEN * BITS_PER_BYTE_8N1  # 80
+LINK_BITRATE_NEEDED = BITS_PER_FRAME * FRAME_RATE_HZ  # 80_000 bit/s
+FRAME_WIRE_TIME_S = BITS_PER_FRAME / DEFAULT_BAUDRATE  # 694.4 us
+LINE_UTILISATION = LINK_BITRATE_NEEDED / DEFAULT_BAUDRATE  # 0.694
+BAUD_MARGIN = DEFAULT_BAUDRATE / LINK_BITRATE_NEEDED  # 1.44
+MAX_FRAME_RATE_HZ = DEFAULT_BAUDRATE / BITS_PER_FRAME  # 1440
+
+DEFAULT_STALE_AFTER_S = 0.005  # 5 frame periods without a frame -> stale
+DEFAULT_WINDOW_M = (0.004, 0.011)  # the defaults of profile.Sensor.window_min / window_max
+
+_READ_CHUNK = 4096
+_MAX_READS_PER_POLL = 64  # 256 KiB: a poll returns even if a device floods the port
+
+
+# --------------------------------------------------------------------------------------------------------------------
+# Pure encode / decode
+
+
+def crc16_ccitt(data: Payload, crc: int = CRC16_INIT) -> int:
+    """CRC-16/CCITT-FALSE: poly 0x1021, init 0xFFFF, MSB first (no reflection), no final xor."""
+    for byte in bytes(data):
+        crc ^= byte << 8
+        for _ in range(8):
+            crc = ((crc << 1) ^ CRC16_POLY) if crc & 0x8000 else (crc << 1)
+            crc &= 0xFFFF
+    return crc
+
+
+@dataclass(frozen=True)
+class IRFrame:
+    """One decoded frame. ``distance_m`` is None when the device sent 0xFFFF (nothing in range)."""
+
+    seq: int
+    distance_m: float | None
+    in_window: bool = False
+    saturated: bool = False
+    fault: bool = False
+
+    @property
+    def flags(self) -> int:
+        return (
+            (FLAG_IN_WINDOW if self.in_window else 0)
+            | (FLAG_SATURATED if self.saturated else 0)
+            | (FLAG_FAULT if self.fault else 0)
+        )
+
+
+def distance_to_raw(distance_m: float | None) -> int:
+    """Metres -> the u16 distance field (0.01 mm units, rounded to nearest); None -> 0xFFFF."""
+    if distance_m is None:
+        return DISTANCE_NONE
+    if not 0.0 <= distance_m <= DISTANCE_MAX_M + 0.5 / DISTANCE_UNITS_PER_M:  # also rejects NaN
+        raise ValueError(f"distance {distance_m!r} m is outside 0..{DISTANCE_MAX_M} m")
+    raw = round(distance_m * DISTANCE_UNITS_PER_M)
+    if raw > DISTANCE_MAX_RAW:
+        raise ValueError(f"distance {distance_m!r} m is outside 0..{DISTANCE_MAX_M} m")
+    return raw
+
+
+def raw_to_distance(raw: int) -> float | None:
+    """The u16 distance field -> metres; 0xFFFF -> None."""
+    if raw == DISTANCE_NONE:
+        return None
+    return raw / DISTANCE_UNITS_PER_M
+
+
+def encode_frame(seq: int, distance_m: float | None, flags: int | None = None) -> bytes:
+    """Build one 8-byte frame.
+
+    ``flags`` defaults to :data:`FLAG_IN_WINDOW` when a distance is given and 0 otherwise. Explicit flags must only
+    use the defined bits and ``FLAG_IN_WINDOW`` must be set exactly when ``distance_m`` is not None.
+    """
+    if not 0 <= seq < SEQ_MODULUS:
+        raise ValueError(f"sequence number {seq} is outside 0..255")
+    raw = distance_to_raw(distance_m)
+    if flags is None:
+        flags = FLAG_IN_WINDOW if distance_m is not None else 0
+    if flags & ~FLAGS_DEFINED:
+        raise ValueError(f"flags 0x{flags:02X} use undefined bits (defined: 0x{FLAGS_DEFINED:02X})")
+    if bool(flags & FLAG_IN_WINDOW) != (distance_m is not None):
+        raise ValueError("FLAG_IN_WINDOW must be set exactly when a distance is sent")
+    header = _HEADER.pack(SYNC, seq, raw, flags, 0)
+    return header + _CRC.pack(crc16_ccitt(header))
+
+
+def decode_frame(data: Payload) -> IRFrame:
+    """Parse one 8-byte frame; ValueError on a wrong length, sync byte or CRC. Undefined flag bits and the
+    reserved byte are ignored."""
+    data = bytes(data)
+    if len(data) != FRAME_LEN:
+        raise ValueError(f"IR frame must be {FRAME_LEN} bytes, got {len(data)}")
+    sync, seq, raw, flags, _reserved = _HEADER.unpack_from(data)
+    if sync != SYNC:
+        raise ValueError(f"IR frame sync byte is 0x{sync:02X}, expected 0x{SYNC:02X}")
+    (crc,) = _CRC.unpack_from(data, _HEADER.size)
+    expected = crc16_ccitt(data[: _HEADER.size])
+    if crc != expected:
+        raise ValueError(f"IR frame CRC is 0x{crc:04X}, computed 0x{expected:04X}")
+    return IRFrame(
+        seq=seq,
+        distance_m=raw_to_distance(raw),
+        in_window=bool(flags & FLAG_IN_WINDOW),
+        saturated=bool(flags & FLAG_SATURATED),
+        fault=bool(flags & FLAG_FAULT),
+    )
+
+
+def sequence_delta(previous: int, current: int) -> int:
+    """Signed distance from ``previous`` to ``current`` in u8 serial-number arithmetic, in -128..127.
+
+    1 is the next frame, 2..127 means ``delta - 1`` frames were lost (255 -> 0 is +1, a wrap), 0 is a repeat and
+    -128..-1 a frame going backwards. A loss of 128 or more frames cannot be told from going backwards (at 1 kHz
+    that is >= 128 ms, far past the staleness limit).
+    """
+    d = (current - previous) % SEQ_MODULUS
+    return d - SEQ_MODULUS if d >= SEQ_MODULUS // 2 else d
+
+
+# --------------------------------------------------------------------------------------------------------------------
+# Incremental parser
+
+
+class FrameParser:
+    """Byte stream -> frames. Never raises on noise.
+
+    The parser looks for the sync byte, takes the 8 bytes from there and checks the CRC. A good frame is consumed
+    whole; on a bad CRC (``crc_errors`` += 1) only the sync byte is dropped and the search starts again from the
+    next byte, so a frame that follows garbage or a damaged frame is still found. ``resyncs`` counts the times the
+    parser fell out of step (bytes thrown away, up to the next good frame: one per burst of noise or damaged frame),
+    ``discarded_bytes`` how many bytes that cost. At most 7 bytes stay buffered.
+    """
+
+    def __init__(self) -> None:
+        self._buf = bytearray()
+        self.frames = 0
+        self.crc_errors = 0
+        self.resyncs = 0
+        self.discarded_bytes = 0
+        self._in_step = True  # False from the first discarded byte until the next good frame
+
+    def _discard(self, n: int) -> None:
+        if n:
+            del self._buf[:n]
+            self.discarded_bytes += n
+            if self._in_step:
+                self._in_step = False
+                self.resyncs += 1
+
+    def feed(self, data: Payload) -> list[IRFrame]:
+        self._buf += data
+        out: list[IRFrame] = []
+        buf = self._buf
+        while buf:
+            start = buf.find(SYNC)
+            if start < 0:
+                self._discard(len(buf))
+                break
+            self._discard(start)
+            if len(buf) < FRAME_LEN:
+                break
+            header = bytes(buf[: _HEADER.size])
+            (crc,) = _CRC.unpack_from(buf, _HEADER.size)
+            if crc != crc16_ccitt(header):
+                self.crc_errors += 1
+                self._discard(1)  # drop this sync byte, look for the next one
+                continue
+            out.append(decode_frame(buf[:FRAME_LEN]))
+            del buf[:FRAME_LEN]
+            self.frames += 1
+            self._in_step = True
+        return out
+
+    @property
+    def pending(self) -> int:
+        """Bytes held back waiting for the rest of a frame."""
+        return len(self._buf)
+
+    def reset(self) -> None:
+        self._buf.clear()
+
+
+# --------------------------------------------------------------------------------------------------------------------
+# Host driver
+
+
+@dataclass(frozen=True)
+class IRReading:
+    """The newest frame as the host saw it.
+
+    ``distance_m`` is None when nothing is in range and also when the frame carries the fault flag.
+    ``t_received`` is the driver clock at the poll that read the frame. ``gaps`` is the number of sequence numbers
+    lost on the link among the frames read by that poll (summed, so a loss is never hidden behind a later good
+    frame); ``out_of_sequence`` is True when one of those frames went backwards (or repeated) instead of forward.
+    Both describe the reading itself and stay the same when a later poll returns it again; totals are the driver's
+    counters. ``stale`` is True when no new frame arrived for more than ``stale_after_s``.
+    """
+
+    distance_m: float | None
+    seq: int
+    t_received: float
+    stale: bool = False
+    gaps: int = 0
+    out_of_sequence: bool = False
+    in_window: bool = False
+    saturated: bool = False
+    fault: bool = False
+
+
+class IRSensor:
+    """Host side: reads the frame stream from a serial port (any pyserial port name or URL) without blocking.
+
+    Counters: ``frames`` (good frames), ``missed`` (sequence numbers lost), ``out_of_sequence_count``,
+    ``crc_errors``, ``resyncs``, ``faults`` (frames with the fault flag). Not thread-safe: poll from one thread.
+    """
+
+    def __init__(
+        self,
+        port_or_url: str,
+        baudrate: int = DEFAULT_BAUDRATE,
+        stale_after_s: float = DEFAULT_STALE_AFTER_S,
+        clock: Callable[[], float] = time.monotonic,
+    ):
+        if stale_after_s <= 0:
+            raise ValueError("stale_after_s must be positive")
+        self.port = port_or_url
+        self.baudrate = baudrate
+        self.stale_after_s = stale_after_s
+        self._clock = clock
+        self._serial = None
+        self._parser = FrameParser()
+        self._last: IRReading | None = None
+        self._crc_errors_before = 0  # parser counts of earlier connections
+        self._resyncs_before = 0
+        self.frames = 0
+        self.missed = 0
+        self.out_of_sequence_count = 0
+        self.faults = 0
+
+    # -- connection ----------------------------------------------------------------------------------------------
+
+    @property
+    def is_open(self) -> bool:
+        return self._serial is not None
+
+    def open(self) -> IRSensor:
+        if self._serial is not None:
+            return self
+        try:
+            import serial  # pyserial, the "hardware" extra
+        except ImportError as exc:
+            raise BackendError(
+                f"cannot open IR sensor port {self.port}: pyserial is not installed (pip install 'flickctl[hardware]')",
+                field="sensor.port",
+            ) from exc
+        try:
+            self._serial = serial.serial_for_url(self.port, baudrate=self.baudrate, timeout=0)
+        except (serial.SerialException, OSError, ValueError) as exc:
+            raise BackendError(f"cannot open IR sensor port {self.port}: {_reason(exc)}", field="sensor.port") from exc
+        self._crc_errors_before += self._parser.crc_errors
+        self._resyncs_before += self._parser.resyncs
+        self._parser = FrameParser()
+        self._last = None  # a new connection starts a new sequence
+        return self
+
+    def close(self) -> None:
+        ser, self._serial = self._serial, None
+        if ser is not None:
+            try:
+                ser.close()
+            except Exception:  # noqa: BLE001 - closing a dead port must not mask the reason it died
+                pass
+
+    def __enter__(self) -> IRSensor:
+        return self.open()
+
+    def __exit__(self, *exc) -> None:
+        self.close()
+
+    @property
+    def crc_errors(self) -> int:
+        return self._crc_errors_before + self._parser.crc_errors
+
+    @property
+    def resyncs(self) -> int:
+        return self._resyncs_before + self._parser.resyncs
+
+    @property
+    def last(self) -> IRReading | None:
+        """The newest reading, without reading the port or re-checking staleness."""
+        return self._last
+
+    # -- reading -------------------------------------------------------------------------------------------------
+
+    def _read_available(self) -> bytes:
+        ser = self._serial
+        if ser is None:
+            raise BackendError(f"IR sensor port {self.port} is not open", field="sensor.port")
+        chunks = []
+        try:
+            for _ in range(_MAX_READS_PER_POLL):
+                chunk = ser.read(_READ_CHUNK)  # timeout=0: returns what is there, possibly b""
+                if not chunk:
+                    break
+                chunks.append(chunk)
+                if len(chunk) < _READ_CHUNK:
+                    break
+        except OSError as exc:  # pyserial's SerialException is an OSError subclass
+            raise BackendError(f"IR sensor port {self.port} read failed: {_reason(exc)}", field="sensor.port") from exc
+        return b"".join(chunks)
+
+    def poll(self) -> IRReading | None:
+        """Read everything waiting on the port and return the newest reading (see :class:`IRReading`).
+
+        With no new frame: the previous reading, marked ``stale`` once more than ``stale_after_s`` passed since it
+        was received; None if no frame has arrived on this connection yet.
+        """
+        data = self._read_available()
+        now = self._clock()
+        frames = self._parser.feed(data) if data else []
+        if frames:
+            gaps = 0
+            backwards = False
+            prev_seq = self._last.seq if self._last is not None else None
+            for frame in frames:
+                self.frames += 1
+                if frame.fault:
+                    self.faults += 1
+                if prev_seq is not None:
+                    d = sequence_delta(prev_seq, frame.seq)
+                    if d >= 1:
+                        gaps += d - 1
+                    else:
+                        backwards = True
+                        self.out_of_sequence_count += 1
+                prev_seq = frame.seq  # re-baseline even after going backwards (a rebooted device restarts at 0)
+            self.missed += gaps
+            newest = frames[-1]
+            self._last = IRReading(
+                distance_m=None if newest.fault else newest.distance_m,
+                seq=newest.seq,
+                t_received=now,
+                stale=False,
+                gaps=gaps,
+                out_of_sequence=backwards,
+                in_window=newest.in_window,
+                saturated=newest.saturated,
+                fault=newest.fault,
+            )
+            return self._last
+        if self._last is None:
+            return None
+        if now - self._last.t_received > self.stale_after_s:
+            if not self._last.stale:
+                self._last = replace(self._last, stale=True)
+        return self._last
+
+
+def _reason(exc: BaseException) -> str:
+    text = str(exc).strip()
+    return text or type(exc).__name__
+
+
+# --------------------------------------------------------------------------------------------------------------------
+# Emulated device
+
+
+class EmulatedIRSensor:
+    """The microcontroller's side, on a pseudo-terminal: open :attr:`port` with :class:`IRSensor`.
+
+    ``emit(distance)`` sends one frame with the next sequence number. Fault injection:
+
+    * ``drop_next(n)``: the next n emits advance the sequence number but send nothing (frames lost on the link);
+    * ``paused = True``: emits send nothing and do not advance the sequence number (the device stalled);
+    * ``corrupt_next()``: the next frame goes out with a payload byte flipped, so its CRC fails;
+    * ``fault = True``: frames carry the fault flag and no distance;
+    * ``seq``: the next sequence number; set it backwards to emulate a reboot or a replayed frame;
+    * ``emit_raw(data)``: put arbitrary bytes (line noise) on the link.
+
+    The master side is non-blocking: when the host does not read and the pty buffer fills, frames are lost
+    (``overruns``), as on a UART whose receiver overflows, instead of blocking the emulator.
+    Counters: ``sent``, ``dropped``, ``overruns``.
+    """
+
+    def __init__(self, window: tuple[float, float] = DEFAULT_WINDOW_M, *, start_seq: int = 0):
+        import tty  # stdlib, POSIX only: imported here so the module itself stays importable everywhere
+
+        if not 0 <= start_seq < SEQ_MODULUS:
+            raise ValueError(f"sequence number {start_seq} is outside 0..255")
+        self.window = _check_window(window)
+        self.seq = start_seq
+        self.paused = False
+        self.fault = False
+        self.sent = 0
+        self.dropped = 0
+        self.overruns = 0
+        self._drop = 0
+        self._corrupt = 0
+        self._master, self._slave = os.openpty()
+        try:
+            # Raw mode before anyone writes: no echo, no CR/LF translation, no line buffering of binary frames.
+            tty.setraw(self._slave)
+            os.set_blocking(self._master, False)
+            self.port = os.ttyname(self._slave)
+        except BaseException:
+            os.close(self._master)
+            os.close(self._slave)
+            raise
+
+    @property
+    def closed(self) -> bool:
+        return self._master < 0
+
+    def drop_next(self, n: int = 1) -> None:
+        if n < 0:
+            raise ValueError("n must be >= 0")
+        self._drop += n
+
+    def corrupt_next(self, n: int = 1) -> None:
+        if n < 0:
+            raise ValueError("n must be >= 0")
+        self._corrupt += n
+
+    def frame_for(self, distance_m: float | None, window: tuple[float, float] | None = None) -> bytes:
+        """The frame ``emit`` would send for ``distance_m`` with the current sequence number (nothing advances)."""
+        lo, hi = self.window if window is None else _check_window(window)
+        if self.fault:
+            return encode_frame(self.seq, None, FLAG_FAULT)
+        if distance_m is None or distance_m > hi:
+            return encode_frame(self.seq, None, 0)
+        if distance_m < lo:
+            return encode_frame(self.seq, None, FLAG_SATURATED)
+        return encode_frame(self.seq, distance_m, FLAG_IN_WINDOW)
+
+    def emit(self, distance_m: float | None, window: tuple[float, float] | None = None) -> bytes:
+        """Send one frame; returns the bytes put on the link (b"" when paused, dropped or overrun).
+
+        Inside ``window`` (default: the emulator's window, the profile's 4-11 mm) the distance is sent with
+        ``in_window``; closer than the window is "nothing in range" + ``saturated``; farther, or None, is "nothing
+        in range".
+        """
+        self._check_open()
+        if self.paused:
+            return b""
+        frame = self.frame_for(distance_m, window)
+        self.seq = (self.seq + 1) % SEQ_MODULUS
+        if self._drop:
+            self._drop -= 1
+            self.dropped += 1
+            return b""
+        if self._corrupt:
+            self._corrupt -= 1
+            damaged = bytearray(frame)
+            damaged[2] ^= 0xFF  # distance low byte: a burst of 8 bits, which CRC-16 always detects
+            frame = bytes(damaged)
+        written = self._write(frame)
+        if written == len(frame):
+            self.sent += 1
+        return frame[:written]
+
+    def emit_raw(self, data: Payload) -> int:
+        self._check_open()
+        return self._write(bytes(data))
+
+    def _write(self, data: bytes) -> int:
+        try:
+            written = os.write(self._master, data)
+        except BlockingIOError:
+            written = 0
+        except OSError as exc:  # EIO once the slave side hung up; treat as a lost frame
+            if exc.errno != errno.EIO:
+                raise
+            written = 0
+        if written < len(data):
+            self.overruns += 1
+        return written
+
+    def _check_open(self) -> None:
+        if self.closed:
+            raise ValueError("emulated IR sensor is closed")
+
+    def close(self) -> None:
+        for name in ("_master", "_slave"):
+            fd = getattr(self, name)
+            if fd >= 0:
+                setattr(self, name, -1)
+                try:
+                    os.close(fd)
+                except OSError:
+                    pass
+
+    def __enter__(self) -> EmulatedIRSensor:
+        return self
+
+    def __exit__(self, *exc) -> None:
+        self.close()
+
+    def __del__(self) -> None:
+        try:
+            self.close()
+        except Exception:  # noqa: BLE001
+            pass
+
+
+def _check_window(window: tuple[float, float]) -> tuple[float, float]:
+    lo, hi = window
+    if not 0.0 <= lo < hi:
+        raise ValueError(f"window {window!r} must satisfy 0 <= min < max")
+    return (float(lo), float(hi))
+

@@ -1,0 +1,134 @@
+"""The finger's two ODrive axes over CAN Simple (python-can bus; SocketCAN on a cell, ``virtual`` in the emulator).
+
+The host side only: configuration (controller mode, limits, gains), the per-period setpoint, and the telemetry the
+ODrives send cyclically (Get_Encoder_Estimates, Get_Torques, Heartbeat). Frames are built by
+:mod:`flickctl.hardware.odrive_can`; this module owns the bus traffic and the motor calibration (turns <-> the
+finger-frame motor angles of :mod:`flickctl.kinematics`).
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass
+from typing import Callable
+
+from . import odrive_can as oc
+from .config import HardwareConfig, Motor
+
+
+@dataclass
+class AxisTelemetry:
+    """The newest telemetry of one axis, with the period counter at which each part arrived."""
+
+    pos_rad: float | None = None
+    vel_rad_s: float | None = None
+    torque_nm: float | None = None
+    torque_target_nm: float | None = None
+    axis_error: int = 0
+    axis_state: int | None = None
+    encoder_period: int | None = None
+    heartbeat_period: int | None = None
+
+
+class FingerMotors:
+    """Two ODrive axes driven in position control with passthrough input and a per-period PD setpoint."""
+
+    def __init__(self, bus, hw: HardwareConfig, clock: Callable[[], float] = time.monotonic):
+        self.bus = bus
+        self.hw = hw
+        self.motors: tuple[Motor, Motor] = hw.motors
+        self.clock = clock
+        self.telemetry = {m.node_id: AxisTelemetry() for m in self.motors}
+        self.period = 0
+        self._gains: tuple[float, float] | None = None
+        self.sent: list[tuple[int, bytes]] = []  # every frame this driver put on the bus, for logs and tests
+        self.decode_errors = 0
+
+    # -- bus -----------------------------------------------------------------------------------------------------
+    def _send(self, frame: tuple[int, bytes], remote: bool = False) -> None:
+        import can
+
+        arb, data = frame
+        msg = can.Message(arbitration_id=arb, data=data, is_extended_id=False, is_remote_frame=remote,
+                          dlc=8 if remote else len(data))
+        self.bus.send(msg)
+        self.sent.append(frame)
+
+    def poll(self) -> int:
+        """Read every frame waiting on the bus (never blocks); returns how many telemetry frames were used."""
+        used = 0
+        while True:
+            msg = self.bus.recv(timeout=0.0)
+            if msg is None:
+                return used
+            if msg.is_remote_frame or msg.is_extended_id:
+                continue
+            node, cmd = oc.split_arbitration_id(msg.arbitration_id)
+            tel = self.telemetry.get(node)
+            if tel is None:
+                continue
+            try:
+                m = oc.decode(msg.arbitration_id, bytes(msg.data))
+            except ValueError:
+                self.decode_errors += 1
+                continue
+            motor = self._motor(node)
+            if isinstance(m, oc.EncoderEstimates):
+                tel.pos_rad = motor.angle_from_turns(m.pos_estimate_turns)
+                tel.vel_rad_s = motor.direction * oc.turns_to_rad(m.vel_estimate_turns_s)
+                tel.encoder_period = self.period
+                used += 1
+            elif isinstance(m, oc.Torques):
+                tel.torque_nm = motor.direction * m.torque_estimate_nm
+                tel.torque_target_nm = motor.direction * m.torque_target_nm
+                used += 1
+            elif isinstance(m, oc.Heartbeat):
+                tel.axis_error = m.axis_error
+                tel.axis_state = int(m.axis_state)
+                tel.heartbeat_period = self.period
+                used += 1
+
+    def _motor(self, node: int) -> Motor:
+        return self.motors[0] if self.motors[0].node_id == node else self.motors[1]
+
+    # -- commands ------------------------------------------------------------------------------------------------
+    def configure(self) -> None:
+        """Position control with passthrough input, the velocity and current limits, errors cleared."""
+        lim = self.hw.limits
+        for m in self.motors:
+            self._send(oc.clear_errors(m.node_id))
+            self._send(oc.set_controller_mode(m.node_id, oc.ControlMode.POSITION_CONTROL, oc.InputMode.PASSTHROUGH))
+            self._send(oc.set_limits(m.node_id, oc.rad_to_turns(lim.motor_velocity), lim.torque / self.hw.torque_constant))
+
+    def enable(self) -> None:
+        for m in self.motors:
+            self._send(oc.set_axis_state(m.node_id, oc.AxisState.CLOSED_LOOP_CONTROL))
+
+    def idle(self) -> None:
+        """The safe state: both axes idle (no torque)."""
+        for m in self.motors:
+            self._send(oc.set_axis_state(m.node_id, oc.AxisState.IDLE))
+
+    def estop(self) -> None:
+        for m in self.motors:
+            self._send(oc.estop(m.node_id))
+
+    def set_gains(self, kp: float, kd: float) -> None:
+        """Send the PD gains as ODrive pos_gain / vel_gain, only when they change."""
+        if self._gains == (kp, kd):
+            return
+        pos_gain, vel_gain = oc.odrive_gains_from_pd(kp, kd)
+        for m in self.motors:
+            self._send(oc.set_pos_gain(m.node_id, pos_gain))
+            self._send(oc.set_vel_gains(m.node_id, vel_gain, 0.0))
+        self._gains = (kp, kd)
+
+    def set_setpoint(self, angles: tuple[float, float]) -> None:
+        for m, a in zip(self.motors, angles):
+            self._send(oc.set_input_pos(m.node_id, m.turns_from_angle(a), 0.0, 0.0))
+
+    def request_telemetry(self) -> None:
+        """Ask for encoder estimates and torques by remote frame (for drives without cyclic messages)."""
+        for m in self.motors:
+            self._send(oc.request_encoder_estimates(m.node_id), remote=True)
+            self._send(oc.request_torques(m.node_id), remote=True)
