@@ -18,6 +18,7 @@ arm:
   kind: ur_rtde
   host: ur-arm.local           # the UR controller's address on the cell network
   frequency: 500 Hz
+  watchdog_frequency: 125 Hz   # RTDE watchdog: no command for 8 ms (4 periods) and the arm stops itself
   x_axis: [1.0, 0.0, 0.0]      # robot-base direction that is the flick frame's +x
   x_origin: [0.0, 0.0, 0.0]    # base-frame TCP position [m] that is flick-frame x = 0
 sensor:

@@ -185,8 +185,11 @@ class HardwareBackend(Backend):
             return Command(0.0, self._last_cmd.setpoint, self._last_cmd.kp, self._last_cmd.kd)
         self.motors.set_gains(kp, kd)
         self.motors.set_setpoint(sp)  # type: ignore[arg-type]
-        self.arm.command_speed_x(v_c, a)
-        self.arm.kick_watchdog()
+        try:
+            self.arm.command_speed_x(v_c, a)
+            self.arm.kick_watchdog()
+        except BackendError as e:
+            self._trip(f"arm failure: {e.reason}")
         sent = Command(v_c, sp, kp, kd)  # type: ignore[arg-type]
         self._last_cmd = sent
         return sent
@@ -196,8 +199,11 @@ class HardwareBackend(Backend):
             self.clips.append(ClipEvent(self._t, what, requested, sent))
 
     def step(self) -> CellState:
-        dt = self.arm.wait_period(self._token)
-        self._token = self.arm.start_period()
+        try:
+            dt = self.arm.wait_period(self._token)
+            self._token = self.arm.start_period()
+        except BackendError as e:
+            self._trip(f"arm failure: {e.reason}")
         self._t += CONTROL_PERIOD
         self._period += 1
         self.timing.periods.append(dt)
@@ -217,8 +223,11 @@ class HardwareBackend(Backend):
             self.motors.poll()
             arm = self.arm.read()
         except BackendError as e:
-            self._trip(f"arm or bus failure: {e.reason}")
-        reading = self.sensor.poll()
+            self._trip(f"arm failure: {e.reason}")
+        try:
+            reading = self.sensor.poll()
+        except BackendError as e:
+            self._trip(f"IR sensor failure: {e.reason}")
         if reading is not None and not reading.stale:
             self._sensor_last_ok = self._period
         self._last_tcp_x = arm.x_m

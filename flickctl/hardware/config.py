@@ -41,6 +41,9 @@ class ArmConfig(_Model):
     kind: Literal["ur_rtde"] = Field("ur_rtde", description="Arm driver.")
     host: str = Field(description="Address of the arm controller.")
     frequency: Frequency = Field(500.0, description="RTDE control frequency [Hz].")
+    watchdog_frequency: Annotated[Frequency, Field(gt=0)] = Field(
+        125.0, description="RTDE watchdog: the arm stops itself when kicked less often than this [Hz] (125 Hz = 4 "
+        "control periods, so a lost connection stops the arm within the 5-period budget).")
     x_axis: tuple[float, float, float] = Field((1.0, 0.0, 0.0), description="Base-frame direction of flick +x.")
     x_origin: tuple[Length, Length, Length] = Field((0.0, 0.0, 0.0), description="Base-frame point of flick x = 0.")
 

@@ -144,6 +144,7 @@ class EmulatedCell:
 
         a = self.hw.arm
         arm = URArm(a.host, frequency=a.frequency, x_axis=a.x_axis, x_origin=a.x_origin,
+                    watchdog_min_frequency=a.watchdog_frequency,
                     control_factory=self.rtde.control_factory, receive_factory=self.rtde.receive_factory)
         sensor = IRSensor(self.sensor.port, baudrate=self.hw.sensor.baudrate, stale_after_s=self.hw.sensor.stale_after,
                           clock=lambda: self.rtde.now)

@@ -1,0 +1,100 @@
+"""The hardware path end to end against the emulated cell: the real drivers, encoders and safety logic."""
+
+from __future__ import annotations
+
+import math
+
+import pytest
+
+pytest.importorskip("can", reason="python-can (the hardware extra) is needed for the emulated CAN bus")
+pytest.importorskip("serial", reason="pyserial (the hardware extra) is needed for the emulated IR sensor")
+pytest.importorskip("pybullet", reason="the emulated cell runs on the pybullet plant")
+
+from flickctl.backend import CONTROL_PERIOD  # noqa: E402
+from flickctl.controller import ThrowParams  # noqa: E402
+from flickctl.hardware import odrive_can as oc  # noqa: E402
+from flickctl.hardware.config import load_hardware  # noqa: E402
+from flickctl.hardware.emulator import EmulatedCell, Fault  # noqa: E402
+from flickctl.profile import load_profile  # noqa: E402
+from flickctl.sim.noise import NoiseModel  # noqa: E402
+from flickctl.sim.plant import BulletPlant  # noqa: E402
+from flickctl.throw import throw_once  # noqa: E402
+
+PARAMS = ThrowParams(math.radians(20), math.radians(-10), 0.5)
+
+
+@pytest.fixture(scope="module")
+def lp():
+    return load_profile("profiles/lab.yaml")
+
+
+@pytest.fixture(scope="module")
+def hw():
+    return load_hardware("hardware/cell.yaml")
+
+
+def emulated_throw(lp, hw, faults=(), seed=0, params=PARAMS):
+    cell = EmulatedCell(lp.profile, hw, noise=NoiseModel.default(), faults=tuple(faults))
+    backend = cell.make_backend()
+    try:
+        with backend:
+            result = throw_once(backend, lp, "disc24", params, seed)
+            cell._drain_commands()  # let the emulated devices take what the host sent last
+            return result, backend, cell
+    finally:
+        cell.close()
+
+
+def test_emulated_hardware_throw_matches_the_simulator(lp, hw):
+    with BulletPlant(lp.profile, noise=NoiseModel.default()) as plant:
+        sim = throw_once(plant, lp, "disc24", PARAMS, 0).outcome
+    emu, backend, _ = emulated_throw(lp, hw)
+    assert sim.outcome == "in_bucket" and sim.bucket == "bucket1"
+    assert emu.outcome.outcome == sim.outcome and emu.outcome.bucket == sim.bucket
+    assert abs(emu.outcome.landing_x_m - sim.landing_x_m) < 0.02
+    t = backend.timing.summary()
+    assert t["periods"] > 100 and t["missed"] == 0
+    assert backend.stopped is None and not backend.clips
+
+
+@pytest.mark.parametrize(
+    ("fault", "words"),
+    [
+        (Fault("frame_loss", at=0.2), "no encoder frame"),
+        (Fault("frame_delay", at=0.2, delay=6), "no encoder frame"),
+        (Fault("motor_error", at=0.2, node=1), "axis error"),
+        (Fault("sensor_dropout", at=0.2), "IR sensor"),
+        (Fault("rtde_disconnect", at=0.2), "arm"),
+    ],
+    ids=lambda v: v.kind if isinstance(v, Fault) else None,
+)
+def test_a_fault_stops_the_cell_within_five_periods(lp, hw, fault, words):
+    result, backend, cell = emulated_throw(lp, hw, faults=[fault])
+    assert result.outcome.outcome == "aborted"
+    assert words in result.outcome.abort_reason
+    t_stop, reason = backend.stopped
+    assert reason == result.outcome.abort_reason
+    assert t_stop - fault.at <= 5 * CONTROL_PERIOD + 1e-9
+    # the motors were told to go idle and the arm to stop; an arm that cannot hear the stop any more (RTDE lost)
+    # stops itself by its RTDE watchdog, within the same budget
+    assert all(a.state == oc.AxisState.IDLE for a in cell.axes.values())
+    if fault.kind == "rtde_disconnect":
+        cell.rtde.on_period = None  # the emulated world is closed; only the arm controller's clock goes on
+        for _ in range(5):
+            cell.rtde.advance(CONTROL_PERIOD)
+        assert cell.rtde.watchdog_tripped
+    assert cell.rtde.target_speed_mps == 0.0
+
+
+def test_too_many_slow_periods_stop_the_cell(lp, hw):
+    strict = hw.model_copy(update={"watchdog": hw.watchdog.model_copy(update={"max_missed_deadlines": 0})})
+    result, backend, cell = emulated_throw(lp, strict, faults=[Fault("slow_period", at=0.2, extra_s=0.004)])
+    assert result.outcome.outcome == "aborted" and "missed control deadlines" in result.outcome.abort_reason
+    assert backend.stopped[0] - 0.2 <= 5 * CONTROL_PERIOD + 1e-9
+    assert backend.timing.summary()["missed"] == 1
+
+
+def test_a_fault_after_the_flight_is_measured_does_not_lose_the_trial(lp, hw):
+    # the watchdog still trips after the flick, but the throw has already been thrown: the trial is recorded
+    result, _, _ = emulated_throw(lp, hw, faults=[Fault("sensor_dropout", at=2.5)])
+    assert result.outcome.outcome == "in_bucket"
