@@ -56,7 +56,8 @@ def describe_profile(profile: str | os.PathLike | LoadedProfile | None) -> dict:
 
 def run_throws(profile, object_name: str, alpha_i: float, alpha_f: float, arm_speed: float, *, backend: str = "sim",
                seed: int = 0, trials: int = 1, noise: bool = True, noise_file=None, trace=None, plot=None,
-               video=None, on_result=None) -> list[dict]:
+               video=None, on_result=None, hardware=None, emulate: bool = False, realtime: bool = False,
+               enter_outcome=None) -> list[dict]:
     """Throw ``trials`` times with fixed finger parameters; trial k uses seed + k.
 
     Each finished trial is handed to ``on_result`` (and appended to ``trace``) before the next one starts, so an
@@ -69,6 +70,8 @@ def run_throws(profile, object_name: str, alpha_i: float, alpha_f: float, arm_sp
     check_params(lp, object_name, alpha_i, alpha_f, arm_speed)
     noise_model = load_noise(noise_file, enabled=noise)
     params = ThrowParams(alpha_i, alpha_f, arm_speed)
+    if backend == "hardware" and not emulate and video is not None:
+        raise PlanningError("--video renders the simulator's camera; it needs --backend sim or --emulate")
     recorder = None
     if video is not None:
         from .sim.video import VideoRecorder
@@ -76,9 +79,10 @@ def run_throws(profile, object_name: str, alpha_i: float, alpha_f: float, arm_sp
         recorder = VideoRecorder()
     out: list[dict] = []
     with_paths: list[dict] = []
-    with make_backend(backend, lp, noise=noise_model) as be:
+    with make_backend(backend, lp, noise=noise_model, hardware=hardware, emulate=emulate, realtime=realtime) as be:
         for k in range(trials):
-            res = throw_once(be, lp, object_name, params, seed + k, on_step=recorder if k == 0 else None)
+            res = throw_once(be, lp, object_name, params, seed + k, enter_outcome=enter_outcome,
+                             on_step=_video_hook(recorder) if k == 0 and recorder is not None else None)
             d = res.to_dict()
             d["noise"] = noise
             out.append(d)
@@ -111,3 +115,24 @@ def _append_trace(path, res, first: bool) -> None:
             w.writeheader()
         for row in res.controller.log.rows:
             w.writerow({"seed": res.seed, **asdict(row)})
+
+
+def _video_hook(recorder):
+    """The recorder films the plant: the simulator itself, or the emulated cell's plant."""
+
+    def hook(backend, state):
+        world = getattr(backend, "world", None)
+        recorder(world.plant if world is not None else backend, state)
+
+    return hook
+
+
+def hardware_check(profile, hardware=None, *, emulate: bool = False) -> list[dict]:
+    """Pre-flight of the hardware: connect, read every device, verify limits and gains."""
+    from .hardware.cell import open_backend, preflight
+    from .hardware.config import load_hardware
+
+    lp = profile if isinstance(profile, LoadedProfile) else load_profile(profile)
+    hw = load_hardware(hardware)
+    backend = open_backend(lp.profile, hw, emulate=emulate)
+    return preflight(backend, lp.profile)

@@ -96,7 +96,12 @@ def throw(
     alpha_i: str = typer.Option(..., "--alpha-i", help="Initial angle of attack α_i, e.g. 30 or '30 deg' (plain numbers are degrees)."),
     alpha_f: str = typer.Option(..., "--alpha-f", help="Final angle of attack α_f, e.g. 0 or '-5 deg' (plain numbers are degrees)."),
     arm_speed: str = typer.Option("0", "--arm-speed", help="Arm speed at the flick [m/s]."),
-    backend: str = typer.Option("sim", "--backend", help="Where to throw: 'sim' (the pybullet plant)."),
+    backend: str = typer.Option("sim", "--backend", help="Where to throw: 'sim' (the pybullet plant) or 'hardware' "
+                                "(the cell's CAN/RTDE/serial drivers)."),
+    emulate: bool = typer.Option(False, "--emulate", help="With --backend hardware: run the real drivers against "
+                                 "emulated devices driven by the plant."),
+    realtime: bool = typer.Option(False, "--realtime", help="With --emulate: pace the loop in real time (500 Hz)."),
+    hardware: Optional[Path] = typer.Option(None, "--hardware", help="Hardware file (default hardware/cell.yaml)."),
     seed: int = typer.Option(0, "--seed", help="Seed of the first trial; trial k uses seed + k."),
     trials: int = typer.Option(1, "--trials", min=1, help="Number of trials."),
     no_noise: bool = typer.Option(False, "--no-noise", help="The nominal plant: no placement, friction, torque or sensor noise."),
@@ -135,8 +140,14 @@ def throw(
             progress.advance(res)
 
     try:
+        enter = None
+        if backend == "hardware" and not emulate and sys.stdin.isatty():
+            from .throw import operator_outcome
+
+            enter = operator_outcome(lambda q: typer.prompt(q))
         run_throws(profile, object, ai, af, v, backend=backend, seed=seed, trials=trials, noise=not no_noise,
-                   noise_file=noise, trace=trace, plot=plot, video=video, on_result=on_result)
+                   noise_file=noise, trace=trace, plot=plot, video=video, on_result=on_result, hardware=hardware,
+                   emulate=emulate, realtime=realtime, enter_outcome=enter)
     finally:
         if progress is not None:
             progress.stop()
@@ -154,6 +165,34 @@ def _angle_option(value: str, option: str) -> float:
         result = _quantity_option(value, "angle", option)
         assert result is not None
         return result
+
+
+hardware_app = typer.Typer(help="The cell's hardware: pre-flight checks.", no_args_is_help=True)
+app.add_typer(hardware_app, name="hardware")
+
+
+@hardware_app.command("check")
+def hardware_check(
+    hardware: Optional[Path] = typer.Option(None, "--hardware", help="Hardware file (default hardware/cell.yaml)."),
+    emulate: bool = typer.Option(False, "--emulate", help="Check the drivers against the emulated cell."),
+    profile: Optional[Path] = ProfileOpt,
+    as_json: bool = typer.Option(False, "--json", help="Print the checks as JSON."),
+) -> None:
+    """Pre-flight: connect to the ODrives, the arm and the IR sensor, read each, verify limits and gains.
+
+    Exit code 2 when any check fails. Example: flickctl hardware check --emulate
+    """
+    from .api import hardware_check as run_check
+
+    rows = run_check(profile, hardware, emulate=emulate)
+    if as_json:
+        _emit_json(rows)
+    else:
+        from .console import print_checks
+
+        print_checks(rows)
+    if not all(r["ok"] for r in rows):
+        raise typer.Exit(2)
 
 
 @profile_app.command("validate")

@@ -116,3 +116,12 @@ def print_throws(results: list[dict]) -> None:
         p = results[0]
         console.print(f"{p['object']}: alpha_i {p['alpha_i_deg']:.1f} deg, alpha_f {p['alpha_f_deg']:.1f} deg, "
                       f"arm {p['arm_speed_mps']:.2f} m/s, noise {'on' if p.get('noise', True) else 'off'}")
+
+
+def print_checks(rows: list[dict]) -> None:
+    t = Table(title="Hardware pre-flight")
+    for col in ("check", "result", "detail"):
+        t.add_column(col)
+    for r in rows:
+        t.add_row(r["check"], "[green]ok[/]" if r["ok"] else "[red]FAIL[/]", r["detail"])
+    console.print(t)

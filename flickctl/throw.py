@@ -15,7 +15,7 @@ from .outcome import Outcome, measure
 from .profile import LoadedProfile
 from .provenance import provenance
 
-BACKENDS = ("sim",)
+BACKENDS = ("sim", "hardware")
 DEFAULT_NOISE_FILE = Path("simulation") / "noise.yaml"
 
 
@@ -34,11 +34,20 @@ def load_noise(path: str | Path | None, enabled: bool = True):
     return NoiseModel.default()
 
 
-def make_backend(name: str, lp: LoadedProfile, noise=None, settings=None) -> Backend:
+def make_backend(name: str, lp: LoadedProfile, noise=None, settings=None, *, hardware=None, emulate: bool = False,
+                 realtime: bool = False) -> Backend:
+    """``sim``: the pybullet plant. ``hardware``: the cell's drivers (``hardware`` is the hardware file), on the real
+    devices or, with ``emulate``, on an emulated cell driven by the plant (``realtime`` paces it like a cell)."""
     if name == "sim":
         from .sim.plant import BulletPlant
 
         return BulletPlant(lp.profile, settings=settings, noise=noise)
+    if name == "hardware":
+        from .hardware.cell import open_backend
+        from .hardware.config import load_hardware
+
+        hw = load_hardware(hardware)
+        return open_backend(lp.profile, hw, emulate=emulate, noise=noise, settings=settings, realtime=realtime)
     raise BackendError(f"unknown backend {name!r}; available: {', '.join(BACKENDS)}", field="--backend")
 
 
@@ -70,20 +79,26 @@ class ThrowResult:
         }
         if self.plan is not None:
             d["plan"] = self.plan
+        d.update(self.extra)
         return d
 
 
 def throw_once(backend: Backend, lp: LoadedProfile, object_name: str, params: ThrowParams, seed: int,
-               target_bucket: str | None = None, on_step: Callable | None = None) -> ThrowResult:
+               target_bucket: str | None = None, on_step: Callable | None = None,
+               enter_outcome: Callable | None = None) -> ThrowResult:
     """One throw on a connected backend."""
     profile = lp.profile
     t0 = time.perf_counter()
     ctl, state = run_throw(backend, profile, object_name, params, seed=seed, on_step=on_step)
     wall = time.perf_counter() - t0
     flight = getattr(backend, "flight", None)
-    if flight is None:
-        raise BackendError(f"backend {backend.name!r} cannot observe the flight; outcomes must be entered")
-    outcome = measure(profile, ctl.state.value, flight, target_bucket, abort_reason=ctl.abort_reason)
+    if flight is None and ctl.state.value == "done":
+        if enter_outcome is None:
+            raise BackendError(f"backend {backend.name!r} cannot see where the object landed; run interactively to "
+                               "enter it (bucket / short / long / bar) or import a Tracker file")
+        outcome = enter_outcome(profile, target_bucket)
+    else:
+        outcome = measure(profile, ctl.state.value, flight, target_bucket, abort_reason=ctl.abort_reason)
     return ThrowResult(
         object=object_name,
         params=params,
@@ -93,6 +108,7 @@ def throw_once(backend: Backend, lp: LoadedProfile, object_name: str, params: Th
         sim_time_s=state.t,
         wall_time_s=wall,
         provenance=provenance(profile_hash=lp.hash, seed=seed, backend=backend.name),
+        extra={"loop_timing": backend.timing.summary()} if hasattr(backend, "timing") else {},
     )
 
 
@@ -110,3 +126,23 @@ def check_params(lp: LoadedProfile, object_name: str, alpha_i: float, alpha_f: f
     if not 0.0 <= arm_speed <= p.arm.max_speed:
         raise FlickctlError(f"{arm_speed:.3f} m/s is outside 0..{p.arm.max_speed:.3f} m/s (arm.max_speed)",
                             file=str(lp.path), field="--arm-speed")
+
+
+def operator_outcome(ask: Callable[[str], str]):
+    """An ``enter_outcome`` for a real cell: the operator says where the object landed."""
+
+    def enter(profile, target_bucket):
+        names = [b.name for b in profile.cell.buckets]
+        choices = [*names, "short", "long", "bar", "none"]
+        while True:
+            answer = ask(f"where did it land? ({' / '.join(choices)})").strip()
+            if answer in choices:
+                break
+        if answer in names:
+            b = profile.cell.bucket(answer)
+            return Outcome("in_bucket", scooped=True, bucket=answer, target_bucket=target_bucket,
+                           landing_x_m=b.range, landing_body=answer, bar_cleared=True)
+        kind = {"bar": "hit_bar", "none": "no_launch"}.get(answer, answer)
+        return Outcome(kind, scooped=True, target_bucket=target_bucket, bar_cleared=False if kind == "hit_bar" else None)
+
+    return enter

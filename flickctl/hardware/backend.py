@@ -68,6 +68,7 @@ class HardwareBackend(Backend):
         self.timing = LoopTiming()
         self.stopped: tuple[float, str] | None = None
         self.flight = world.flight if world is not None else None
+        self.owns_world = False  # the emulator's devices are closed with the backend
 
     # -- connection ------------------------------------------------------------------------------------------------
     @property
@@ -100,7 +101,10 @@ class HardwareBackend(Backend):
         except Exception:  # noqa: BLE001 - disconnecting must not fail because a device already went away
             pass
         finally:
-            for closer in (self.sensor.close, self.arm.disconnect, self.bus.shutdown):
+            closers = [self.sensor.close, self.arm.disconnect, self.bus.shutdown]
+            if self.owns_world and self.world is not None:
+                closers.append(self.world.close)
+            for closer in closers:
                 try:
                     closer()
                 except Exception:  # noqa: BLE001
@@ -193,6 +197,11 @@ class HardwareBackend(Backend):
         sent = Command(v_c, sp, kp, kd)  # type: ignore[arg-type]
         self._last_cmd = sent
         return sent
+
+    def send_hold(self) -> Command:
+        """Hold the last setpoint with the arm still (pre-flight checks)."""
+        c = self._last_cmd
+        return self.send(Command(0.0, c.setpoint, c.kp, c.kd))
 
     def _clip(self, what: str, requested: float, sent: float) -> None:
         if abs(requested - sent) > 1e-12:

@@ -1,0 +1,99 @@
+"""Opening the hardware backend on a real cell or on the emulator, and the pre-flight check."""
+
+from __future__ import annotations
+
+import math
+
+from ..backend import CONTROL_PERIOD, SafetyStop
+from ..errors import BackendError
+from ..profile import Profile
+from .config import HardwareConfig
+
+EXTRA_HINT = "the hardware extra is not installed: pip install 'flickctl[hardware]'"
+
+
+def _require(module: str, package: str) -> None:
+    try:
+        __import__(module)
+    except ImportError:
+        raise BackendError(f"{EXTRA_HINT} ({package} is missing)", field="--backend") from None
+
+
+def open_backend(profile: Profile, hw: HardwareConfig, *, emulate: bool = False, noise=None, settings=None,
+                 realtime: bool = False, faults=()):
+    """The hardware backend: on the real devices of ``hw``, or (``emulate``) on an emulated cell."""
+    _require("can", "python-can")
+    _require("serial", "pyserial")
+    if emulate:
+        from .emulator import EmulatedCell
+
+        cell = EmulatedCell(profile, hw, noise=noise, settings=settings, realtime=realtime, faults=faults)
+        backend = cell.make_backend()
+        backend.owns_world = True
+        return backend
+    import can
+
+    from .arm import URArm
+    from .backend import HardwareBackend
+    from .ir_sensor import IRSensor
+
+    def bus_factory():
+        return can.Bus(interface=hw.can.interface, channel=hw.can.channel, bitrate=hw.can.bitrate)
+
+    a = hw.arm
+    arm = URArm(a.host, frequency=a.frequency, x_axis=a.x_axis, x_origin=a.x_origin,
+                watchdog_min_frequency=a.watchdog_frequency)
+    sensor = IRSensor(hw.sensor.port, baudrate=hw.sensor.baudrate, stale_after_s=hw.sensor.stale_after)
+    return HardwareBackend(profile, hw, bus_factory=bus_factory, arm=arm, sensor=sensor)
+
+
+def preflight(backend, profile: Profile, periods: int = 50) -> list[dict]:
+    """Connect, read every device for ``periods`` control periods, verify limits and gains. One row per check."""
+    from ..controller import throw_setup
+
+    hw: HardwareConfig = backend.hw
+    rows: list[dict] = []
+
+    def row(check: str, ok: bool, detail: str) -> None:
+        rows.append({"check": check, "ok": bool(ok), "detail": detail})
+
+    f = profile.finger
+    row("torque limit", hw.limits.torque <= f.torque_limit + 1e-12,
+        f"port {hw.limits.torque:g} N·m, profile finger.torque_limit {f.torque_limit:g} N·m")
+    row("P gains", max(f.gains.p_low, f.gains.p_high) <= hw.limits.kp_max,
+        f"profile {f.gains.p_low:g} -> {f.gains.p_high:g} N·m/rad, port limit {hw.limits.kp_max:g}")
+    row("D gain", f.gains.d <= hw.limits.kd_max, f"profile {f.gains.d:g} N·m·s/rad, port limit {hw.limits.kd_max:g}")
+    row("arm speed", profile.arm.max_speed <= 3.0, f"profile arm.max_speed {profile.arm.max_speed:g} m/s (UR tool 3 m/s)")
+    try:
+        backend.connect()
+        info = getattr(backend.bus, "channel_info", f"{hw.can.interface}:{hw.can.channel}")
+        row("CAN bus", True, f"{info} open" + (" (emulated)" if backend.world is not None else ""))
+        setup, _ = throw_setup(profile, next(iter(profile.objects)), f.alpha_i_range[0])
+        state = backend.reset(setup)
+        seen_enc = {m.node_id: 0 for m in hw.motors}
+        seen_hb = {m.node_id: 0 for m in hw.motors}
+        sensor_frames = 0
+        for _ in range(periods):
+            backend.send_hold()
+            state = backend.step()
+            for m in hw.motors:
+                tel = backend.motors.telemetry[m.node_id]
+                seen_enc[m.node_id] += tel.encoder_period == backend._period
+                seen_hb[m.node_id] += tel.heartbeat_period == backend._period
+            sensor_frames = backend.sensor.frames
+        for m in hw.motors:
+            tel = backend.motors.telemetry[m.node_id]
+            row(f"ODrive node {m.node_id} ({m.name})", seen_enc[m.node_id] >= periods // 2 and not tel.axis_error,
+                f"{seen_enc[m.node_id]}/{periods} encoder frames, {seen_hb[m.node_id]} heartbeats, axis error "
+                f"0x{tel.axis_error:08X}, angle {math.degrees(tel.pos_rad or 0.0):.2f} deg")
+        row("arm (RTDE)", backend.arm.healthy(), f"TCP x {state.tcp_x:.4f} m, v {state.tcp_v:.3f} m/s")
+        row("IR sensor", sensor_frames >= periods // 2, f"{sensor_frames} frames in {periods * CONTROL_PERIOD * 1e3:.0f} ms")
+        t = backend.timing.summary()
+        row("loop timing", t["missed"] == 0, f"p50 {t['p50_ms']:.3f} ms, p99 {t['p99_ms']:.3f} ms, {t['missed']} missed")
+    except SafetyStop as e:
+        row("watchdog", False, e.reason)
+    except BackendError as e:
+        row("connect", False, e.message)
+    finally:
+        backend.disconnect()
+    return rows
