@@ -1,0 +1,119 @@
+"""Collecting flick data in the plant (the paper's Sec. III-A protocol).
+
+The paper places the object on the finger at (α_s, δ_s), holds the arm still and flicks to (α_f, δ_f). The plant
+places it the way the cell would: the fingertip scoops it (approach, extension to (α_s, δ_s)), the arm comes to rest
+at the flick point and the object settles, then the flick, all on the open table (no bar or buckets), so every
+sample is a free flight measured from release to landing. Masses 14, 24, 33, 43 g (the training discs), α_i drawn
+uniformly over 20–40°, α_f over −10–5°, δ fixed; sample k's parameters and noise come from (seed, k), so the data
+set does not depend on the number of workers and an interrupted collection resumes where it stopped.
+"""
+
+from __future__ import annotations
+
+import math
+import os
+from pathlib import Path
+from typing import Callable
+
+import numpy as np
+
+from .dataset import COLUMNS, append_row, read_rows
+
+TRAINING_OBJECTS = ("disc14", "disc24", "disc33", "disc43")
+
+
+def sample_plan(profile, n: int, seed: int, objects=TRAINING_OBJECTS) -> list[dict]:
+    """The n samples of a collection: object, α_i, α_f and the trial seed of each."""
+    f = profile.finger
+    out = []
+    for k in range(n):
+        rng = np.random.default_rng([seed, k])
+        obj = objects[k % len(objects)]
+        out.append({
+            "sample": k,
+            "object": obj,
+            "alpha_i": float(rng.uniform(*f.alpha_i_range)),
+            "alpha_f": float(rng.uniform(*f.alpha_f_range)),
+            "seed": int(seed * 100_003 + k),
+        })
+    return out
+
+
+_worker_state: dict = {}
+
+
+def _flick(job: dict) -> dict:
+    """One calibration flick (runs in a worker process with its own pybullet client)."""
+    from ..controller import ThrowParams
+    from ..sim.noise import NoiseModel
+    from ..sim.plant import BulletPlant, PlantSettings
+    from ..throw import throw_once
+
+    lp = _worker_state["lp"]
+    plant = _worker_state.get("plant")
+    if plant is None:
+        noise = NoiseModel.default() if _worker_state.get("noise", True) else NoiseModel.none()
+        plant = BulletPlant(lp.profile, settings=PlantSettings(obstacles=False), noise=noise)
+        plant.connect()
+        _worker_state["plant"] = plant
+    r = throw_once(plant, lp, job["object"], ThrowParams(job["alpha_i"], job["alpha_f"], 0.0), job["seed"])
+    o = r.outcome
+    par = o.parabola or {}
+    return {
+        "sample": job["sample"],
+        "object": job["object"],
+        "mass_kg": lp.profile.object(job["object"]).mass,
+        "alpha_i_deg": math.degrees(job["alpha_i"]),
+        "alpha_f_deg": math.degrees(job["alpha_f"]),
+        "a": par.get("a", ""), "b": par.get("b", ""), "c": par.get("c", ""),
+        "max_height_m": "" if o.max_height_m is None else o.max_height_m,
+        "range_m": "" if o.range_m is None else o.range_m,
+        "flight_time_s": "" if o.flight_time_s is None else o.flight_time_s,
+        "fit_rmse_m": "" if o.fit_rmse_m is None else o.fit_rmse_m,
+        "outcome": o.outcome,
+        "seed": job["seed"],
+        "source": f"sim:{lp.hash[:12]}",
+    }
+
+
+def _init_worker(lp, noise: bool) -> None:
+    _worker_state.clear()
+    _worker_state["lp"] = lp
+    _worker_state["noise"] = noise
+
+
+def collect(lp, out: str | Path, *, samples: int = 440, seed: int = 0, workers: int = 1, noise: bool = True,
+            on_row: Callable[[dict], None] | None = None) -> dict:
+    """Run the missing samples of a collection into ``out`` (appending, one row as each finishes)."""
+    out = Path(out)
+    done: set[int] = set()
+    if out.exists() and out.stat().st_size > 0:
+        for r in read_rows(out):
+            try:
+                done.add(int(r["sample"]))
+            except (KeyError, ValueError):
+                pass
+    jobs = [j for j in sample_plan(lp.profile, samples, seed) if j["sample"] not in done]
+    out.parent.mkdir(parents=True, exist_ok=True)
+    if workers <= 1:
+        _init_worker(lp, noise)
+        try:
+            for j in jobs:
+                row = _flick(j)
+                append_row(out, row)
+                if on_row:
+                    on_row(row)
+        finally:
+            plant = _worker_state.pop("plant", None)
+            if plant is not None:
+                plant.disconnect()
+    else:
+        import multiprocessing as mp
+
+        ctx = mp.get_context("spawn" if os.name == "nt" else "fork")
+        with ctx.Pool(workers, initializer=_init_worker, initargs=(lp, noise)) as pool:
+            for row in pool.imap_unordered(_flick, jobs):
+                append_row(out, row)
+                if on_row:
+                    on_row(row)
+    return {"planned": samples, "already_done": len(done), "ran": len(jobs), "file": str(out), "columns": COLUMNS}

@@ -1,0 +1,100 @@
+"""Flick datasets (CSV): one row per flick, failed flicks kept and flagged; columns found by name, never position."""
+
+from __future__ import annotations
+
+import csv
+import hashlib
+import math
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from ..errors import FlickctlError
+
+COLUMNS = ["sample", "object", "mass_kg", "alpha_i_deg", "alpha_f_deg", "a", "b", "c", "max_height_m", "range_m",
+           "flight_time_s", "fit_rmse_m", "outcome", "seed", "source"]
+REQUIRED = ["mass_kg", "alpha_i_deg", "alpha_f_deg", "a", "b", "c", "max_height_m", "range_m", "outcome"]
+FLEW = ("short", "long", "in_bucket")  # outcomes with a usable free flight
+
+
+class DatasetError(FlickctlError):
+    """A dataset that cannot be read or used."""
+
+
+def read_rows(path: str | Path) -> list[dict]:
+    p = Path(path)
+    if not p.exists():
+        raise DatasetError("file not found", file=str(p))
+    with open(p, newline="") as fh:
+        reader = csv.DictReader(fh)
+        missing = [c for c in REQUIRED if c not in (reader.fieldnames or [])]
+        if missing:
+            raise DatasetError(f"missing column(s) {', '.join(missing)}", file=str(p), field="header")
+        return list(reader)
+
+
+def append_row(path: str | Path, row: dict) -> None:
+    """Append one row (writing the header first for a new file), flushed to disk at once."""
+    p = Path(path)
+    new = not p.exists() or p.stat().st_size == 0
+    with open(p, "a", newline="") as fh:
+        w = csv.DictWriter(fh, fieldnames=COLUMNS, extrasaction="ignore")
+        if new:
+            w.writeheader()
+        w.writerow(row)
+        fh.flush()
+
+
+def file_hash(path: str | Path) -> str:
+    return hashlib.sha256(Path(path).read_bytes()).hexdigest()
+
+
+@dataclass(frozen=True)
+class FlightData:
+    """The usable flights of a dataset as arrays (SI, angles in radians)."""
+
+    mass: np.ndarray
+    a: np.ndarray
+    b: np.ndarray
+    c: np.ndarray
+    alpha_i: np.ndarray
+    alpha_f: np.ndarray
+    height: np.ndarray
+    range: np.ndarray
+
+    def __len__(self) -> int:
+        return len(self.mass)
+
+    def inputs(self) -> np.ndarray:
+        return np.column_stack([self.mass, self.a, self.b, self.c])
+
+    def targets(self) -> np.ndarray:
+        return np.column_stack([self.alpha_i, self.alpha_f])
+
+    def subset(self, idx) -> FlightData:
+        return FlightData(*(getattr(self, f)[idx] for f in self.__dataclass_fields__))
+
+
+def load_flights(path: str | Path) -> FlightData:
+    """The flights of a dataset, validated: every used value finite, at least 10 flights."""
+    rows = read_rows(path)
+    used = [r for r in rows if r["outcome"] in FLEW]
+    cols = {k: [] for k in ("mass_kg", "a", "b", "c", "alpha_i_deg", "alpha_f_deg", "max_height_m", "range_m")}
+    for i, r in enumerate(used):
+        for k in cols:
+            try:
+                v = float(r[k])
+            except (TypeError, ValueError):
+                v = math.nan
+            if not math.isfinite(v):
+                raise DatasetError(f"row {rows.index(r) + 2}: {k} is {r[k]!r}, not a finite number", file=str(path),
+                                   field=k)
+            cols[k].append(v)
+    if len(used) < 10:
+        raise DatasetError(f"only {len(used)} usable flights (at least 10 are needed)", file=str(path))
+    return FlightData(
+        mass=np.array(cols["mass_kg"]), a=np.array(cols["a"]), b=np.array(cols["b"]), c=np.array(cols["c"]),
+        alpha_i=np.radians(cols["alpha_i_deg"]), alpha_f=np.radians(cols["alpha_f_deg"]),
+        height=np.array(cols["max_height_m"]), range=np.array(cols["range_m"]),
+    )
