@@ -136,3 +136,41 @@ def hardware_check(profile, hardware=None, *, emulate: bool = False) -> list[dic
     hw = load_hardware(hardware)
     backend = open_backend(lp.profile, hw, emulate=emulate)
     return preflight(backend, lp.profile)
+
+
+def calibration_collect(profile, out=None, *, samples: int = 440, seed: int = 0, workers: int = 1, noise: bool = True,
+                        on_row=None) -> dict:
+    """Collect (or resume) flick data in the plant; default file calibration/<cell>/flicks.csv."""
+    from .calibration.collect import collect
+
+    lp = profile if isinstance(profile, LoadedProfile) else load_profile(profile)
+    out = Path(out) if out is not None else Path("calibration") / lp.profile.name / "flicks.csv"
+    if samples <= 0:
+        raise PlanningError("--samples must be positive")
+    return collect(lp, out, samples=samples, seed=seed, workers=workers, noise=noise, on_row=on_row)
+
+
+def import_tracker(profile, file, *, object_name: str, alpha_i: float, alpha_f: float, append=None,
+                   track: str | None = None, x0: float = 0.0, z0: float = 0.0) -> dict:
+    """A measured flight from a Tracker project or exported table, as one dataset row (appended if asked)."""
+    from .calibration.dataset import append_row
+    from .tracker import flight_parabola, read_tracker
+
+    lp = profile if isinstance(profile, LoadedProfile) else load_profile(profile)
+    obj = lp.profile.object(object_name)
+    tr = read_tracker(file, track=track)
+    par, rmse = flight_parabola(tr, x0=x0, z0=z0)
+    try:
+        rng = par.range
+    except ValueError:
+        rng = None
+    row = {
+        "sample": "", "object": object_name, "mass_kg": obj.mass, "alpha_i_deg": math.degrees(alpha_i),
+        "alpha_f_deg": math.degrees(alpha_f), "a": par.a, "b": par.b, "c": par.c,
+        "max_height_m": par.max_height, "range_m": "" if rng is None else rng,
+        "flight_time_s": float(tr.t[-1] - tr.t[0]), "fit_rmse_m": rmse,
+        "outcome": "measured" if rng is not None else "no_launch", "seed": "", "source": f"tracker:{Path(file).name}:{tr.name}",
+    }
+    if append is not None:
+        append_row(append, row)
+    return row

@@ -61,12 +61,13 @@ class Parabola:
 def parabola_from_height_range(height: float, range_: float, c: float = 0.0) -> Parabola:
     """The parabola with apex ``height`` above the table that passes z = ``c`` at x = 0 and lands at x = ``range_``.
 
-    With c = 0 this is the paper's symmetric target: a = −4H/R², b = 4H/R.
+    With c = 0 this is the paper's symmetric target: a = −4H/R², b = 4H/R. A small negative c (the flick frame's
+    origin above the fitted flight's start) is allowed too.
     """
     if height <= 0 or range_ <= 0:
         raise ValueError("height and range must be positive")
-    if not 0 <= c < height:
-        raise ValueError("c must lie in [0, height)")
+    if not c < height:
+        raise ValueError("c must be below the apex height")
     # z = H − k (x − xv)²;  z(R) = 0 and z(0) = c
     xv = range_ / (1.0 + math.sqrt(height / (height - c)))
     k = height / (range_ - xv) ** 2

@@ -167,6 +167,73 @@ def _angle_option(value: str, option: str) -> float:
         return result
 
 
+calibrate_app = typer.Typer(help="Calibration: flick data, Tracker import.", no_args_is_help=True)
+app.add_typer(calibrate_app, name="calibrate")
+
+
+@calibrate_app.command("collect")
+def calibrate_collect(
+    profile: Optional[Path] = ProfileOpt,
+    samples: int = typer.Option(440, "--samples", help="Number of flicks (the paper's data set has 440)."),
+    out: Optional[Path] = typer.Option(None, "--out", help="Dataset CSV (default calibration/<cell>/flicks.csv)."),
+    workers: int = typer.Option(1, "--workers", min=1, help="Parallel worker processes (one pybullet client each)."),
+    seed: int = typer.Option(0, "--seed", help="Seed of the sample plan; sample k always gets the same flick."),
+    no_noise: bool = typer.Option(False, "--no-noise", help="Collect on the nominal plant."),
+    as_json: bool = typer.Option(False, "--json", help="Print a JSON summary at the end."),
+) -> None:
+    """Collect flick data in the plant (the paper's protocol), appending rows as they finish; resumes a partial file.
+
+    Example: flickctl calibrate collect --samples 440 --workers 2
+    """
+    from .api import calibration_collect
+
+    progress = None
+    if not as_json:
+        from .console import trial_progress
+
+        progress = trial_progress(samples)
+    try:
+        summary = calibration_collect(profile, out, samples=samples, seed=seed, workers=workers, noise=not no_noise,
+                                      on_row=progress.advance if progress else None)
+    finally:
+        if progress is not None:
+            progress.stop()
+    if as_json:
+        _emit_json(summary)
+    else:
+        typer.echo(f"{summary['file']}: {summary['ran']} flicks run, {summary['already_done']} were already there, "
+                   f"{summary['planned']} planned")
+
+
+@calibrate_app.command("import-tracker")
+def calibrate_import_tracker(
+    file: Path = typer.Argument(..., help="Tracker project (.trk) or exported data table."),
+    object: str = typer.Option(..., "--object", "-o", help="Object name from the profile's catalog."),
+    alpha_i: str = typer.Option(..., "--alpha-i", help="α_i of the flick (degrees)."),
+    alpha_f: str = typer.Option(..., "--alpha-f", help="α_f of the flick (degrees)."),
+    append: Optional[Path] = typer.Option(None, "--append", help="Dataset CSV to append the row to."),
+    track: Optional[str] = typer.Option(None, "--track", help="Point-mass track name (default: the first)."),
+    x0: str = typer.Option("0", "--x0", help="Tracker x of the flick point (moves the track into the flick frame)."),
+    z0: str = typer.Option("0", "--z0", help="Tracker y of the table surface."),
+    profile: Optional[Path] = ProfileOpt,
+    as_json: bool = typer.Option(False, "--json", help="Print the row as JSON."),
+) -> None:
+    """Fit the flight parabola of a Tracker track and add it as a measured flick.
+
+    Example: flickctl calibrate import-tracker throw7.trk --object disc24 --alpha-i 30 --alpha-f 0 --append data.csv
+    """
+    from .api import import_tracker
+
+    row = import_tracker(profile, file, object_name=object, alpha_i=_angle_option(alpha_i, "--alpha-i"),
+                         alpha_f=_angle_option(alpha_f, "--alpha-f"), append=append, track=track,
+                         x0=_quantity_option(x0, "length", "--x0") or 0.0, z0=_quantity_option(z0, "length", "--z0") or 0.0)
+    if as_json:
+        _emit_json(row)
+    else:
+        typer.echo(f"{row['source']}: a={row['a']:.4f} b={row['b']:.4f} c={row['c']:.4f}, apex {row['max_height_m']:.3f} m, "
+                   f"fit rms {row['fit_rmse_m'] * 1e3:.2f} mm" + (f", appended to {append}" if append else ""))
+
+
 hardware_app = typer.Typer(help="The cell's hardware: pre-flight checks.", no_args_is_help=True)
 app.add_typer(hardware_app, name="hardware")
 

@@ -64,8 +64,11 @@ class Plan:
 def target_for_bucket(profile: Profile, height: float | None = None) -> tuple[float, float]:
     """Target apex height (bar + margin unless given) and stationary range (from the profile's range rule)."""
     h = height if height is not None else profile.cell.bar.height + profile.planner.bar_clearance_margin
-    if profile.planner.range_rule == "equal_height":
+    rule = profile.planner.range_rule
+    if rule == "equal_height":
         r = h
+    elif rule == "ratio":
+        r = h * float(profile.planner.range_ratio)  # type: ignore[arg-type]
     else:
         r = float(profile.planner.fixed_range)  # type: ignore[arg-type]
     return h, r
@@ -128,7 +131,8 @@ def plan_throw(
     enters = (
         ballistics.enters_bucket(path, b.range, b.opening_diameter, b.rim_height) if b is not None else None
     )
-    parabola = ballistics.parabola_from_height_range(h, r)
+    # the target parabola in the form the model learned: its c is the typical c of the calibration flights
+    parabola = ballistics.parabola_from_height_range(h, r, float(getattr(model, "query_c", 0.0) or 0.0))
     plan = Plan(
         object=object_name,
         mass_kg=obj.mass,

@@ -256,10 +256,12 @@ class Planner(_Model):
     bar_clearance_margin: Annotated[Length, Field(ge=0)] = Field(
         0.10, description="Target apex above the bar's top when planning for a bucket [m]."
     )
-    range_rule: Literal["equal_height", "fixed"] = Field(
-        "equal_height", description="Stationary target range: equal to the target height (paper), or fixed_range."
+    range_rule: Literal["equal_height", "fixed", "ratio"] = Field(
+        "equal_height",
+        description="Stationary target range: equal to the target height (paper), fixed_range, or range_ratio × height.",
     )
     fixed_range: Annotated[Length, Field(gt=0)] | None = Field(None, description="Stationary range for 'fixed'.")
+    range_ratio: Annotated[float, Field(gt=0)] | None = Field(None, description="Range / height for 'ratio'.")
     model: str | None = Field(
         None, description="Path of the learned finger model (planner step 1), relative to the profile's folder."
     )
@@ -268,6 +270,8 @@ class Planner(_Model):
     def _rule(self) -> Planner:
         if self.range_rule == "fixed" and self.fixed_range is None:
             raise ValueError("range_rule 'fixed' needs fixed_range")
+        if self.range_rule == "ratio" and self.range_ratio is None:
+            raise ValueError("range_rule 'ratio' needs range_ratio")
         return self
 
 

@@ -67,7 +67,14 @@ def test_parabola_round_trip_with_c(h, r, frac):
     assert 0 <= p.apex_x < r
 
 
-@pytest.mark.parametrize(("h", "r", "c"), [(0, 1, 0), (1, 0, 0), (-1, 1, 0), (1, 1, 1), (1, 1, -0.1), (1, 1, 2)])
+def test_parabola_from_height_range_allows_a_slightly_negative_c():
+    # the calibration flights' fitted c can be a little below 0 (origin above the flight's start)
+    p = B.parabola_from_height_range(0.5, 1.0, -0.02)
+    assert p.max_height == pytest.approx(0.5) and p.range == pytest.approx(1.0)
+    assert float(p.z(0.0)) == pytest.approx(-0.02)
+
+
+@pytest.mark.parametrize(("h", "r", "c"), [(0, 1, 0), (1, 0, 0), (-1, 1, 0), (1, 1, 1), (1, 1, 2)])
 def test_parabola_from_height_range_rejects(h, r, c):
     with pytest.raises(ValueError):
         B.parabola_from_height_range(h, r, c)

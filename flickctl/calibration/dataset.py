@@ -15,7 +15,7 @@ from ..errors import FlickctlError
 COLUMNS = ["sample", "object", "mass_kg", "alpha_i_deg", "alpha_f_deg", "a", "b", "c", "max_height_m", "range_m",
            "flight_time_s", "fit_rmse_m", "outcome", "seed", "source"]
 REQUIRED = ["mass_kg", "alpha_i_deg", "alpha_f_deg", "a", "b", "c", "max_height_m", "range_m", "outcome"]
-FLEW = ("short", "long", "in_bucket")  # outcomes with a usable free flight
+FLEW = ("short", "long", "in_bucket", "measured")  # outcomes with a usable free flight ("measured": Tracker)
 
 
 class DatasetError(FlickctlError):

@@ -1,0 +1,116 @@
+"""Calibration figures as PNG files: the sample density over range x height (paper Fig. 5) and learning curves
+(paper Fig. 6).
+
+matplotlib is imported inside the functions (Agg canvas via ``matplotlib.figure.Figure``, no pyplot, so no global
+backend is changed).
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Iterable
+
+import numpy as np
+
+from ..errors import FlickctlError
+from .dataset import FlightData
+
+#: line colours of the learning curves, as in the paper's Fig. 6
+QUERY_COLOURS = {"low": "tab:blue", "moderate": "tab:green", "high": "tab:orange"}
+
+
+def _check_out(out) -> Path:
+    p = Path(out)
+    if not p.parent.is_dir():
+        raise FlickctlError("folder does not exist", file=str(p))
+    return p
+
+
+def _query_points(queries) -> list[tuple[float, float]]:
+    """(range, height) of each query: a Parabola-like object (``.range``, ``.max_height``) or a (range, height) pair."""
+    pts = []
+    for q in queries or []:
+        if hasattr(q, "max_height") and hasattr(q, "range"):
+            pts.append((float(q.range), float(q.max_height)))
+        else:
+            r, h = q
+            pts.append((float(r), float(h)))
+    return pts
+
+
+def density_figure(data: FlightData, out, queries: Iterable | None = None, *, bins: int = 20) -> Path:
+    """Number of flights per bin over range x max height (a 2-D histogram with a colour bar), axes in metres.
+
+    ``queries`` are optional target points, each a (range, height) pair or a Parabola, marked with x.
+    """
+    p = _check_out(out)
+    if len(data) == 0:
+        raise FlickctlError("no flights to draw", file=str(p))
+    from matplotlib.backends.backend_agg import FigureCanvasAgg
+    from matplotlib.figure import Figure
+
+    pts = _query_points(queries)
+    counts, r_edges, h_edges = np.histogram2d(np.asarray(data.range), np.asarray(data.height), bins=bins)
+    fig = Figure(figsize=(6.4, 5.0), dpi=110)
+    FigureCanvasAgg(fig)
+    ax = fig.add_subplot(1, 1, 1)
+    mesh = ax.pcolormesh(r_edges, h_edges, counts.T, cmap="viridis", shading="flat")
+    cb = fig.colorbar(mesh, ax=ax)
+    cb.set_label("flights per bin")
+    if pts:
+        qr, qh = zip(*pts)
+        ax.scatter(qr, qh, marker="x", s=80, linewidths=2.0, color="red", zorder=3, label="query")
+        ax.legend(loc="upper left", fontsize=8)
+        ax.set_xlim(min(r_edges[0], *qr) - 0.02, max(r_edges[-1], *qr) + 0.02)
+        ax.set_ylim(min(h_edges[0], *qh) - 0.02, max(h_edges[-1], *qh) + 0.02)
+    ax.set_xlabel("range [m]")
+    ax.set_ylabel("max height [m]")
+    ax.set_title(f"flick data density ({len(data)} flights)")
+    fig.tight_layout()
+    fig.savefig(p, format="png")
+    return p
+
+
+def learning_curve_figure(rows: list[dict], out) -> Path:
+    """Height error (top) and range error (bottom) [m] against the number of training samples, one line per query.
+
+    ``rows``: dicts with n_samples, query ("low"/"moderate"/"high"; others drawn in grey), height_mae_m and
+    range_mae_m. Rows of the same query and sample count are averaged.
+    """
+    p = _check_out(out)
+    need = ("n_samples", "query", "height_mae_m", "range_mae_m")
+    if not rows:
+        raise FlickctlError("no learning-curve rows to draw", file=str(p))
+    series: dict[str, dict[int, list[tuple[float, float]]]] = {}
+    for i, r in enumerate(rows):
+        missing = [k for k in need if k not in r]
+        if missing:
+            raise FlickctlError(f"row {i} lacks {', '.join(missing)}", file=str(p), field="rows")
+        series.setdefault(str(r["query"]), {}).setdefault(int(r["n_samples"]), []).append(
+            (float(r["height_mae_m"]), float(r["range_mae_m"])))
+    from matplotlib.backends.backend_agg import FigureCanvasAgg
+    from matplotlib.figure import Figure
+
+    fig = Figure(figsize=(6.4, 6.0), dpi=110)
+    FigureCanvasAgg(fig)
+    ax_h = fig.add_subplot(2, 1, 1)
+    ax_r = fig.add_subplot(2, 1, 2, sharex=ax_h)
+    known = [q for q in QUERY_COLOURS if q in series]
+    for q in known + sorted(set(series) - set(known)):
+        ns = sorted(series[q])
+        h = [np.mean([v[0] for v in series[q][n]]) for n in ns]
+        rr = [np.mean([v[1] for v in series[q][n]]) for n in ns]
+        colour = QUERY_COLOURS.get(q, "grey")
+        ax_h.plot(ns, h, "o-", color=colour, label=q)
+        ax_r.plot(ns, rr, "o-", color=colour, label=q)
+    ax_h.set_ylabel("height error [m]")
+    ax_r.set_ylabel("range error [m]")
+    ax_r.set_xlabel("number of training samples")
+    for ax in (ax_h, ax_r):
+        ax.grid(True, alpha=0.3)
+        ax.set_ylim(bottom=0)
+    ax_h.legend(title="query", fontsize=8)
+    ax_h.tick_params(labelbottom=False)
+    fig.tight_layout()
+    fig.savefig(p, format="png")
+    return p

@@ -1,0 +1,499 @@
+"""The learned finger model (planner step 1, paper Sec. III-B): f: (m, a, b, c) -> (α_i, α_f).
+
+A three-layer network Linear(4, h) – tanh – Linear(h, h) – tanh – Linear(h, 2) on normalised inputs and outputs,
+trained full-batch with Adam on the density-weighted loss
+
+    L = Σ_i w_i e_i / Σ_i w_i,   e_i = mean over (α_i, α_f) of the squared error in normalised units,
+
+where w_i is the inverse of the (Gaussian-smoothed) sample frequency at sample i's (range, height), so flights in
+sparse regions of the (range, height) plane count more (:func:`density_weights`).
+
+torch is imported only inside :func:`train`, :func:`save_model` and :meth:`LearnedFingerModel.load`. A loaded model
+predicts with a pure-numpy forward pass, so the planner's inner loop needs no torch at all.
+
+Model file (``torch.save`` of plain data only, read back with ``torch.load(..., weights_only=True)``)::
+
+    format "flickctl-finger-model", version 1, architecture {layers, activation, inputs, outputs},
+    normalisation {x_mean, x_std, y_mean, y_std}, weights {W1, b1, W2, b2, W3, b3} (W as in_features x
+    out_features nested lists), dataset_hash, profile_hash, query_c, density_weighting, losses {train, val,
+    best_epoch, best_val}, n_train, n_val, domain {mass, height, range, c: [min, max]}, created (UTC ISO 8601), meta.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import datetime as _dt
+import hashlib
+import io
+import json
+import math
+import os
+import tempfile
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Callable
+
+import numpy as np
+
+from ..ballistics import Parabola
+from ..errors import FlickctlError, ModelUnavailable
+from .dataset import FlightData
+
+FORMAT = "flickctl-finger-model"
+VERSION = 1
+INPUTS = ("mass_kg", "a", "b", "c")
+OUTPUTS = ("alpha_i_rad", "alpha_f_rad")
+RETRAIN = "retrain with `flickctl calibrate train`"
+_LAYERS = ("W1", "b1", "W2", "b2", "W3", "b3")
+
+
+# --------------------------------------------------------------------------------------------------------------------
+# density weighting
+
+
+def _gaussian_kernel(sigma: float) -> np.ndarray:
+    radius = max(1, int(math.ceil(3.0 * sigma)))
+    k = np.exp(-0.5 * (np.arange(-radius, radius + 1) / sigma) ** 2)
+    return k / k.sum()
+
+
+def _convolve_axis(a: np.ndarray, k: np.ndarray, axis: int) -> np.ndarray:
+    """Zero-padded 'same' convolution of ``a`` with the 1-D kernel ``k`` along ``axis``."""
+    r = len(k) // 2
+    a = np.moveaxis(a, axis, 0)
+    n = a.shape[0]
+    padded = np.zeros((n + 2 * r, *a.shape[1:]))
+    padded[r:r + n] = a
+    out = np.zeros_like(a, dtype=float)
+    for j, kj in enumerate(k):
+        out += kj * padded[j:j + n]
+    return np.moveaxis(out, 0, axis)
+
+
+def _smooth(counts: np.ndarray, sigma: float) -> np.ndarray:
+    """Separable Gaussian smoothing, renormalised at the grid's edges (so a uniform grid stays uniform)."""
+    if sigma <= 0:
+        return counts.astype(float)
+    k = _gaussian_kernel(sigma)
+    num = _convolve_axis(_convolve_axis(counts.astype(float), k, 0), k, 1)
+    den = _convolve_axis(_convolve_axis(np.ones_like(counts, dtype=float), k, 0), k, 1)
+    return num / den
+
+
+def density_weights(height, range_, bins: int = 20, sigma_bins: float = 1.0) -> np.ndarray:
+    """Per-sample weights, the inverse of the smoothed sample frequency in the (range, height) plane.
+
+    With n_jk the 2-D histogram of the samples over ``bins`` x ``bins`` equal bins spanning the data's range and
+    height, and G the Gaussian kernel with standard deviation ``sigma_bins`` bins (truncated at 3σ):
+
+        ñ_jk = Σ_pq G(p) G(q) n_{j+p, k+q} / Σ_pq G(p) G(q) [bin (j+p, k+q) inside the grid]
+        w_i  = 1 / ñ_{bin(i)},   then w ← w / mean(w)
+
+    so the weights have mean 1, uniformly spread samples all weigh ≈ 1 and samples in a dense cluster weigh less
+    than isolated ones. (The denominator renormalises the kernel at the grid's edges instead of treating the
+    outside as empty.) ``sigma_bins = 0`` uses the raw histogram.
+    """
+    h = np.asarray(height, dtype=float).ravel()
+    r = np.asarray(range_, dtype=float).ravel()
+    if h.shape != r.shape:
+        raise ValueError("height and range must have the same length")
+    if h.size == 0:
+        raise ValueError("no samples")
+    if not (np.all(np.isfinite(h)) and np.all(np.isfinite(r))):
+        raise ValueError("height and range must be finite")
+    if bins < 1 or sigma_bins < 0:
+        raise ValueError("bins must be >= 1 and sigma_bins >= 0")
+    counts, r_edges, h_edges = np.histogram2d(r, h, bins=bins)
+    smooth = _smooth(counts, float(sigma_bins))
+    # the bin of each sample, as np.histogram2d assigns it (the last bin is closed on the right)
+    ir = np.clip(np.searchsorted(r_edges, r, side="right") - 1, 0, bins - 1)
+    ih = np.clip(np.searchsorted(h_edges, h, side="right") - 1, 0, bins - 1)
+    w = 1.0 / smooth[ir, ih]
+    return w / w.mean()
+
+
+# --------------------------------------------------------------------------------------------------------------------
+# numpy forward pass
+
+
+def _forward(x: np.ndarray, p: dict[str, np.ndarray]) -> np.ndarray:
+    h = np.tanh(x @ p["W1"] + p["b1"])
+    h = np.tanh(h @ p["W2"] + p["b2"])
+    return h @ p["W3"] + p["b3"]
+
+
+def _fold(weights: dict[str, np.ndarray], norm: dict[str, np.ndarray]) -> dict[str, np.ndarray]:
+    """The weights with the input and output normalisation folded into the first and last layers."""
+    xm, xs, ym, ys = (np.asarray(norm[k], dtype=float) for k in ("x_mean", "x_std", "y_mean", "y_std"))
+    W1 = weights["W1"] / xs[:, None]
+    return {
+        "W1": np.ascontiguousarray(W1),
+        "b1": weights["b1"] - xm @ W1,
+        "W2": np.ascontiguousarray(weights["W2"]),
+        "b2": np.asarray(weights["b2"], dtype=float),
+        "W3": np.ascontiguousarray(weights["W3"] * ys[None, :]),
+        "b3": weights["b3"] * ys + ym,
+    }
+
+
+# --------------------------------------------------------------------------------------------------------------------
+# training
+
+
+@dataclass
+class TrainResult:
+    """A trained network (the best-validation weights) and how it got there.
+
+    ``weights``: W1 (4, h), b1 (h,), W2 (h, h), b2, W3 (h, 2), b3, applied as x @ W + b to normalised inputs.
+    ``normalisation``: x_mean, x_std (4,), y_mean, y_std (2,). Losses are the weighted loss in normalised units,
+    one entry per epoch, for the weights at the start of that epoch; ``best_epoch`` indexes them.
+    """
+
+    weights: dict[str, np.ndarray]
+    normalisation: dict[str, np.ndarray]
+    train_loss: list[float]
+    val_loss: list[float]
+    best_epoch: int
+    n_train: int
+    n_val: int
+    hidden: int
+    density_weighting: bool
+    seed: int
+    epochs_run: int
+    stopped_early: bool
+    query_c: float  # median c of the training flights
+    domain: dict[str, list[float]] = field(default_factory=dict)  # [min, max] of mass, height, range, c (training)
+    val_mae_deg: tuple[float, float] | None = None  # (α_i, α_f) mean abs error on the validation split, best weights
+
+    @property
+    def best_val_loss(self) -> float:
+        losses = self.val_loss if self.n_val else self.train_loss
+        return float(losses[self.best_epoch])
+
+    def predict_batch(self, inputs) -> np.ndarray:
+        """(N, 4) rows of (m, a, b, c) -> (N, 2) rows of (α_i, α_f) [rad]."""
+        x = np.atleast_2d(np.asarray(inputs, dtype=float))
+        return _forward(x, _fold(self.weights, self.normalisation))
+
+
+@contextlib.contextmanager
+def _deterministic_torch(seed: int):
+    """Seeded, deterministic, single-threaded torch; every global setting restored on exit."""
+    import torch
+
+    prev_det = torch.are_deterministic_algorithms_enabled()
+    prev_warn = torch.is_deterministic_algorithms_warn_only_enabled()
+    prev_threads = torch.get_num_threads()
+    try:
+        torch.use_deterministic_algorithms(True)
+        torch.set_num_threads(1)
+        with torch.random.fork_rng(devices=[]):
+            torch.manual_seed(seed)
+            yield torch
+    finally:
+        torch.set_num_threads(prev_threads)
+        torch.use_deterministic_algorithms(prev_det, warn_only=prev_warn)
+
+
+def _std(a: np.ndarray) -> np.ndarray:
+    s = a.std(axis=0)
+    return np.where(s > 1e-12 * np.maximum(1.0, np.abs(a.mean(axis=0))), s, 1.0)
+
+
+def train(
+    data: FlightData,
+    *,
+    epochs: int = 3000,
+    hidden: int = 64,
+    lr: float = 3e-3,
+    density_weighting: bool = True,
+    val_fraction: float = 0.2,
+    patience: int = 200,
+    seed: int = 0,
+    on_epoch: Callable[[int, float, float], object] | None = None,
+) -> TrainResult:
+    """Fit f: (m, a, b, c) -> (α_i, α_f) to ``data`` (see the module docstring for the network and the loss).
+
+    The validation split (``round(val_fraction · N)`` flights, at least 1 when ``val_fraction`` > 0) comes from a
+    permutation seeded by ``seed``; mean/std normalisation comes from the training split. Training stops after
+    ``epochs`` epochs or when the validation loss has not improved for ``patience`` epochs; the weights of the best
+    validation loss are kept (with ``val_fraction = 0`` the training loss decides). ``on_epoch(epoch, train_loss,
+    val_loss)`` is called after every epoch (``val_loss`` is nan without a validation split).
+
+    Deterministic: the same data and seed give bit-identical weights (float64, single thread, deterministic
+    algorithms; torch's global settings and RNG state are restored afterwards).
+    """
+    n = len(data)
+    if epochs < 1 or hidden < 1 or lr <= 0 or patience < 1:
+        raise ValueError("epochs, hidden and patience must be >= 1 and lr > 0")
+    if not 0.0 <= val_fraction < 1.0:
+        raise ValueError("val_fraction must lie in [0, 1)")
+    X_all = data.inputs().astype(float)
+    Y_all = data.targets().astype(float)
+    if not (np.all(np.isfinite(X_all)) and np.all(np.isfinite(Y_all))):
+        raise ValueError("the flight data holds non-finite values")
+    n_val = 0 if val_fraction == 0 else int(min(max(1, round(val_fraction * n)), n - 2))
+    if n - n_val < 2:
+        raise ValueError(f"only {n} flights: too few to train on")
+    perm = np.random.default_rng(seed).permutation(n)
+    val_idx, tr_idx = np.sort(perm[:n_val]), np.sort(perm[n_val:])
+    tr = data.subset(tr_idx)
+
+    x_mean, x_std = X_all[tr_idx].mean(axis=0), _std(X_all[tr_idx])
+    y_mean, y_std = Y_all[tr_idx].mean(axis=0), _std(Y_all[tr_idx])
+    Xn = (X_all - x_mean) / x_std
+    Yn = (Y_all - y_mean) / y_std
+
+    def weights_of(idx: np.ndarray) -> np.ndarray:
+        if not density_weighting or len(idx) == 0:
+            return np.ones(len(idx))
+        return density_weights(data.height[idx], data.range[idx])
+
+    w_tr, w_val = weights_of(tr_idx), weights_of(val_idx)
+
+    with _deterministic_torch(seed) as torch:
+        dt = torch.float64
+        net = torch.nn.Sequential(
+            torch.nn.Linear(4, hidden, dtype=dt), torch.nn.Tanh(),
+            torch.nn.Linear(hidden, hidden, dtype=dt), torch.nn.Tanh(),
+            torch.nn.Linear(hidden, 2, dtype=dt),
+        )
+        opt = torch.optim.Adam(net.parameters(), lr=lr)
+        xt, yt = torch.tensor(Xn[tr_idx], dtype=dt), torch.tensor(Yn[tr_idx], dtype=dt)
+        wt = torch.tensor(w_tr / w_tr.sum(), dtype=dt)
+        xv, yv = torch.tensor(Xn[val_idx], dtype=dt), torch.tensor(Yn[val_idx], dtype=dt)
+        wv = torch.tensor(w_val / w_val.sum() if n_val else w_val, dtype=dt)
+
+        def snapshot() -> dict[str, np.ndarray]:
+            lin = [m for m in net if isinstance(m, torch.nn.Linear)]
+            out = {}
+            for i, m in enumerate(lin, start=1):
+                out[f"W{i}"] = m.weight.detach().numpy().T.copy()
+                out[f"b{i}"] = m.bias.detach().numpy().copy()
+            return out
+
+        train_hist: list[float] = []
+        val_hist: list[float] = []
+        best, best_epoch, best_w = math.inf, 0, snapshot()
+        stopped_early = False
+        for epoch in range(epochs):
+            opt.zero_grad(set_to_none=True)
+            e = ((net(xt) - yt) ** 2).mean(dim=1)
+            loss = (wt * e).sum()
+            loss.backward()
+            if n_val:
+                with torch.no_grad():
+                    v = float((wv * ((net(xv) - yv) ** 2).mean(dim=1)).sum())
+            else:
+                v = math.nan
+            tl = float(loss.detach())
+            train_hist.append(tl)
+            val_hist.append(v)
+            score = v if n_val else tl
+            if score < best:
+                best, best_epoch, best_w = score, epoch, snapshot()
+            opt.step()
+            if on_epoch is not None:
+                on_epoch(epoch, tl, v)
+            if epoch - best_epoch >= patience:
+                stopped_early = True
+                break
+
+    norm = {"x_mean": x_mean, "x_std": x_std, "y_mean": y_mean, "y_std": y_std}
+    result = TrainResult(
+        weights=best_w, normalisation=norm, train_loss=train_hist, val_loss=val_hist, best_epoch=best_epoch,
+        n_train=len(tr_idx), n_val=n_val, hidden=hidden, density_weighting=density_weighting, seed=seed,
+        epochs_run=len(train_hist), stopped_early=stopped_early, query_c=float(np.median(tr.c)),
+        domain={k: [float(getattr(tr, k).min()), float(getattr(tr, k).max())]
+                for k in ("mass", "height", "range", "c")},
+    )
+    if n_val:
+        err = np.abs(result.predict_batch(X_all[val_idx]) - Y_all[val_idx])
+        result.val_mae_deg = tuple(float(v) for v in np.degrees(err.mean(axis=0)))  # type: ignore[assignment]
+    return result
+
+
+# --------------------------------------------------------------------------------------------------------------------
+# the model file
+
+
+def _plain(obj):
+    """JSON-like plain data (dict/list/str/int/float/bool/None) for ``meta``; numpy scalars/arrays converted."""
+    def default(o):
+        if isinstance(o, np.ndarray):
+            return o.tolist()
+        if isinstance(o, np.generic):
+            return o.item()
+        if isinstance(o, Path):
+            return str(o)
+        raise TypeError(f"meta holds a {type(o).__name__}, which a model file cannot store")
+    return json.loads(json.dumps(obj, default=default))
+
+
+def save_model(path, result: TrainResult, *, dataset_hash: str, profile_hash: str, query_c: float | None = None,
+               meta: dict | None = None) -> Path:
+    """Write ``result`` as one model file (plain lists and floats via ``torch.save``), atomically.
+
+    ``query_c`` is the c the planner should use for target parabolas (normally the median c of the training
+    flights, ``result.query_c``, which is used when it is not given).
+    """
+    import torch
+
+    p = Path(path)
+    if not p.parent.is_dir():
+        raise FlickctlError("folder does not exist", file=str(p))
+    qc = result.query_c if query_c is None else float(query_c)
+    if not math.isfinite(qc):
+        raise ValueError("query_c must be finite")
+    payload = {
+        "format": FORMAT,
+        "version": VERSION,
+        "architecture": {"type": "mlp", "layers": [4, result.hidden, result.hidden, 2], "activation": "tanh",
+                         "inputs": list(INPUTS), "outputs": list(OUTPUTS)},
+        "normalisation": {k: np.asarray(v, dtype=float).tolist() for k, v in result.normalisation.items()},
+        "weights": {k: np.asarray(result.weights[k], dtype=float).tolist() for k in _LAYERS},
+        "dataset_hash": str(dataset_hash),
+        "profile_hash": str(profile_hash),
+        "query_c": qc,
+        "density_weighting": bool(result.density_weighting),
+        "losses": {"train": [float(v) for v in result.train_loss], "val": [float(v) for v in result.val_loss],
+                   "best_epoch": int(result.best_epoch), "best_val": result.best_val_loss},
+        "n_train": int(result.n_train),
+        "n_val": int(result.n_val),
+        "seed": int(result.seed),
+        "epochs_run": int(result.epochs_run),
+        "val_mae_deg": None if result.val_mae_deg is None else [float(v) for v in result.val_mae_deg],
+        "domain": _plain(result.domain),
+        "created": _dt.datetime.now(_dt.timezone.utc).isoformat(timespec="seconds"),
+        "meta": _plain(meta or {}),
+    }
+    fd, tmp = tempfile.mkstemp(dir=p.parent, prefix=f".{p.name}.", suffix=".tmp")
+    try:
+        with os.fdopen(fd, "wb") as fh:
+            torch.save(payload, fh)
+        os.replace(tmp, p)
+    except BaseException:
+        with contextlib.suppress(OSError):
+            os.unlink(tmp)
+        raise
+    return p
+
+
+def _array(raw, shape: tuple[int, ...], name: str, file: str) -> np.ndarray:
+    try:
+        a = np.asarray(raw, dtype=float)
+    except (TypeError, ValueError):
+        raise ModelUnavailable(f"{name} is not numeric; {RETRAIN}", file=file, field=name) from None
+    if a.shape != shape:
+        raise ModelUnavailable(f"{name} has shape {a.shape}, expected {shape}; {RETRAIN}", file=file, field=name)
+    if not np.all(np.isfinite(a)):
+        raise ModelUnavailable(f"{name} holds non-finite values; {RETRAIN}", file=file, field=name)
+    return a
+
+
+class LearnedFingerModel:
+    """A trained finger model loaded from its file; implements the planner's ``FingerModel`` protocol."""
+
+    def __init__(self, payload: dict, *, file_hash: str, path: str = "<memory>"):
+        file = path
+        arch = payload.get("architecture")
+        layers = arch.get("layers") if isinstance(arch, dict) else None
+        if (not isinstance(layers, list) or len(layers) != 4 or layers[0] != 4 or layers[3] != 2
+                or not all(isinstance(v, int) and v > 0 for v in layers) or layers[1] != layers[2]
+                or arch.get("activation") != "tanh"):
+            raise ModelUnavailable(f"unsupported architecture {layers!r}; {RETRAIN}", file=file, field="architecture")
+        h = layers[1]
+        w, nm = payload.get("weights"), payload.get("normalisation")
+        if not isinstance(w, dict) or not isinstance(nm, dict):
+            raise ModelUnavailable(f"weights or normalisation missing; {RETRAIN}", file=file, field="weights")
+        shapes = {"W1": (4, h), "b1": (h,), "W2": (h, h), "b2": (h,), "W3": (h, 2), "b3": (2,)}
+        weights = {k: _array(w.get(k), s, f"weights.{k}", file) for k, s in shapes.items()}
+        nshapes = {"x_mean": (4,), "x_std": (4,), "y_mean": (2,), "y_std": (2,)}
+        norm = {k: _array(nm.get(k), s, f"normalisation.{k}", file) for k, s in nshapes.items()}
+        if np.any(norm["x_std"] <= 0) or np.any(norm["y_std"] <= 0):
+            raise ModelUnavailable(f"normalisation std must be positive; {RETRAIN}", file=file, field="normalisation")
+        qc = payload.get("query_c")
+        if not isinstance(qc, (int, float)) or isinstance(qc, bool) or not math.isfinite(qc):
+            raise ModelUnavailable(f"query_c is {qc!r}, not a finite number; {RETRAIN}", file=file, field="query_c")
+        self.path = path
+        self.hash = file_hash
+        self.dataset_hash = str(payload.get("dataset_hash", ""))
+        self.profile_hash = str(payload.get("profile_hash", ""))
+        self.query_c = float(qc)
+        self.hidden = h
+        self.density_weighting = bool(payload.get("density_weighting", False))
+        self.n_train = payload.get("n_train")
+        self.n_val = payload.get("n_val")
+        self.created = payload.get("created")
+        self.losses = payload.get("losses", {})
+        self.domain = payload.get("domain", {})
+        self.val_mae_deg = payload.get("val_mae_deg")
+        self.meta = payload.get("meta") or {}
+        p = _fold(weights, norm)
+        self._W1, self._b1, self._W2, self._b2, self._W3, self._b3 = (p[k] for k in _LAYERS)
+        self._W1_rows = [self._W1[i].copy() for i in range(4)]
+
+    @classmethod
+    def load(cls, path, *, profile_hash: str | None = None) -> LearnedFingerModel:
+        """Read a model file; ``ModelUnavailable`` (naming the file) when it cannot be used.
+
+        With ``profile_hash`` given, a model trained for another profile is refused.
+        """
+        p = Path(path)
+        file = str(p)
+        if not p.is_file():
+            raise ModelUnavailable(f"no finger model here; train one with `flickctl calibrate train`", file=file)
+        try:
+            raw = p.read_bytes()
+        except OSError as e:
+            raise ModelUnavailable(f"cannot read the finger model: {e.strerror or e}", file=file) from None
+        digest = hashlib.sha256(raw).hexdigest()
+        import torch
+
+        try:
+            payload = torch.load(io.BytesIO(raw), weights_only=True, map_location="cpu")
+        except Exception as e:  # noqa: BLE001 - any unpickling failure means the same to the user
+            detail = (str(e).strip().splitlines() or [type(e).__name__])[0][:160]
+            raise ModelUnavailable(f"not a readable finger model file ({type(e).__name__}: {detail}); {RETRAIN}",
+                                   file=file) from None
+        if not isinstance(payload, dict) or payload.get("format") != FORMAT:
+            got = payload.get("format") if isinstance(payload, dict) else type(payload).__name__
+            raise ModelUnavailable(f"not a flickctl finger model (format {got!r}, expected {FORMAT!r})",
+                                   file=file, field="format")
+        version = payload.get("version")
+        if not isinstance(version, int) or isinstance(version, bool) or version < 1:
+            raise ModelUnavailable(f"invalid model version {version!r}; {RETRAIN}", file=file, field="version")
+        if version > VERSION:
+            raise ModelUnavailable(
+                f"model format version {version} is newer than this flickctl reads (up to {VERSION}); upgrade "
+                f"flickctl or {RETRAIN}", file=file, field="version")
+        model = cls(payload, file_hash=digest, path=file)
+        if profile_hash is not None and model.profile_hash != profile_hash:
+            raise ModelUnavailable(
+                f"the model was trained for profile {model.profile_hash[:12] or '(none)'} but the loaded profile is "
+                f"{profile_hash[:12]}; {RETRAIN}", file=file, field="profile_hash")
+        return model
+
+    def predict(self, mass: float, parabola: Parabola) -> tuple[float, float]:
+        """(α_i, α_f) [rad] for an object of ``mass`` [kg] and the target ``parabola`` (pure numpy)."""
+        W1 = self._W1_rows
+        z = (self._b1 + mass * W1[0]) + (parabola.a * W1[1] + parabola.b * W1[2] + parabola.c * W1[3])
+        h = np.tanh(z)
+        h = np.tanh(h @ self._W2 + self._b2)
+        y = h @ self._W3 + self._b3
+        ai, af = float(y[0]), float(y[1])
+        if not (math.isfinite(ai) and math.isfinite(af)):
+            raise ValueError(f"non-finite model input: mass {mass!r}, parabola {parabola!r}")
+        return ai, af
+
+    def predict_batch(self, inputs) -> np.ndarray:
+        """(N, 4) rows of (m, a, b, c) -> (N, 2) rows of (α_i, α_f) [rad]."""
+        x = np.asarray(inputs, dtype=float)
+        if x.ndim != 2 or x.shape[1] != 4:
+            raise ValueError(f"inputs must have shape (N, 4), got {x.shape}")
+        h = np.tanh(x @ self._W1 + self._b1)
+        h = np.tanh(h @ self._W2 + self._b2)
+        return h @ self._W3 + self._b3
+
+    def __repr__(self) -> str:
+        return f"LearnedFingerModel({self.path!r}, hash={self.hash[:12]}, hidden={self.hidden})"

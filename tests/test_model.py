@@ -1,0 +1,269 @@
+"""The learned finger model (planner step 1): density weights, training, the model file, figures.
+
+A synthetic data set comes from a known smooth forward map (m, α_i, α_f) -> (H, R); the parabolas follow from
+parabola_from_height_range(H, R, c ≈ 5 mm). No physics, no lab data.
+"""
+
+from __future__ import annotations
+
+import math
+import sys
+
+import numpy as np
+import pytest
+from PIL import Image
+
+from flickctl.ballistics import Parabola, parabola_from_height_range
+from flickctl.calibration.dataset import FlightData
+from flickctl.calibration.figures import density_figure, learning_curve_figure
+from flickctl.calibration.model import LearnedFingerModel, density_weights, save_model, train
+from flickctl.errors import FlickctlError, ModelUnavailable
+
+MASSES = (0.014, 0.024, 0.033, 0.043)
+
+
+def forward_map(m, ai, af):
+    """A smooth, invertible (for each mass) map from finger parameters [rad] to apex height and range [m]."""
+    u = (np.degrees(ai) - 20.0) / 20.0  # 0..1
+    w = (np.degrees(af) + 10.0) / 15.0  # 0..1
+    mm = (np.asarray(m) - 0.014) / 0.029  # 0..1
+    h = 0.25 + 0.32 * u * (1.0 - 0.3 * mm) + 0.05 * w + 0.03 * np.sin(np.pi * u)
+    r = 0.50 + 0.55 * w + 0.30 * u - 0.15 * mm + 0.05 * u * w
+    return h, r
+
+
+def synthetic(n: int, seed: int = 0) -> FlightData:
+    rng = np.random.default_rng(seed)
+    m = np.array(MASSES)[rng.integers(0, len(MASSES), n)]
+    ai = np.radians(rng.uniform(20.0, 40.0, n))
+    af = np.radians(rng.uniform(-10.0, 5.0, n))
+    c = 0.005 + rng.normal(0.0, 0.001, n)
+    h, r = forward_map(m, ai, af)
+    pars = [parabola_from_height_range(float(hh), float(rr), float(cc)) for hh, rr, cc in zip(h, r, c)]
+    return FlightData(
+        mass=m, a=np.array([p.a for p in pars]), b=np.array([p.b for p in pars]), c=c,
+        alpha_i=ai, alpha_f=af, height=h, range=r,
+    )
+
+
+@pytest.fixture(scope="module")
+def data():
+    return synthetic(400, seed=1)
+
+
+@pytest.fixture(scope="module")
+def trained(data):
+    return train(data, epochs=800, seed=0)
+
+
+@pytest.fixture(scope="module")
+def model_file(trained, tmp_path_factory):
+    p = tmp_path_factory.mktemp("model") / "finger.pt"
+    save_model(p, trained, dataset_hash="d" * 64, profile_hash="a" * 64, query_c=trained.query_c,
+               meta={"note": "test", "n": np.int64(3)})
+    return p
+
+
+# --------------------------------------------------------------------------------------------------- density weights
+
+
+def test_uniform_grid_gives_unit_weights():
+    r, h = np.meshgrid(np.linspace(0.5, 1.5, 40), np.linspace(0.2, 0.7, 40))
+    w = density_weights(h.ravel(), r.ravel())
+    assert w.shape == (1600,)
+    assert np.allclose(w, 1.0, atol=1e-9)
+
+
+def test_uniform_random_weights_near_one():
+    rng = np.random.default_rng(3)
+    w = density_weights(rng.uniform(0.2, 0.7, 20000), rng.uniform(0.5, 1.5, 20000))
+    assert abs(w.mean() - 1.0) < 1e-12
+    assert np.percentile(np.abs(w - 1.0), 95) < 0.15
+
+
+def test_dense_cluster_weighs_less_than_isolated_points():
+    rng = np.random.default_rng(4)
+    # a tight cluster at (1.0 m, 0.4 m) and 20 isolated flights well away from it
+    iso_h = np.tile([0.2, 0.45, 0.7, 0.3, 0.6], 4)
+    iso_r = np.repeat([0.5, 0.75, 1.3, 1.5], 5)
+    h = np.concatenate([0.4 + rng.normal(0, 0.005, 200), iso_h])
+    r = np.concatenate([1.0 + rng.normal(0, 0.005, 200), iso_r])
+    w = density_weights(h, r)
+    assert abs(w.mean() - 1.0) < 1e-12
+    assert w[:200].max() < w[200:].min()
+    assert np.all(w > 0) and np.all(np.isfinite(w))
+
+
+def test_density_weights_reject_bad_input():
+    with pytest.raises(ValueError):
+        density_weights([], [])
+    with pytest.raises(ValueError):
+        density_weights([0.1, np.nan], [0.5, 0.6])
+
+
+# ---------------------------------------------------------------------------------------------------------- training
+
+
+def test_trained_model_inverts_the_forward_map(trained):
+    test = synthetic(200, seed=99)
+    pred = trained.predict_batch(test.inputs())
+    mae = np.degrees(np.abs(pred - test.targets()).mean(axis=0))
+    assert mae[0] < 1.5 and mae[1] < 1.5, mae
+    assert trained.n_train + trained.n_val == 400 and trained.n_val == 80
+    assert len(trained.train_loss) == trained.epochs_run == len(trained.val_loss)
+    assert trained.val_loss[trained.best_epoch] == min(trained.val_loss)
+    assert trained.val_loss[trained.best_epoch] < trained.val_loss[0] / 20
+    assert abs(trained.query_c - 0.005) < 0.001
+
+
+def test_training_is_deterministic_and_restores_torch_settings(data):
+    import torch
+
+    threads = torch.get_num_threads()
+    det = torch.are_deterministic_algorithms_enabled()
+    rng_state = torch.random.get_rng_state()
+    small = data.subset(np.arange(120))
+    a = train(small, epochs=120, hidden=16, seed=5)
+    b = train(small, epochs=120, hidden=16, seed=5)
+    c = train(small, epochs=120, hidden=16, seed=6)
+    for k in a.weights:
+        assert np.array_equal(a.weights[k], b.weights[k]), k
+    assert a.train_loss == b.train_loss
+    assert any(not np.array_equal(a.weights[k], c.weights[k]) for k in a.weights)
+    assert torch.get_num_threads() == threads
+    assert torch.are_deterministic_algorithms_enabled() == det
+    assert torch.equal(torch.random.get_rng_state(), rng_state)
+
+
+def test_early_stopping_keeps_best_weights(data):
+    seen = []
+    r = train(data.subset(np.arange(60)), epochs=5000, hidden=32, lr=3e-2, patience=30, seed=2,
+              on_epoch=lambda e, t, v: seen.append(e))
+    assert r.stopped_early and r.epochs_run < 5000
+    assert r.epochs_run - 1 - r.best_epoch == 30
+    assert seen == list(range(r.epochs_run))
+    assert r.best_val_loss == min(r.val_loss)
+    # the kept weights are those of the best epoch: their validation loss, recomputed, is the recorded best
+    small = data.subset(np.arange(60))
+    val = np.sort(np.random.default_rng(2).permutation(60)[:r.n_val])
+    w = density_weights(small.height[val], small.range[val])
+    ys = r.normalisation["y_std"]
+    e = (((r.predict_batch(small.inputs()[val]) - small.targets()[val]) / ys) ** 2).mean(axis=1)
+    assert float((w * e).sum() / w.sum()) == pytest.approx(r.best_val_loss, rel=1e-9)
+
+
+def test_density_weighting_can_be_switched_off(data):
+    small = data.subset(np.arange(100))
+    on = train(small, epochs=50, hidden=8, seed=1)
+    off = train(small, epochs=50, hidden=8, seed=1, density_weighting=False)
+    assert on.density_weighting and not off.density_weighting
+    assert on.train_loss[0] != off.train_loss[0]
+
+
+# -------------------------------------------------------------------------------------------------------- model file
+
+
+def test_save_load_round_trip(trained, model_file):
+    m = LearnedFingerModel.load(model_file, profile_hash="a" * 64)
+    test = synthetic(50, seed=7)
+    assert np.allclose(m.predict_batch(test.inputs()), trained.predict_batch(test.inputs()), rtol=0, atol=1e-12)
+    par = Parabola(float(test.a[0]), float(test.b[0]), float(test.c[0]))
+    ai, af = m.predict(float(test.mass[0]), par)
+    assert isinstance(ai, float) and isinstance(af, float)
+    assert np.allclose([ai, af], trained.predict_batch(test.inputs()[:1])[0], atol=1e-12)
+    import hashlib
+
+    assert m.hash == hashlib.sha256(model_file.read_bytes()).hexdigest()
+    assert m.dataset_hash == "d" * 64 and m.profile_hash == "a" * 64
+    assert m.query_c == pytest.approx(trained.query_c)
+    assert m.meta == {"note": "test", "n": 3}
+
+
+def test_loading_without_profile_hash_skips_the_check(model_file):
+    assert LearnedFingerModel.load(model_file).profile_hash == "a" * 64
+
+
+def test_profile_hash_mismatch(model_file):
+    with pytest.raises(ModelUnavailable) as ei:
+        LearnedFingerModel.load(model_file, profile_hash="b" * 64)
+    msg = str(ei.value)
+    assert "calibrate train" in msg and "a" * 12 in msg and "b" * 12 in msg
+    assert ei.value.file == str(model_file)
+
+
+def test_corrupt_file(tmp_path):
+    p = tmp_path / "bad.pt"
+    p.write_bytes(np.random.default_rng(0).bytes(4096))
+    with pytest.raises(ModelUnavailable) as ei:
+        LearnedFingerModel.load(p)
+    assert ei.value.file == str(p)
+
+
+def test_truncated_file(model_file, tmp_path):
+    p = tmp_path / "short.pt"
+    p.write_bytes(model_file.read_bytes()[:500])
+    with pytest.raises(ModelUnavailable):
+        LearnedFingerModel.load(p)
+
+
+def test_missing_file(tmp_path):
+    with pytest.raises(ModelUnavailable) as ei:
+        LearnedFingerModel.load(tmp_path / "nope.pt")
+    assert ei.value.file == str(tmp_path / "nope.pt")
+
+
+def test_wrong_format_and_newer_version(tmp_path):
+    import torch
+
+    p = tmp_path / "other.pt"
+    torch.save({"format": "something-else", "version": 1}, p)
+    with pytest.raises(ModelUnavailable, match="format"):
+        LearnedFingerModel.load(p)
+    torch.save({"format": "flickctl-finger-model", "version": 2}, p)
+    with pytest.raises(ModelUnavailable, match="newer"):
+        LearnedFingerModel.load(p)
+
+
+def test_non_plain_pickle_is_refused(tmp_path):
+    import torch
+
+    p = tmp_path / "obj.pt"
+    torch.save({"format": "flickctl-finger-model", "version": 1, "x": Parabola(1.0, 2.0, 3.0)}, p)
+    with pytest.raises(ModelUnavailable):
+        LearnedFingerModel.load(p)
+
+
+def test_predict_needs_no_torch(model_file, monkeypatch):
+    m = LearnedFingerModel.load(model_file)
+    monkeypatch.setitem(sys.modules, "torch", None)  # any `import torch` now raises ImportError
+    ai, af = m.predict(0.024, parabola_from_height_range(0.45, 0.9, 0.005))
+    assert math.isfinite(ai) and math.isfinite(af)
+    out = m.predict_batch(np.array([[0.024, -2.0, 2.0, 0.005]]))
+    assert out.shape == (1, 2)
+
+
+def test_save_to_missing_folder(trained, tmp_path):
+    with pytest.raises(FlickctlError):
+        save_model(tmp_path / "no" / "m.pt", trained, dataset_hash="x", profile_hash="y", query_c=0.0)
+
+
+# ----------------------------------------------------------------------------------------------------------- figures
+
+
+def test_density_figure_png(data, tmp_path):
+    out = density_figure(data, tmp_path / "density.png", queries=[(0.6, 0.6), parabola_from_height_range(0.4, 0.9)])
+    with Image.open(out) as im:
+        assert im.format == "PNG" and im.size[0] > 100
+    with pytest.raises(FlickctlError) as ei:
+        density_figure(data, tmp_path / "missing" / "d.png")
+    assert ei.value.file == str(tmp_path / "missing" / "d.png")
+
+
+def test_learning_curve_png(tmp_path):
+    rows = [{"n_samples": n, "query": q, "height_mae_m": 0.05 / n**0.5 * k, "range_mae_m": 0.08 / n**0.5 * k}
+            for n in (20, 50, 100, 200) for q, k in (("low", 1.0), ("moderate", 1.2), ("high", 1.5))]
+    out = learning_curve_figure(rows, tmp_path / "curve.png")
+    with Image.open(out) as im:
+        assert im.format == "PNG"
+    with pytest.raises(FlickctlError):
+        learning_curve_figure(rows, tmp_path / "missing" / "c.png")
