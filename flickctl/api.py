@@ -14,14 +14,42 @@ from .errors import ProfileError
 from .provenance import provenance
 
 
+def model_path(lp: LoadedProfile) -> Path | None:
+    """The profile's finger model file (planner.model, relative to the profile's folder), or None."""
+    m = lp.profile.planner.model
+    return None if m is None else (Path(lp.path).parent / m)
+
+
+def load_model(lp: LoadedProfile, *, required: bool = False):
+    """Planner step 1 for this profile: the learned model, checked against the profile's hash."""
+    from .calibration.model import LearnedFingerModel
+    from .errors import ModelUnavailable
+
+    path = model_path(lp)
+    if path is None:
+        if required:
+            raise ModelUnavailable("the profile names no finger model (planner.model); train one with "
+                                   "`flickctl calibrate train`", file=str(lp.path), field="planner.model")
+        return None
+    if not path.exists():
+        if required:
+            raise ModelUnavailable("model file not found; train it with `flickctl calibrate train`", file=str(path))
+        return None
+    return LearnedFingerModel.load(path, profile_hash=lp.hash)
+
+
 def make_plan(profile: str | os.PathLike | LoadedProfile | None, object_name: str, *, bucket: str | None = None,
-              height: float | None = None, range_: float | None = None, arm_speed: float | None = None) -> dict:
+              height: float | None = None, range_: float | None = None, arm_speed: float | None = None,
+              model=None, require_model: bool = False) -> dict:
     """Plan a throw (see :func:`flickctl.planner.plan_throw`) and return it as a JSON-ready dict."""
     lp = profile if isinstance(profile, LoadedProfile) else load_profile(profile)
     if bucket is not None and (range_ is not None and height is None):
         raise PlanningError("with --bucket, --range needs --height too")
+    if model is None:
+        model = load_model(lp, required=require_model)
     try:
-        plan = plan_throw(lp.profile, object_name, bucket=bucket, height=height, range_=range_, arm_speed=arm_speed)
+        plan = plan_throw(lp.profile, object_name, bucket=bucket, height=height, range_=range_, arm_speed=arm_speed,
+                          model=model)
     except ProfileError as e:  # an unknown object or bucket: name the profile it is not in
         if e.file is not None:
             raise
@@ -54,10 +82,11 @@ def describe_profile(profile: str | os.PathLike | LoadedProfile | None) -> dict:
     }
 
 
-def run_throws(profile, object_name: str, alpha_i: float, alpha_f: float, arm_speed: float, *, backend: str = "sim",
-               seed: int = 0, trials: int = 1, noise: bool = True, noise_file=None, trace=None, plot=None,
-               video=None, on_result=None, hardware=None, emulate: bool = False, realtime: bool = False,
-               enter_outcome=None) -> list[dict]:
+def run_throws(profile, object_name: str, alpha_i: float | None, alpha_f: float | None, arm_speed: float | None, *,
+               backend: str = "sim", seed: int = 0, trials: int = 1, noise: bool = True, noise_file=None, trace=None,
+               plot=None, video=None, on_result=None, hardware=None, emulate: bool = False, realtime: bool = False,
+               enter_outcome=None, bucket: str | None = None, height: float | None = None,
+               range_: float | None = None) -> list[dict]:
     """Throw ``trials`` times with fixed finger parameters; trial k uses seed + k.
 
     Each finished trial is handed to ``on_result`` (and appended to ``trace``) before the next one starts, so an
@@ -67,6 +96,25 @@ def run_throws(profile, object_name: str, alpha_i: float, alpha_f: float, arm_sp
     from .throw import check_params, load_noise, make_backend, throw_once
 
     lp = profile if isinstance(profile, LoadedProfile) else load_profile(profile)
+    plan = None
+    predicted = None
+    if bucket is not None or height is not None:
+        if alpha_i is not None or alpha_f is not None:
+            raise PlanningError("give either --alpha-i/--alpha-f or a target (--bucket, or --height/--range)")
+        plan = make_plan(lp, object_name, bucket=bucket, height=height, range_=range_, arm_speed=arm_speed,
+                         require_model=True)
+        if plan["alpha_i_deg"] is None:
+            raise PlanningError("the planner gave no finger parameters")
+        alpha_i, alpha_f = math.radians(plan["alpha_i_deg"]), math.radians(plan["alpha_f_deg"])
+        lo, hi = lp.profile.finger.alpha_i_range
+        lo_f, hi_f = lp.profile.finger.alpha_f_range
+        alpha_i = min(max(alpha_i, lo), hi)
+        alpha_f = min(max(alpha_f, lo_f), hi_f)
+        arm_speed = plan["arm_speed_mps"]
+        predicted = _predicted_path(plan)
+    elif alpha_i is None or alpha_f is None:
+        raise PlanningError("give --alpha-i and --alpha-f, or a target (--bucket, or --height/--range)")
+    arm_speed = 0.0 if arm_speed is None else arm_speed
     check_params(lp, object_name, alpha_i, alpha_f, arm_speed)
     noise_model = load_noise(noise_file, enabled=noise)
     params = ThrowParams(alpha_i, alpha_f, arm_speed)
@@ -83,6 +131,7 @@ def run_throws(profile, object_name: str, alpha_i: float, alpha_f: float, arm_sp
         for k in range(trials):
             res = throw_once(be, lp, object_name, params, seed + k, enter_outcome=enter_outcome,
                              on_step=_video_hook(recorder) if k == 0 and recorder is not None else None)
+            res.plan = plan
             d = res.to_dict()
             d["noise"] = noise
             out.append(d)
@@ -96,7 +145,7 @@ def run_throws(profile, object_name: str, alpha_i: float, alpha_f: float, arm_sp
     if plot is not None:
         from .plots import plot_throw
 
-        plot_throw(lp.profile, with_paths, plot,
+        plot_throw(lp.profile, with_paths, plot, predicted=predicted,
                    title=f"{object_name}: alpha_i {math.degrees(alpha_i):.1f} deg, alpha_f "
                          f"{math.degrees(alpha_f):.1f} deg, arm {arm_speed:.2f} m/s")
     return out
@@ -174,3 +223,39 @@ def import_tracker(profile, file, *, object_name: str, alpha_i: float, alpha_f: 
     if append is not None:
         append_row(append, row)
     return row
+
+
+def _predicted_path(plan: dict) -> list[tuple[float, float]]:
+    from .ballistics import launch_velocity, sample_trajectory
+
+    vx, vz = launch_velocity(plan["target_height_m"], plan["stationary_range_m"], plan["arm_speed_mps"])
+    path = sample_trajectory(0.0, 0.0, vx, vz, dt=2e-3)
+    return [(float(x), float(z)) for x, z in zip(path[:, 1], path[:, 2])]
+
+
+def calibration_train(profile, data=None, out=None, *, epochs: int = 3000, density_weighting: bool = True,
+                      seed: int = 0, on_epoch=None) -> dict:
+    """Train planner step 1 on a flick dataset; writes the model with its provenance. Returns a summary."""
+    from .calibration.dataset import file_hash, load_flights
+    from .calibration.model import save_model, train
+
+    lp = profile if isinstance(profile, LoadedProfile) else load_profile(profile)
+    data = Path(data) if data is not None else Path("calibration") / lp.profile.name / "flicks.csv"
+    out = Path(out) if out is not None else (model_path(lp) or Path("calibration") / lp.profile.name / "model.pt")
+    flights = load_flights(data)
+    result = train(flights, epochs=epochs, density_weighting=density_weighting, seed=seed, on_epoch=on_epoch)
+    save_model(out, result, dataset_hash=file_hash(data), profile_hash=lp.hash,
+               meta={"dataset": str(data), "profile": str(lp.path), "seed": seed,
+                     "code_version": provenance(profile_hash=lp.hash)["code_version"]})
+    return {"model": str(out), "dataset": str(data), "flights": len(flights), "n_train": result.n_train,
+            "n_val": result.n_val, "best_epoch": result.best_epoch, "epochs_run": result.epochs_run,
+            "val_mae_deg": result.val_mae_deg, "density_weighting": density_weighting, "profile_hash": lp.hash}
+
+
+def calibration_density(profile, data=None, out="density.png") -> str:
+    from .calibration.dataset import load_flights
+    from .calibration.figures import density_figure
+
+    lp = profile if isinstance(profile, LoadedProfile) else load_profile(profile)
+    data = Path(data) if data is not None else Path("calibration") / lp.profile.name / "flicks.csv"
+    return str(density_figure(load_flights(data), out))

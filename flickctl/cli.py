@@ -93,9 +93,12 @@ def plan(
 @app.command()
 def throw(
     object: str = typer.Option(..., "--object", "-o", help="Object name from the profile's catalog."),
-    alpha_i: str = typer.Option(..., "--alpha-i", help="Initial angle of attack α_i, e.g. 30 or '30 deg' (plain numbers are degrees)."),
-    alpha_f: str = typer.Option(..., "--alpha-f", help="Final angle of attack α_f, e.g. 0 or '-5 deg' (plain numbers are degrees)."),
-    arm_speed: str = typer.Option("0", "--arm-speed", help="Arm speed at the flick [m/s]."),
+    alpha_i: Optional[str] = typer.Option(None, "--alpha-i", help="Initial angle of attack α_i, e.g. 30 or '30 deg' (plain numbers are degrees)."),
+    alpha_f: Optional[str] = typer.Option(None, "--alpha-f", help="Final angle of attack α_f, e.g. 0 or '-5 deg' (plain numbers are degrees)."),
+    arm_speed: Optional[str] = typer.Option(None, "--arm-speed", help="Arm speed at the flick [m/s] (default 0; planned for --bucket)."),
+    bucket: Optional[str] = typer.Option(None, "--bucket", "-b", help="Plan the throw into this bucket (needs the finger model)."),
+    height: Optional[str] = typer.Option(None, "--height", help="Plan for this apex [m] (with --range)."),
+    range_: Optional[str] = typer.Option(None, "--range", help="Plan for this stationary range [m] (with --height)."),
     backend: str = typer.Option("sim", "--backend", help="Where to throw: 'sim' (the pybullet plant) or 'hardware' "
                                 "(the cell's CAN/RTDE/serial drivers)."),
     emulate: bool = typer.Option(False, "--emulate", help="With --backend hardware: run the real drivers against "
@@ -112,15 +115,18 @@ def throw(
     plot: Optional[Path] = typer.Option(None, "--plot", help="Draw the side view of the throws as PNG."),
     video: Optional[Path] = typer.Option(None, "--video", help="Render the first trial from pybullet's camera as GIF."),
 ) -> None:
-    """Throw an object with given finger parameters and measure where it lands (apex, range, bucket).
+    """Throw an object and measure where it lands (apex, range, bucket): with given finger parameters, or planned.
 
-    Example: flickctl throw --object disc24 --alpha-i 20 --alpha-f 0 --arm-speed 0.5 --trials 5 --plot throws.png
+    Examples: flickctl throw --object disc24 --alpha-i 20 --alpha-f 0 --arm-speed 0.5 --trials 5 --plot throws.png;
+    flickctl throw --object disc14 --bucket bucket1 --trials 5 (plans α_i, α_f and the arm speed first)
     """
     from .api import run_throws
 
-    ai = _angle_option(alpha_i, "--alpha-i")
-    af = _angle_option(alpha_f, "--alpha-f")
+    ai = _angle_option(alpha_i, "--alpha-i") if alpha_i is not None else None
+    af = _angle_option(alpha_f, "--alpha-f") if alpha_f is not None else None
     v = _quantity_option(arm_speed, "speed", "--arm-speed")
+    h = _quantity_option(height, "length", "--height")
+    r = _quantity_option(range_, "length", "--range")
     for path, opt in ((trace, "--trace"), (plot, "--plot"), (video, "--video")):
         if path is not None and not path.resolve().parent.is_dir():
             raise FlickctlError("the folder does not exist", file=str(path), field=opt)
@@ -147,7 +153,7 @@ def throw(
             enter = operator_outcome(lambda q: typer.prompt(q))
         run_throws(profile, object, ai, af, v, backend=backend, seed=seed, trials=trials, noise=not no_noise,
                    noise_file=noise, trace=trace, plot=plot, video=video, on_result=on_result, hardware=hardware,
-                   emulate=emulate, realtime=realtime, enter_outcome=enter)
+                   emulate=emulate, realtime=realtime, enter_outcome=enter, bucket=bucket, height=h, range_=r)
     finally:
         if progress is not None:
             progress.stop()
@@ -167,7 +173,8 @@ def _angle_option(value: str, option: str) -> float:
         return result
 
 
-calibrate_app = typer.Typer(help="Calibration: flick data, Tracker import.", no_args_is_help=True)
+calibrate_app = typer.Typer(help="Calibration: flick data, Tracker import, the finger model, figures.",
+                            no_args_is_help=True)
 app.add_typer(calibrate_app, name="calibrate")
 
 
@@ -232,6 +239,48 @@ def calibrate_import_tracker(
     else:
         typer.echo(f"{row['source']}: a={row['a']:.4f} b={row['b']:.4f} c={row['c']:.4f}, apex {row['max_height_m']:.3f} m, "
                    f"fit rms {row['fit_rmse_m'] * 1e3:.2f} mm" + (f", appended to {append}" if append else ""))
+
+
+@calibrate_app.command("train")
+def calibrate_train(
+    profile: Optional[Path] = ProfileOpt,
+    data: Optional[Path] = typer.Option(None, "--data", help="Flick dataset (default calibration/<cell>/flicks.csv)."),
+    out: Optional[Path] = typer.Option(None, "--out", help="Model file (default the profile's planner.model)."),
+    epochs: int = typer.Option(3000, "--epochs", min=1, help="Most epochs (early stopping on the validation loss)."),
+    no_density_weighting: bool = typer.Option(False, "--no-density-weighting", help="Plain mean loss instead of Eq. (3)."),
+    seed: int = typer.Option(0, "--seed", help="Seed of the split and the initial weights."),
+    as_json: bool = typer.Option(False, "--json", help="Print the training summary as JSON."),
+) -> None:
+    """Train the finger model f: (m, a, b, c) -> (α_i, α_f) (paper Eq. (2), density-weighted loss Eq. (3)).
+
+    Example: flickctl calibrate train --data calibration/lab/flicks.csv --out calibration/lab/model.pt
+    """
+    from .api import calibration_train
+
+    summary = calibration_train(profile, data, out, epochs=epochs, density_weighting=not no_density_weighting,
+                                seed=seed)
+    if as_json:
+        _emit_json(summary)
+    else:
+        mae = summary["val_mae_deg"] or (float("nan"), float("nan"))
+        typer.echo(f"{summary['model']}: {summary['flights']} flights ({summary['n_train']} train, {summary['n_val']} "
+                   f"validation), best epoch {summary['best_epoch']} of {summary['epochs_run']}, validation MAE "
+                   f"alpha_i {mae[0]:.2f} deg, alpha_f {mae[1]:.2f} deg")
+
+
+@calibrate_app.command("density")
+def calibrate_density(
+    profile: Optional[Path] = ProfileOpt,
+    data: Optional[Path] = typer.Option(None, "--data", help="Flick dataset (default calibration/<cell>/flicks.csv)."),
+    out: Path = typer.Option(Path("density.png"), "--out", help="PNG to write."),
+) -> None:
+    """Draw the data density over range x height (the paper's Fig. 5).
+
+    Example: flickctl calibrate density --out density.png
+    """
+    from .api import calibration_density
+
+    typer.echo(calibration_density(profile, data, out))
 
 
 hardware_app = typer.Typer(help="The cell's hardware: pre-flight checks.", no_args_is_help=True)

@@ -122,11 +122,14 @@ def plan_throw(
     vx, vz = ballistics.launch_velocity(h, r, v)
     path = ballistics.sample_trajectory(0.0, 0.0, vx, vz, dt=1e-3)
     bar = profile.cell.bar
-    clearance = ballistics.bar_clearance(path, bar.x, bar.height, bar.thickness, obj.half_size)
+    # the object near its apex flies roughly flat (the plant's flights tumble slowly), so the planner keeps its
+    # centre half a thickness plus the margin above the bar; the bounding radius would rule out every box
+    half = obj.thickness / 2
+    clearance = ballistics.bar_clearance(path, bar.x, bar.height, bar.thickness, half)
     if b is not None and clearance < 0:
         raise PlanningError(
             f"the planned flight (apex {h:.3f} m) passes {-clearance:.3f} m too low over the bar for "
-            f"{object_name!r} (half-size {obj.half_size:.3f} m); raise planner.bar_clearance_margin or --height"
+            f"{object_name!r} (half thickness {half:.3f} m); raise planner.bar_clearance_margin or --height"
         )
     enters = (
         ballistics.enters_bucket(path, b.range, b.opening_diameter, b.rim_height) if b is not None else None

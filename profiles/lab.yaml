@@ -148,5 +148,10 @@ objects:
     description: carton box 118x10 mm, 23 g (Table II column 7)
 
 planner:
-  bar_clearance_margin: 10 cm  # target apex 0.60 m for the 0.50 m bar
-  range_rule: equal_height     # paper, Sec. IV-C: target range = target height
+  bar_clearance_margin: 7 cm   # target apex 0.57 m for the 0.50 m bar (the plant's light discs reach ~0.6 m)
+  # The paper sets the target range equal to the target height (range_rule: equal_height). This plant's flicks come
+  # down 1.4-3 times as far out as they rise (calibration/lab/flicks.csv), so no H = R flick exists for it; the
+  # planner targets range = 1.8 x height, inside the calibrated flicks.
+  range_rule: ratio
+  range_ratio: 1.8
+  model: ../calibration/lab/model.pt   # planner step 1, relative to this file (flickctl calibrate train)

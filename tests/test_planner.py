@@ -20,7 +20,23 @@ from flickctl.planner import plan_throw, target_for_bucket
 from flickctl.profile import load_profile
 
 ROOT = Path(__file__).resolve().parents[1]
-LAB = ROOT / "profiles" / "lab.yaml"
+LAB_FILE = ROOT / "profiles" / "lab.yaml"
+
+
+def _paper_profile() -> Path:
+    """The lab cell with the paper's planner settings (target range = height, apex bar + 10 cm) and no finger model:
+    the foundation's planner step 2 on its own."""
+    import tempfile
+
+    text = LAB_FILE.read_text()
+    head, _, _ = text.partition("\nplanner:")
+    folder = Path(tempfile.mkdtemp(prefix="flickctl-paper-"))
+    out = folder / "paper.yaml"
+    out.write_text(head + "\nplanner:\n  bar_clearance_margin: 10 cm\n  range_rule: equal_height\n")
+    return out
+
+
+LAB = _paper_profile()
 
 from paper import TABLE_I  # noqa: E402
 
@@ -204,9 +220,9 @@ def test_bucket_nearer_than_the_stationary_range(capsys):
 
 
 def test_bar_too_low_is_an_error(capsys):
-    # apex 0.52 m over a 0.50 m bar cannot clear a 70 mm disc (half-size ~36 mm)
+    # apex 0.505 m over a 0.50 m bar cannot keep a 16 mm thick disc's centre half a thickness above it
     code, out, err = run(capsys, "plan", "--profile", str(LAB), "--object", "disc24", "--bucket", "bucket1",
-                         "--height", "0.52")
+                         "--height", "0.505")
     assert code == 2
     assert "too low over the bar" in err and "bar_clearance_margin" in err
 
@@ -244,3 +260,26 @@ def test_bad_unit_on_the_command_line_is_a_clean_error():
     assert "Traceback" not in proc.stdout + proc.stderr
     assert proc.returncode == 2
     assert "--height" in proc.stderr
+
+
+# --- with the lab profile's finger model (planner step 1) -------------------------------------------------------------
+
+
+def test_lab_bucket_plan_reports_finger_parameters(capsys):
+    code, out, err = run(capsys, "plan", "--profile", str(LAB_FILE), "--object", "disc14", "--bucket", "bucket1",
+                         "--json")
+    assert code == 0, err
+    d = json.loads(out)
+    lo, hi = load_profile(LAB_FILE).profile.finger.alpha_i_range
+    assert math.radians(d["alpha_i_deg"]) == pytest.approx(math.radians(d["alpha_i_deg"]))
+    assert lo <= math.radians(d["alpha_i_deg"]) <= hi
+    assert d["finger_model"] and d["provenance"]["model_hash"] == d["finger_model"]
+    assert d["predicted_range_m"] == pytest.approx(1.15, abs=1e-3) and d["bar_clearance_m"] > 0
+
+
+def test_a_model_for_another_profile_is_a_clean_error(capsys, tmp_path):
+    other = tmp_path / "lab.yaml"
+    other.write_text(LAB_FILE.read_text().replace("mass: 14 g", "mass: 15 g").replace(
+        "model: ../calibration/lab/model.pt", f"model: {LAB_FILE.parent.parent / 'calibration/lab/model.pt'}"))
+    code, out, err = run(capsys, "plan", "--profile", str(other), "--object", "disc14", "--bucket", "bucket1")
+    assert code == 2 and "calibrate train" in err and "Traceback" not in err

@@ -442,7 +442,7 @@ class LearnedFingerModel:
         p = Path(path)
         file = str(p)
         if not p.is_file():
-            raise ModelUnavailable(f"no finger model here; train one with `flickctl calibrate train`", file=file)
+            raise ModelUnavailable("no finger model here; train one with `flickctl calibrate train`", file=file)
         try:
             raw = p.read_bytes()
         except OSError as e:

@@ -1,0 +1,526 @@
+"""The durable trial store behind ``flickctl batch``: one SQLite file holding campaigns, their plans and finished trials.
+
+Durability
+----------
+The database runs in WAL mode with ``synchronous=FULL`` and every finished trial is committed in its own
+transaction before :meth:`TrialStore.record_trial` returns. WAL with ``synchronous=NORMAL`` already survives a
+SIGKILL of the process at any moment (the commit is in the WAL file, i.e. in the OS page cache, when ``COMMIT``
+returns); ``FULL`` additionally fsyncs the WAL on every commit, so a recorded trial also survives power loss or a
+kernel crash. A trial takes seconds (simulation) to tens of seconds (hardware), so one fsync per trial costs
+nothing measurable, while losing a trial on the real cell costs operator time and wear. Hence FULL.
+
+A kill mid-transaction leaves no partial trial: SQLite rolls the uncommitted tail of the WAL back on the next open.
+
+Duplicates
+----------
+``(campaign_id, trial_index)`` is the primary key of ``trials``. Recording a trial that is already there is *not*
+an error: it is ignored (``INSERT ... ON CONFLICT DO NOTHING``; the first recorded result wins) and
+:meth:`TrialStore.record_trial` returns False. That makes resume idempotent: a runner that re-runs a trial whose
+commit raced a kill cannot create a second row. Unlike ``INSERT OR IGNORE`` the conflict clause only swallows the
+primary-key conflict, never NOT NULL / CHECK / foreign-key violations.
+
+Every trial must belong to the campaign's plan (a composite foreign key to ``planned_trials``), and the planned
+fields passed to ``record_trial`` (cell_index, object, target, seed) must match the stored plan, so a resume with a
+regenerated, different plan fails loudly instead of mixing two plans.
+
+Errors
+------
+Everything the user can act on is a :class:`StoreError` (a FlickctlError: exit code 2, no traceback) naming the
+store file: a folder that cannot be created, a file that is not an SQLite database or not a flickctl store, a store
+written by a newer flickctl, a store locked by another writer beyond the busy timeout, a read-only location, an
+unknown campaign id.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import hashlib
+import json
+import math
+import os
+import secrets
+import sqlite3
+from contextlib import contextmanager
+from datetime import datetime, timedelta, timezone
+from pathlib import Path
+from typing import Any, Iterator
+
+from .errors import FlickctlError
+
+FORMAT_VERSION = 1
+DEFAULT_STORE = Path("runs") / "flickctl.sqlite"
+STORE_ENV = "FLICKCTL_STORE"
+DEFAULT_BUSY_TIMEOUT_S = 5.0
+CAMPAIGN_STATUSES = ("running", "finished", "interrupted")
+_NEWEST_IDS_IN_ERRORS = 5
+
+_SCHEMA = """
+CREATE TABLE IF NOT EXISTS meta (
+    key   TEXT PRIMARY KEY,
+    value NOT NULL
+);
+CREATE TABLE IF NOT EXISTS campaigns (
+    campaign_id    TEXT PRIMARY KEY,
+    name           TEXT NOT NULL,
+    campaign_file  TEXT,
+    campaign_yaml  TEXT,
+    campaign_hash  TEXT,
+    profile_path   TEXT,
+    profile_hash   TEXT,
+    model_hash     TEXT,
+    code_version   TEXT,
+    backend        TEXT,
+    base_seed      INTEGER,
+    status         TEXT NOT NULL CHECK (status IN ('running', 'finished', 'interrupted')),
+    planned_trials INTEGER NOT NULL,
+    created_at     TEXT NOT NULL,
+    finished_at    TEXT
+);
+CREATE INDEX IF NOT EXISTS campaigns_by_created ON campaigns (created_at);
+CREATE TABLE IF NOT EXISTS planned_trials (
+    campaign_id TEXT NOT NULL REFERENCES campaigns (campaign_id) ON DELETE CASCADE,
+    trial_index INTEGER NOT NULL,
+    cell_index  INTEGER,
+    object      TEXT,
+    target      TEXT,
+    seed        INTEGER,
+    PRIMARY KEY (campaign_id, trial_index)
+);
+CREATE TABLE IF NOT EXISTS trials (
+    campaign_id TEXT NOT NULL REFERENCES campaigns (campaign_id) ON DELETE CASCADE,
+    trial_index INTEGER NOT NULL,
+    cell_index  INTEGER,
+    object      TEXT,
+    target      TEXT,
+    seed        INTEGER,
+    status      TEXT NOT NULL DEFAULT 'done' CHECK (status IN ('done')),
+    outcome     TEXT,
+    result      TEXT NOT NULL,
+    started_at  TEXT,
+    finished_at TEXT NOT NULL,
+    wall_time_s REAL,
+    PRIMARY KEY (campaign_id, trial_index),
+    FOREIGN KEY (campaign_id, trial_index) REFERENCES planned_trials (campaign_id, trial_index) ON DELETE CASCADE
+);
+"""
+
+_PLANNED_FIELDS = ("cell_index", "object", "target", "seed")
+
+
+class StoreError(FlickctlError):
+    """The trial store cannot be opened, read or written (names the store file)."""
+
+
+def default_store_path() -> Path:
+    """``$FLICKCTL_STORE`` when set (and not empty), else ``runs/flickctl.sqlite`` relative to the current directory."""
+    env = os.environ.get(STORE_ENV, "").strip()
+    return Path(env).expanduser() if env else DEFAULT_STORE
+
+
+def open_store(path: str | os.PathLike | None = None, *, create: bool = True, readonly: bool = False,
+               busy_timeout: float = DEFAULT_BUSY_TIMEOUT_S) -> "TrialStore":
+    """Open (and with ``create`` make) the store at ``path`` (default: :func:`default_store_path`)."""
+    return TrialStore(path, create=create, readonly=readonly, busy_timeout=busy_timeout)
+
+
+def _now() -> datetime:
+    return datetime.now(timezone.utc)
+
+
+def _iso(t: datetime) -> str:
+    return t.isoformat(timespec="milliseconds")
+
+
+def _json_default(o: Any):
+    if isinstance(o, Path):
+        return str(o)
+    if dataclasses.is_dataclass(o) and not isinstance(o, type):
+        return dataclasses.asdict(o)
+    if hasattr(o, "tolist"):  # numpy arrays and scalars
+        return o.tolist()
+    if isinstance(o, (set, frozenset)):
+        return sorted(o)
+    raise TypeError(f"{type(o).__name__} is not JSON serialisable")
+
+
+def _dumps(obj: Any) -> str:
+    return json.dumps(obj, default=_json_default, sort_keys=True)
+
+
+def _loads(text: str | None) -> Any:
+    return None if text is None else json.loads(text)
+
+
+def _same(a: Any, b: Any) -> bool:
+    if isinstance(a, float) and isinstance(b, float) and math.isnan(a) and math.isnan(b):
+        return True
+    return a == b
+
+
+class TrialStore:
+    """A campaign/trial store in one SQLite file. Use as a context manager or call :meth:`close`."""
+
+    def __init__(self, path: str | os.PathLike | None = None, *, create: bool = True, readonly: bool = False,
+                 busy_timeout: float = DEFAULT_BUSY_TIMEOUT_S):
+        self.path = Path(path) if path is not None else default_store_path()
+        self.readonly = readonly
+        self.busy_timeout = float(busy_timeout)
+        self._conn: sqlite3.Connection | None = None
+        self._conn = self._connect(create=create and not readonly)
+        try:
+            try:
+                self._init_schema(create=create and not readonly)
+            except StoreError:
+                if not self._reopen_immutable():
+                    raise
+                self._init_schema(create=False)
+        except BaseException:
+            if self._conn is not None:
+                self._conn.close()
+            self._conn = None
+            raise
+
+    def _reopen_immutable(self) -> bool:
+        """Read-only viewing of a WAL store in a folder nobody can write (an archived run): SQLite cannot create the
+        ``-shm`` index there, so reopen with ``immutable=1``. Only when no ``-wal`` file holds unmerged commits, which
+        ``immutable`` would silently skip."""
+        if not self.readonly or os.access(self.path.parent, os.W_OK):
+            return False
+        wal = self.path.with_name(self.path.name + "-wal")
+        if wal.exists() and wal.stat().st_size > 0:
+            return False
+        self._conn.close()
+        self._conn = None
+        try:
+            self._conn = sqlite3.connect(self.path.resolve().as_uri() + "?mode=ro&immutable=1", uri=True,
+                                         timeout=self.busy_timeout, isolation_level=None)
+        except sqlite3.Error as e:
+            raise self._map(e, "open") from None
+        return True
+
+    # ----------------------------------------------------------------------------------------------- opening
+
+    def _err(self, reason: str, *, field: str | None = None) -> StoreError:
+        return StoreError(reason, file=str(self.path), field=field)
+
+    def _connect(self, *, create: bool) -> sqlite3.Connection:
+        p = self.path
+        if p.is_dir():
+            raise self._err("is a folder, not a store file")
+        if not p.exists():
+            if not create:
+                raise self._err("no trial store here" + ("" if self.readonly else " (nothing was created)"))
+            try:
+                p.parent.mkdir(parents=True, exist_ok=True)
+            except OSError as e:
+                raise self._err(f"cannot create the store's folder {str(p.parent)!r}: {e.strerror or e}") from None
+        try:
+            if self.readonly:
+                conn = sqlite3.connect(p.resolve().as_uri() + "?mode=ro", uri=True, timeout=self.busy_timeout,
+                                       isolation_level=None)
+            else:
+                conn = sqlite3.connect(str(p), timeout=self.busy_timeout, isolation_level=None)
+        except sqlite3.Error as e:
+            raise self._map(e, "open") from None
+        try:
+            conn.execute(f"PRAGMA busy_timeout = {int(round(self.busy_timeout * 1000))}")
+        except sqlite3.Error as e:
+            conn.close()
+            raise self._map(e, "open") from None
+        return conn
+
+    def _init_schema(self, *, create: bool) -> None:
+        with self._guard("open"):
+            tables = {r[0] for r in self._conn.execute("SELECT name FROM sqlite_master WHERE type = 'table'")}
+            if "meta" in tables:
+                self._check_version()
+            elif tables:
+                raise self._err("an SQLite database, but not a flickctl trial store (it has no meta table)")
+            elif not create:
+                raise self._err("not a flickctl trial store (the database is empty)")
+            if not self.readonly:
+                # Returns the resulting mode; on file systems without shared memory SQLite keeps a rollback
+                # journal, which with synchronous=FULL is just as durable, so that is accepted.
+                self._conn.execute("PRAGMA journal_mode = WAL").fetchone()
+            self._conn.execute("PRAGMA synchronous = FULL")
+            self._conn.execute("PRAGMA foreign_keys = ON")
+            if "meta" not in tables:
+                with self._write():
+                    has_meta = self._conn.execute(
+                        "SELECT 1 FROM sqlite_master WHERE type = 'table' AND name = 'meta'").fetchone()
+                    # executescript would COMMIT our transaction; run the statements one by one instead.
+                    for stmt in _SCHEMA.split(";"):
+                        if stmt.strip():
+                            self._conn.execute(stmt)
+                    if not has_meta:
+                        self._conn.execute("INSERT OR IGNORE INTO meta (key, value) VALUES ('format_version', ?)",
+                                           (FORMAT_VERSION,))
+                self._check_version()  # another process may have won the race with a different version
+
+    def _check_version(self) -> None:
+        row = self._conn.execute("SELECT value FROM meta WHERE key = 'format_version'").fetchone()
+        if row is None:
+            raise self._err("not a flickctl trial store (meta table has no format_version)")
+        try:
+            version = int(row[0])
+        except (TypeError, ValueError):
+            raise self._err(f"corrupt store: format_version is {row[0]!r}, not an integer") from None
+        if version > FORMAT_VERSION:
+            raise self._err(f"store format {version} is newer than this flickctl understands ({FORMAT_VERSION}); "
+                            "upgrade flickctl")
+        if version < 1:
+            raise self._err(f"corrupt store: format_version {version}")
+        # version < FORMAT_VERSION: migrations go here once there is a format 2.
+        self.format_version = version
+
+    # ----------------------------------------------------------------------------------------------- plumbing
+
+    def _map(self, e: sqlite3.Error, action: str) -> StoreError:
+        """A user-facing StoreError for an sqlite3 error raised while doing ``action``."""
+        name = getattr(e, "sqlite_errorname", "") or ""
+        msg = str(e)
+        low = msg.lower()
+        if name.startswith(("SQLITE_BUSY", "SQLITE_LOCKED")) or "locked" in low or "busy" in low:
+            return self._err(f"store is locked by another process (gave up after {self.busy_timeout:g} s waiting "
+                             f"to {action}); wait for the other flickctl run or use a different store")
+        if name == "SQLITE_NOTADB" or "not a database" in low:
+            return self._err("not a flickctl trial store (file is not a database)")
+        if name.startswith("SQLITE_CORRUPT") or "malformed" in low:
+            return self._err(f"store is corrupt ({msg})")
+        if name.startswith("SQLITE_READONLY") or "readonly" in low or "read-only" in low:
+            return self._err(f"cannot {action}: the store or its folder is read-only ({msg})")
+        if name.startswith("SQLITE_CANTOPEN") or "unable to open" in low:
+            return self._err(f"cannot open the store ({msg}); check that the folder exists and is writable")
+        if name.startswith("SQLITE_FULL") or "disk is full" in low:
+            return self._err(f"cannot {action}: disk full ({msg})")
+        if name.startswith("SQLITE_IOERR") or "i/o error" in low:
+            return self._err(f"cannot {action}: disk I/O error ({msg})")
+        if isinstance(e, sqlite3.ProgrammingError) and "closed" in low:
+            return self._err("store is closed")
+        return self._err(f"cannot {action}: {msg}")
+
+    @contextmanager
+    def _guard(self, action: str) -> Iterator[None]:
+        if self._conn is None:
+            raise self._err("store is closed")
+        try:
+            yield
+        except sqlite3.Error as e:
+            raise self._map(e, action) from None
+
+    @contextmanager
+    def _write(self) -> Iterator[sqlite3.Connection]:
+        """One write transaction (BEGIN IMMEDIATE ... COMMIT); rolled back on any exception."""
+        conn = self._conn
+        conn.execute("BEGIN IMMEDIATE")
+        try:
+            yield conn
+            conn.execute("COMMIT")
+        except BaseException:
+            if conn.in_transaction:
+                try:
+                    conn.execute("ROLLBACK")
+                except sqlite3.Error:
+                    pass
+            raise
+
+    def _writable(self, action: str) -> None:
+        if self._conn is None:
+            raise self._err("store is closed")
+        if self.readonly:
+            raise self._err(f"cannot {action}: the store was opened read-only")
+
+    def _require_campaign(self, campaign_id: str) -> sqlite3.Row | tuple:
+        row = self._conn.execute("SELECT * FROM campaigns WHERE campaign_id = ?", (campaign_id,)).fetchone()
+        if row is None:
+            newest = [r[0] for r in self._conn.execute(
+                "SELECT campaign_id FROM campaigns ORDER BY created_at DESC, campaign_id DESC LIMIT ?",
+                (_NEWEST_IDS_IN_ERRORS,))]
+            hint = ("newest: " + ", ".join(newest)) if newest else "the store has no campaigns"
+            raise self._err(f"unknown campaign {campaign_id!r} ({hint})", field="campaign_id")
+        return row
+
+    def _rows(self, sql: str, args: tuple = ()) -> list[dict]:
+        cur = self._conn.execute(sql, args)
+        cols = [d[0] for d in cur.description]
+        return [dict(zip(cols, r)) for r in cur.fetchall()]
+
+    # ----------------------------------------------------------------------------------------------- API
+
+    def create_campaign(self, *, name: str, campaign_file: str | os.PathLike | None, campaign_yaml: str | None,
+                        profile_path: str | os.PathLike | None, profile_hash: str | None, model_hash: str | None,
+                        code_version: str | None, backend: str | None, base_seed: int | None,
+                        planned: list[dict]) -> str:
+        """Store a new campaign and its plan in one transaction; returns its id (``c-YYYYMMDD-HHMMSS-xxxx``, UTC)."""
+        self._writable("create a campaign")
+        rows = []
+        seen: set[int] = set()
+        for k, p in enumerate(planned):
+            if not isinstance(p, dict) or "trial_index" not in p:
+                raise self._err(f"planned trial #{k} has no trial_index", field="planned")
+            idx = p["trial_index"]
+            if isinstance(idx, bool) or not isinstance(idx, int):
+                raise self._err(f"planned trial #{k}: trial_index {idx!r} is not an integer", field="planned")
+            if idx in seen:
+                raise self._err(f"trial_index {idx} is planned twice", field="planned")
+            seen.add(idx)
+            try:
+                target = None if p.get("target") is None else _dumps(p["target"])
+            except (TypeError, ValueError) as e:
+                raise self._err(f"planned trial {idx}: target is not JSON serialisable ({e})", field="planned") from None
+            rows.append((idx, p.get("cell_index"), p.get("object"), target, p.get("seed")))
+        yaml_text = campaign_yaml if campaign_yaml is not None else None
+        campaign_hash = (hashlib.sha256(yaml_text.encode("utf-8")).hexdigest() if yaml_text is not None else None)
+        with self._guard("create a campaign"), self._write() as conn:
+            created = _now()
+            for _ in range(20):
+                cid = f"c-{created:%Y%m%d-%H%M%S}-{secrets.token_hex(2)}"
+                if conn.execute("SELECT 1 FROM campaigns WHERE campaign_id = ?", (cid,)).fetchone() is None:
+                    break
+            else:  # pragma: no cover - 20 collisions of a 16-bit suffix within one second
+                raise self._err("could not find a free campaign id; try again")
+            conn.execute(
+                "INSERT INTO campaigns (campaign_id, name, campaign_file, campaign_yaml, campaign_hash, profile_path,"
+                " profile_hash, model_hash, code_version, backend, base_seed, status, planned_trials, created_at)"
+                " VALUES (?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, 'running', ?, ?)",
+                (cid, name, None if campaign_file is None else str(campaign_file), yaml_text, campaign_hash,
+                 None if profile_path is None else str(profile_path), profile_hash, model_hash, code_version,
+                 backend, base_seed, len(rows), _iso(created)))
+            conn.executemany(
+                "INSERT INTO planned_trials (campaign_id, trial_index, cell_index, object, target, seed)"
+                " VALUES (?, ?, ?, ?, ?, ?)", [(cid, *r) for r in rows])
+        return cid
+
+    def missing_trials(self, campaign_id: str) -> list[dict]:
+        """The planned trials not yet recorded, ordered by trial_index: {trial_index, cell_index, object, target, seed}."""
+        with self._guard("read the plan"):
+            self._require_campaign(campaign_id)
+            rows = self._rows(
+                "SELECT p.trial_index, p.cell_index, p.object, p.target, p.seed FROM planned_trials AS p"
+                " WHERE p.campaign_id = ? AND NOT EXISTS (SELECT 1 FROM trials AS t"
+                "   WHERE t.campaign_id = p.campaign_id AND t.trial_index = p.trial_index)"
+                " ORDER BY p.trial_index", (campaign_id,))
+        for r in rows:
+            r["target"] = _loads(r["target"])
+        return rows
+
+    def planned_trials(self, campaign_id: str) -> list[dict]:
+        """The whole plan, ordered by trial_index."""
+        with self._guard("read the plan"):
+            self._require_campaign(campaign_id)
+            rows = self._rows("SELECT trial_index, cell_index, object, target, seed FROM planned_trials"
+                              " WHERE campaign_id = ? ORDER BY trial_index", (campaign_id,))
+        for r in rows:
+            r["target"] = _loads(r["target"])
+        return rows
+
+    def record_trial(self, campaign_id: str, planned_trial: dict, result: dict, wall_time_s: float, *,
+                     started_at: str | None = None) -> bool:
+        """Commit one finished trial in its own transaction. True if inserted, False if it was already recorded
+        (the stored result is kept). The trial must be in the campaign's plan and agree with it."""
+        self._writable("record a trial")
+        idx = planned_trial.get("trial_index") if isinstance(planned_trial, dict) else None
+        if isinstance(idx, bool) or not isinstance(idx, int):
+            raise self._err(f"planned trial has no integer trial_index ({idx!r})", field="trial_index")
+        try:
+            result_json = _dumps(result)
+        except (TypeError, ValueError) as e:
+            raise self._err(f"trial {idx}: result is not JSON serialisable ({e})", field="result") from None
+        outcome = result.get("outcome") if isinstance(result, dict) else None
+        if isinstance(outcome, dict):
+            outcome = outcome.get("outcome")
+        elif dataclasses.is_dataclass(outcome) and not isinstance(outcome, type):
+            outcome = getattr(outcome, "outcome", None)
+        if outcome is not None and not isinstance(outcome, str):
+            outcome = str(outcome)
+        finished = _now()
+        wall = float(wall_time_s) if wall_time_s is not None else None
+        if started_at is None and wall is not None and math.isfinite(wall) and wall >= 0:
+            started_at = _iso(finished - timedelta(seconds=wall))
+        with self._guard("record a trial"), self._write() as conn:
+            plan = conn.execute("SELECT cell_index, object, target, seed FROM planned_trials"
+                                " WHERE campaign_id = ? AND trial_index = ?", (campaign_id, idx)).fetchone()
+            if plan is None:
+                self._require_campaign(campaign_id)
+                raise self._err(f"trial {idx} is not in the plan of campaign {campaign_id}", field="trial_index")
+            stored = dict(zip(_PLANNED_FIELDS, plan))
+            stored["target"] = _loads(stored["target"])
+            for f in _PLANNED_FIELDS:
+                if f in planned_trial:
+                    given = planned_trial[f]
+                    if f == "target" and given is not None:
+                        given = json.loads(_dumps(given))
+                    if not _same(given, stored[f]):
+                        raise self._err(f"trial {idx}: {f} {given!r} does not match the stored plan "
+                                        f"({stored[f]!r}) of campaign {campaign_id}", field=f)
+            cur = conn.execute(
+                "INSERT INTO trials (campaign_id, trial_index, cell_index, object, target, seed, status, outcome,"
+                " result, started_at, finished_at, wall_time_s) VALUES (?, ?, ?, ?, ?, ?, 'done', ?, ?, ?, ?, ?)"
+                " ON CONFLICT (campaign_id, trial_index) DO NOTHING",
+                (campaign_id, idx, stored["cell_index"], stored["object"], plan[2], stored["seed"], outcome,
+                 result_json, started_at, _iso(finished), wall))
+            inserted = cur.rowcount == 1
+        return inserted
+
+    def trials(self, campaign_id: str) -> list[dict]:
+        """The recorded trials, ordered by trial_index, with ``target`` and ``result`` decoded."""
+        with self._guard("read trials"):
+            self._require_campaign(campaign_id)
+            rows = self._rows("SELECT * FROM trials WHERE campaign_id = ? ORDER BY trial_index", (campaign_id,))
+        for r in rows:
+            r["target"] = _loads(r["target"])
+            r["result"] = _loads(r["result"])
+        return rows
+
+    def campaign(self, campaign_id: str) -> dict:
+        """All campaign columns plus ``planned_trials``/``finished_trials``/``missing_trials`` counts
+        (``planned``/``finished`` are aliases)."""
+        with self._guard("read the campaign"):
+            self._require_campaign(campaign_id)
+            row = self._rows(
+                "SELECT c.*, (SELECT count(*) FROM planned_trials p WHERE p.campaign_id = c.campaign_id) AS n_planned,"
+                " (SELECT count(*) FROM trials t WHERE t.campaign_id = c.campaign_id) AS n_finished"
+                " FROM campaigns c WHERE c.campaign_id = ?", (campaign_id,))[0]
+        row["planned_trials"] = row.pop("n_planned")
+        row["finished_trials"] = row.pop("n_finished")
+        row["missing_trials"] = row["planned_trials"] - row["finished_trials"]
+        row["planned"] = row["planned_trials"]
+        row["finished"] = row["finished_trials"]
+        return row
+
+    def campaigns(self) -> list[dict]:
+        """Every campaign, newest first: campaign_id, name, campaign_file, status, planned_trials, finished_trials,
+        created_at."""
+        with self._guard("list campaigns"):
+            return self._rows(
+                "SELECT c.campaign_id, c.name, c.campaign_file, c.status, c.planned_trials,"
+                " (SELECT count(*) FROM trials t WHERE t.campaign_id = c.campaign_id) AS finished_trials, c.created_at"
+                " FROM campaigns c ORDER BY c.created_at DESC, c.campaign_id DESC")
+
+    def set_status(self, campaign_id: str, status: str) -> None:
+        """'running' (clears finished_at, e.g. on resume), 'finished' or 'interrupted' (stamp finished_at)."""
+        self._writable("set a campaign's status")
+        if status not in CAMPAIGN_STATUSES:
+            raise self._err(f"unknown campaign status {status!r} (expected one of {', '.join(CAMPAIGN_STATUSES)})",
+                            field="status")
+        finished_at = None if status == "running" else _iso(_now())
+        with self._guard("set a campaign's status"), self._write() as conn:
+            self._require_campaign(campaign_id)
+            conn.execute("UPDATE campaigns SET status = ?, finished_at = ? WHERE campaign_id = ?",
+                         (status, finished_at, campaign_id))
+
+    def close(self) -> None:
+        if self._conn is not None:
+            try:
+                self._conn.close()
+            finally:
+                self._conn = None
+
+    def __enter__(self) -> "TrialStore":
+        return self
+
+    def __exit__(self, *exc) -> None:
+        self.close()
+
+    def __repr__(self) -> str:
+        return f"TrialStore({str(self.path)!r}{', readonly' if self.readonly else ''})"

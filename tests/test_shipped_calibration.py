@@ -1,0 +1,32 @@
+"""The shipped calibration (calibration/lab/): the 440-flick data set and the model trained on it for lab.yaml."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+from flickctl.api import load_model, model_path
+from flickctl.calibration.dataset import file_hash, load_flights, read_rows
+from flickctl.profile import load_profile
+
+ROOT = Path(__file__).resolve().parents[1]
+LAB = ROOT / "profiles" / "lab.yaml"
+DATA = ROOT / "calibration" / "lab" / "flicks.csv"
+
+
+def test_the_dataset_has_the_papers_440_flicks_with_failures_kept():
+    rows = read_rows(DATA)
+    assert len(rows) == 440
+    assert sorted(int(r["sample"]) for r in rows) == list(range(440))
+    outcomes = {r["outcome"] for r in rows}
+    assert {"short", "long"} <= outcomes and outcomes - {"short", "long", "in_bucket"}  # failures kept and flagged
+    assert {round(float(r["mass_kg"]), 3) for r in rows} == {0.014, 0.024, 0.033, 0.043}
+    assert len(load_flights(DATA)) > 300
+
+
+def test_the_shipped_model_matches_the_profile_and_the_dataset():
+    lp = load_profile(LAB)
+    path = model_path(lp)
+    assert path is not None and path.resolve() == (ROOT / "calibration" / "lab" / "model.pt").resolve()
+    model = load_model(lp, required=True)  # raises when the profile hash does not match
+    assert model.profile_hash == lp.hash
+    assert model.dataset_hash == file_hash(DATA)
