@@ -241,7 +241,7 @@ def calibration_train(profile, data=None, out=None, *, epochs: int = 3000, densi
 
     lp = profile if isinstance(profile, LoadedProfile) else load_profile(profile)
     data = Path(data) if data is not None else Path("calibration") / lp.profile.name / "flicks.csv"
-    out = Path(out) if out is not None else (model_path(lp) or Path("calibration") / lp.profile.name / "model.pt")
+    out = Path(out) if out is not None else (model_path(lp) or Path("calibration") / lp.profile.name / "model.json")
     flights = load_flights(data)
     result = train(flights, epochs=epochs, density_weighting=density_weighting, seed=seed, on_epoch=on_epoch)
     save_model(out, result, dataset_hash=file_hash(data), profile_hash=lp.hash,

@@ -124,7 +124,9 @@ def sample_trajectory(
 
     The last row is interpolated onto z = ``z_end``. Without drag the samples lie on the exact parabola.
     """
-    k = drag.k if drag is not None else 0.0
+    if drag is None or drag.k == 0.0:
+        return _sample_vacuum(x0, z0, vx, vz, dt, z_end, t_max, g)
+    k = drag.k
 
     def f(s):
         vx_, vz_ = s[2], s[3]
@@ -150,6 +152,16 @@ def sample_trajectory(
         s, t = s_new, t_new
         rows.append((t, *s))
     return np.array(rows)
+
+
+def _sample_vacuum(x0, z0, vx, vz, dt, z_end, t_max, g) -> np.ndarray:
+    """The drag-free flight in closed form, sampled every ``dt`` and ending exactly on z = ``z_end``."""
+    disc = vz * vz + 2 * g * (z0 - z_end)
+    t_land = (vz + math.sqrt(disc)) / g if disc >= 0 else t_max
+    t_land = min(t_land, t_max)
+    t = np.arange(0.0, t_land, dt)
+    t = np.append(t, t_land) if t_land - (t[-1] if len(t) else 0.0) > 1e-12 else t
+    return np.column_stack([t, x0 + vx * t, z0 + vz * t - 0.5 * g * t * t, np.full_like(t, vx), vz - g * t])
 
 
 def bar_clearance(path: np.ndarray, bar_x: float, bar_height: float, bar_thickness: float, half_size: float) -> float:

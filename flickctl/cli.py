@@ -253,7 +253,7 @@ def calibrate_train(
 ) -> None:
     """Train the finger model f: (m, a, b, c) -> (α_i, α_f) (paper Eq. (2), density-weighted loss Eq. (3)).
 
-    Example: flickctl calibrate train --data calibration/lab/flicks.csv --out calibration/lab/model.pt
+    Example: flickctl calibrate train --data calibration/lab/flicks.csv --out calibration/lab/model.json
     """
     from .api import calibration_train
 

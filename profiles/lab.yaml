@@ -154,4 +154,4 @@ planner:
   # planner targets range = 1.8 x height, inside the calibrated flicks.
   range_rule: ratio
   range_ratio: 1.8
-  model: ../calibration/lab/model.pt   # planner step 1, relative to this file (flickctl calibrate train)
+  model: ../calibration/lab/model.json # planner step 1, relative to this file (flickctl calibrate train)

@@ -280,6 +280,6 @@ def test_lab_bucket_plan_reports_finger_parameters(capsys):
 def test_a_model_for_another_profile_is_a_clean_error(capsys, tmp_path):
     other = tmp_path / "lab.yaml"
     other.write_text(LAB_FILE.read_text().replace("mass: 14 g", "mass: 15 g").replace(
-        "model: ../calibration/lab/model.pt", f"model: {LAB_FILE.parent.parent / 'calibration/lab/model.pt'}"))
+        "model: ../calibration/lab/model.json", f"model: {LAB_FILE.parent.parent / 'calibration/lab/model.json'}"))
     code, out, err = run(capsys, "plan", "--profile", str(other), "--object", "disc14", "--bucket", "bucket1")
     assert code == 2 and "calibrate train" in err and "Traceback" not in err

@@ -26,7 +26,7 @@ def test_the_dataset_has_the_papers_440_flicks_with_failures_kept():
 def test_the_shipped_model_matches_the_profile_and_the_dataset():
     lp = load_profile(LAB)
     path = model_path(lp)
-    assert path is not None and path.resolve() == (ROOT / "calibration" / "lab" / "model.pt").resolve()
+    assert path is not None and path.resolve() == (ROOT / "calibration" / "lab" / "model.json").resolve()
     model = load_model(lp, required=True)  # raises when the profile hash does not match
     assert model.profile_hash == lp.hash
     assert model.dataset_hash == file_hash(DATA)

@@ -11,7 +11,7 @@ sparse regions of the (range, height) plane count more (:func:`density_weights`)
 torch is imported only inside :func:`train`, :func:`save_model` and :meth:`LearnedFingerModel.load`. A loaded model
 predicts with a pure-numpy forward pass, so the planner's inner loop needs no torch at all.
 
-Model file (``torch.save`` of plain data only, read back with ``torch.load(..., weights_only=True)``)::
+Model file (JSON of plain data only, so loading it needs no torch)::
 
     format "flickctl-finger-model", version 1, architecture {layers, activation, inputs, outputs},
     normalisation {x_mean, x_std, y_mean, y_std}, weights {W1, b1, W2, b2, W3, b3} (W as in_features x
@@ -24,7 +24,6 @@ from __future__ import annotations
 import contextlib
 import datetime as _dt
 import hashlib
-import io
 import json
 import math
 import os
@@ -332,13 +331,11 @@ def _plain(obj):
 
 def save_model(path, result: TrainResult, *, dataset_hash: str, profile_hash: str, query_c: float | None = None,
                meta: dict | None = None) -> Path:
-    """Write ``result`` as one model file (plain lists and floats via ``torch.save``), atomically.
+    """Write ``result`` as one model file (JSON: plain lists and floats, no torch needed to read it), atomically.
 
     ``query_c`` is the c the planner should use for target parabolas (normally the median c of the training
     flights, ``result.query_c``, which is used when it is not given).
     """
-    import torch
-
     p = Path(path)
     if not p.parent.is_dir():
         raise FlickctlError("folder does not exist", file=str(p))
@@ -369,8 +366,8 @@ def save_model(path, result: TrainResult, *, dataset_hash: str, profile_hash: st
     }
     fd, tmp = tempfile.mkstemp(dir=p.parent, prefix=f".{p.name}.", suffix=".tmp")
     try:
-        with os.fdopen(fd, "wb") as fh:
-            torch.save(payload, fh)
+        with os.fdopen(fd, "w", encoding="utf-8") as fh:
+            json.dump(payload, fh)
         os.replace(tmp, p)
     except BaseException:
         with contextlib.suppress(OSError):
@@ -448,10 +445,9 @@ class LearnedFingerModel:
         except OSError as e:
             raise ModelUnavailable(f"cannot read the finger model: {e.strerror or e}", file=file) from None
         digest = hashlib.sha256(raw).hexdigest()
-        import torch
 
         try:
-            payload = torch.load(io.BytesIO(raw), weights_only=True, map_location="cpu")
+            payload = json.loads(raw.decode("utf-8"))
         except Exception as e:  # noqa: BLE001 - any unpickling failure means the same to the user
             detail = (str(e).strip().splitlines() or [type(e).__name__])[0][:160]
             raise ModelUnavailable(f"not a readable finger model file ({type(e).__name__}: {detail}); {RETRAIN}",
