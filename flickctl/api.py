@@ -259,3 +259,84 @@ def calibration_density(profile, data=None, out="density.png") -> str:
     lp = profile if isinstance(profile, LoadedProfile) else load_profile(profile)
     data = Path(data) if data is not None else Path("calibration") / lp.profile.name / "flicks.csv"
     return str(density_figure(load_flights(data), out))
+
+
+def run_batch(campaign_file=None, *, resume: str | None = None, store=None, trials: int | None = None,
+              workers: int = 1, engine: str = "local", address: str | None = None, on_start=None, on_trial=None,
+              stop=lambda: False) -> dict:
+    """Run a campaign (or resume one) into the trial store and return its report."""
+    import tempfile
+
+    from .campaign import CampaignError, load_campaign, planned_trials, run_campaign
+    from .report import summarise
+    from .store import open_store
+
+    if engine not in ("local", "ray"):
+        raise CampaignError(f"unknown engine {engine!r}; use local or ray", field="--engine")
+    if resume is None and campaign_file is None:
+        raise CampaignError("give a campaign file, or --resume ID")
+    with open_store(store) as st:
+        if resume is not None:
+            info = st.campaign(resume)
+            with tempfile.TemporaryDirectory() as tmp:
+                # the stored text of the campaign file, resolved against where the file was
+                src = Path(info["campaign_file"])
+                path = src if src.exists() else Path(tmp) / "campaign.yaml"
+                if not src.exists():
+                    path.write_text(info["campaign_yaml"])
+                camp, lp, _ = load_campaign(path)
+            cid = resume
+            if lp.hash != info["profile_hash"]:
+                raise CampaignError(f"the profile changed since campaign {cid} started (hash {info['profile_hash'][:12]}"
+                                    f" -> {lp.hash[:12]}); start a new campaign", field="--resume")
+        else:
+            camp, lp, text = load_campaign(campaign_file, trials)
+            model = load_model(lp) if any(c.alpha_i is None for c in camp.cells) else None
+            if any(c.alpha_i is None for c in camp.cells) and model is None:
+                load_model(lp, required=True)  # raises the clear message
+            planned = planned_trials(camp)
+            # plan every cell first: an unreachable target is an error before anything is written
+            from .campaign import cell_plans
+
+            cell_plans(camp, lp)
+            cid = st.create_campaign(name=camp.name, campaign_file=str(Path(campaign_file).resolve()),
+                                     campaign_yaml=text, profile_path=str(lp.path), profile_hash=lp.hash,
+                                     model_hash=model.hash if model is not None else None,
+                                     code_version=provenance(profile_hash=lp.hash)["code_version"],
+                                     backend=camp.backend, base_seed=camp.base_seed, planned=planned)
+        if on_start:
+            on_start(cid, st.campaign(cid))
+        run_campaign(st, cid, camp, lp, workers=workers, engine=engine, address=address, on_trial=on_trial, stop=stop)
+        report = summarise(st.campaign(cid), st.trials(cid), st.planned_trials(cid))
+        report["paper_table"] = camp.paper_table
+        return report
+
+
+def campaign_report(campaign_id: str, store=None) -> dict:
+    from .campaign import Campaign
+    from .profile import _plain
+    from .report import summarise
+    from .store import open_store
+
+    with open_store(store, create=False) as st:
+        info = st.campaign(campaign_id)
+        report = summarise(info, st.trials(campaign_id), st.planned_trials(campaign_id))
+        trials = st.trials(campaign_id)
+    try:
+        import io
+
+        from ruamel.yaml import YAML
+
+        data = YAML(typ="safe").load(io.StringIO(info["campaign_yaml"]))
+        report["paper_table"] = Campaign.model_validate(_plain(data)).paper_table
+    except Exception:  # noqa: BLE001 - the report does not need the paper column
+        report["paper_table"] = None
+    report["_trials"] = trials
+    return report
+
+
+def list_campaigns(store=None) -> list[dict]:
+    from .store import open_store
+
+    with open_store(store, create=False) as st:
+        return st.campaigns()

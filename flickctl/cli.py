@@ -173,6 +173,125 @@ def _angle_option(value: str, option: str) -> float:
         return result
 
 
+StoreOpt = typer.Option(None, "--store", help="Trial store (default runs/flickctl.sqlite, or $FLICKCTL_STORE).",
+                        show_default=False)
+
+
+@app.command()
+def batch(
+    campaign: Optional[Path] = typer.Argument(None, help="Campaign YAML (profiles/campaigns/table2.yaml, ...)."),
+    resume: Optional[str] = typer.Option(None, "--resume", help="Run only the missing trials of this campaign id."),
+    trials: Optional[int] = typer.Option(None, "--trials", help="Trials per cell (overrides the file; new campaigns)."),
+    workers: int = typer.Option(1, "--workers", min=1, help="Worker processes (one pybullet client each)."),
+    engine: str = typer.Option("local", "--engine", help="local (process pool) or ray."),
+    address: Optional[str] = typer.Option(None, "--address", help="Ray cluster address (with --engine ray)."),
+    store: Optional[Path] = StoreOpt,
+    fmt: str = typer.Option("table", "--format", help="Report format at the end: table, markdown, csv or json."),
+    as_json: bool = typer.Option(False, "--json", help="Print the report as JSON (same as --format json)."),
+) -> None:
+    """Run a campaign of throws into the trial store and print its report (the paper's Table I/II layout).
+
+    Every trial is committed when it finishes; a killed campaign loses nothing and `--resume ID` runs the rest.
+    Ctrl-C stops after the trials in flight. Example: flickctl batch profiles/campaigns/table2.yaml --trials 2
+    """
+    import signal as _signal
+
+    from .api import run_batch
+
+    stopping = {"flag": False}
+
+    def on_sigint(signum, frame):
+        if stopping["flag"]:
+            raise KeyboardInterrupt
+        stopping["flag"] = True
+        sys.stderr.write("stopping after the trials in flight (Ctrl-C again to abort)\n")
+
+    old = _signal.signal(_signal.SIGINT, on_sigint)
+    progress = {}
+
+    def on_start(cid, info):
+        if not as_json and fmt != "json":
+            typer.echo(f"campaign {cid}")
+        from .console import trial_progress
+
+        progress["bar"] = trial_progress(info["missing_trials"]) if info["missing_trials"] else None
+
+    def on_trial(res):
+        bar = progress.get("bar")
+        if bar is not None:
+            bar.advance(res)
+
+    try:
+        report = run_batch(campaign, resume=resume, store=store, trials=trials, workers=workers, engine=engine,
+                           address=address, on_start=on_start, on_trial=on_trial, stop=lambda: stopping["flag"])
+    finally:
+        _signal.signal(_signal.SIGINT, old)
+        if progress.get("bar") is not None:
+            progress["bar"].stop()
+    _print_report(report, "json" if as_json else fmt)
+
+
+def _print_report(report: dict, fmt: str) -> None:
+    from .report import render
+
+    paper = report.pop("paper_table", None)
+    report.pop("_trials", None)
+    if fmt == "table":
+        from .console import print_report
+
+        print_report(report, paper)
+    elif fmt in ("markdown", "csv", "json"):
+        sys.stdout.write(render(report, fmt, paper))
+        if fmt == "json":
+            sys.stdout.write("\n")
+    else:
+        raise FlickctlError(f"unknown format {fmt!r}; use table, markdown, csv or json", field="--format")
+
+
+@app.command()
+def report(
+    campaign_id: str = typer.Argument(..., help="Campaign id (see flickctl runs)."),
+    store: Optional[Path] = StoreOpt,
+    fmt: str = typer.Option("table", "--format", help="table, markdown, csv or json."),
+    plot: Optional[Path] = typer.Option(None, "--plot", help="Folder for landing-scatter and trajectory PNGs."),
+) -> None:
+    """Report a campaign: success per object and bucket with Wilson 95% intervals, or height/range errors.
+
+    Example: flickctl report c-20261213-150102-ab12 --format markdown
+    """
+    from .api import campaign_report
+
+    rep = campaign_report(campaign_id, store)
+    if plot is not None:
+        from .plots import plot_campaign
+
+        if not plot.is_dir():
+            raise FlickctlError("the folder does not exist", file=str(plot), field="--plot")
+        for p in plot_campaign(rep, plot):
+            sys.stderr.write(f"wrote {p}\n")
+    _print_report(rep, fmt)
+
+
+@app.command()
+def runs(
+    store: Optional[Path] = StoreOpt,
+    as_json: bool = typer.Option(False, "--json", help="Print the campaigns as JSON."),
+) -> None:
+    """List the campaigns in the trial store: id, file, status, planned and finished trials.
+
+    Example: flickctl runs --json
+    """
+    from .api import list_campaigns
+
+    rows = list_campaigns(store)
+    if as_json:
+        _emit_json(rows)
+    else:
+        from .console import print_runs
+
+        print_runs(rows)
+
+
 calibrate_app = typer.Typer(help="Calibration: flick data, Tracker import, the finger model, figures.",
                             no_args_is_help=True)
 app.add_typer(calibrate_app, name="calibrate")

@@ -125,3 +125,30 @@ def print_checks(rows: list[dict]) -> None:
     for r in rows:
         t.add_row(r["check"], "[green]ok[/]" if r["ok"] else "[red]FAIL[/]", r["detail"])
     console.print(t)
+
+
+def print_report(report: dict, paper_table: str | None) -> None:
+    from .report import rows_for
+
+    rows = rows_for(report, paper_table)
+    title = (f"{report.get('name') or ''} {report['campaign_id']}: {report['finished_trials']}/"
+             f"{report['planned_trials']} trials")
+    t = Table(title=title)
+    cols = list(dict.fromkeys(k for r in rows for k in r))
+    for c in cols:
+        t.add_column(c)
+    for r in rows:
+        t.add_row(*("" if r.get(c) is None else str(r.get(c)) for c in cols))
+    console.print(t)
+    if paper_table == "table2":
+        console.print("success n/N with its Wilson 95% interval; 'paper' is the paper's Table II (10 trials).")
+
+
+def print_runs(rows: list[dict]) -> None:
+    t = Table(title="Campaigns")
+    for c in ("campaign_id", "name", "status", "finished", "planned", "created", "file"):
+        t.add_column(c)
+    for r in rows:
+        t.add_row(r["campaign_id"], str(r.get("name")), str(r.get("status")), str(r.get("finished_trials")),
+                  str(r.get("planned_trials")), str(r.get("created_at")), str(r.get("campaign_file")))
+    console.print(t)
