@@ -275,11 +275,20 @@ def run_batch(campaign_file=None, *, resume: str | None = None, store=None, tria
         raise CampaignError(f"unknown engine {engine!r}; use local or ray", field="--engine")
     if resume is None and campaign_file is None:
         raise CampaignError("give a campaign file, or --resume ID")
+    prepared = None
+    if resume is None:
+        # validate and plan everything before the store is touched: a bad campaign writes nothing
+        from .campaign import cell_plans
+
+        camp, lp, text = load_campaign(campaign_file, trials)
+        needs_model = any(c.alpha_i is None for c in camp.cells)
+        model = load_model(lp, required=True) if needs_model else None
+        cell_plans(camp, lp)
+        prepared = (camp, lp, text, model)
     with open_store(store) as st:
         if resume is not None:
             info = st.campaign(resume)
             with tempfile.TemporaryDirectory() as tmp:
-                # the stored text of the campaign file, resolved against where the file was
                 src = Path(info["campaign_file"])
                 path = src if src.exists() else Path(tmp) / "campaign.yaml"
                 if not src.exists():
@@ -290,20 +299,12 @@ def run_batch(campaign_file=None, *, resume: str | None = None, store=None, tria
                 raise CampaignError(f"the profile changed since campaign {cid} started (hash {info['profile_hash'][:12]}"
                                     f" -> {lp.hash[:12]}); start a new campaign", field="--resume")
         else:
-            camp, lp, text = load_campaign(campaign_file, trials)
-            model = load_model(lp) if any(c.alpha_i is None for c in camp.cells) else None
-            if any(c.alpha_i is None for c in camp.cells) and model is None:
-                load_model(lp, required=True)  # raises the clear message
-            planned = planned_trials(camp)
-            # plan every cell first: an unreachable target is an error before anything is written
-            from .campaign import cell_plans
-
-            cell_plans(camp, lp)
+            camp, lp, text, model = prepared
             cid = st.create_campaign(name=camp.name, campaign_file=str(Path(campaign_file).resolve()),
                                      campaign_yaml=text, profile_path=str(lp.path), profile_hash=lp.hash,
                                      model_hash=model.hash if model is not None else None,
                                      code_version=provenance(profile_hash=lp.hash)["code_version"],
-                                     backend=camp.backend, base_seed=camp.base_seed, planned=planned)
+                                     backend=camp.backend, base_seed=camp.base_seed, planned=planned_trials(camp))
         if on_start:
             on_start(cid, st.campaign(cid))
         run_campaign(st, cid, camp, lp, workers=workers, engine=engine, address=address, on_trial=on_trial, stop=stop)

@@ -51,8 +51,10 @@ def summarise(campaign: dict, trials: list[dict], planned: list[dict]) -> dict:
     for ci in sorted(cells):
         c = cells[ci]
         res = c["results"]
-        outcomes = Counter(r["outcome"] for r in res)
         bucket = c["target"].get("bucket")
+        # a landing in another bucket than the target is a failure of its own kind ("in_bucket2")
+        outcomes = Counter(r["outcome"] if r["outcome"] != "in_bucket" or bucket is None or r.get("bucket") == bucket
+                           else f"in_{r.get('bucket')}" for r in res)
         successes = sum(1 for r in res if r["outcome"] == "in_bucket" and (bucket is None or r.get("bucket") == bucket))
         lo, hi = wilson(successes, len(res))
         h_err = [abs(r["max_height_m"] - _target_height(r, c["target"])) for r in res

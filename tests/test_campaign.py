@@ -1,0 +1,204 @@
+"""Campaigns: the batch runner, the store's durability under SIGKILL, worker independence, reports, bad input."""
+
+from __future__ import annotations
+
+import json
+import os
+import random
+import signal
+import sqlite3
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import pytest
+
+from flickctl.cli import main
+
+ROOT = Path(__file__).resolve().parents[1]
+LAB = ROOT / "profiles" / "lab.yaml"
+
+CAMPAIGN = """\
+name: small
+profile: {profile}
+backend: sim
+trials: {trials}
+base_seed: 77
+paper_table: table2
+cells:
+  - {{object: disc14, bucket: bucket1}}
+  - {{object: disc24, alpha_i: 20 deg, alpha_f: -10 deg, arm_speed: 0.5 m/s}}
+"""
+
+
+def write_campaign(tmp_path, trials=2, name="small.yaml", **edits) -> Path:
+    text = CAMPAIGN.format(profile=LAB, trials=trials)
+    for old, new in edits.items():
+        text = text.replace(old, new)
+    p = tmp_path / name
+    p.write_text(text)
+    return p
+
+
+def run(capsys, *args):
+    code = main([str(a) for a in args])
+    out, err = capsys.readouterr()
+    return code, out, err
+
+
+def comparable(results: list[dict]) -> dict:
+    keep = ("outcome", "bucket", "landing_x_m", "max_height_m", "range_m", "seed", "alpha_i_deg", "alpha_f_deg")
+    return {r["trial_index"]: {k: r["result"][k] for k in keep} for r in results}
+
+
+def store_trials(path: Path, cid: str) -> list[dict]:
+    from flickctl.store import open_store
+
+    with open_store(path, create=False) as st:
+        return [{**t, "trial_index": t["trial_index"]} for t in st.trials(cid)]
+
+
+def test_batch_json_report(capsys, tmp_path):
+    camp = write_campaign(tmp_path)
+    code, out, err = run(capsys, "batch", camp, "--store", tmp_path / "s.sqlite", "--json")
+    assert code == 0, err
+    rep = json.loads(out)
+    assert rep["planned_trials"] == 4 and rep["finished_trials"] == 4
+    assert len(rep["cells"]) == 2
+    for c in rep["cells"]:
+        for key in ("object", "target", "trials", "successes", "outcomes", "height_mae_m", "range_mae_m"):
+            assert key in c
+        assert c["trials"] == 2 and sum(c["outcomes"].values()) == 2
+    assert rep["cells"][0]["target"] == {"bucket": "bucket1"}
+    assert rep["cells"][0]["height_mae_m"] is not None  # a planned cell has a target apex
+    # runs and report read the same store
+    code, out, _ = run(capsys, "runs", "--store", tmp_path / "s.sqlite", "--json")
+    listed = json.loads(out)
+    assert listed[0]["campaign_id"] == rep["campaign_id"] and listed[0]["finished_trials"] == 4
+    for fmt in ("markdown", "csv", "json"):
+        code, out, err = run(capsys, "report", rep["campaign_id"], "--store", tmp_path / "s.sqlite", "--format", fmt)
+        assert code == 0, err
+        assert "disc14" in out
+
+
+def test_results_do_not_depend_on_the_number_of_workers(tmp_path):
+    from flickctl.api import run_batch
+
+    camp = write_campaign(tmp_path)
+    one = run_batch(camp, store=tmp_path / "one.sqlite", workers=1)
+    two = run_batch(camp, store=tmp_path / "two.sqlite", workers=2)
+    assert comparable(store_trials(tmp_path / "one.sqlite", one["campaign_id"])) == \
+        comparable(store_trials(tmp_path / "two.sqlite", two["campaign_id"]))
+
+
+def test_sigkill_at_random_points_loses_and_duplicates_nothing(tmp_path):
+    from flickctl.api import run_batch
+    from flickctl.store import open_store
+
+    camp = write_campaign(tmp_path, trials=3)
+    reference = run_batch(camp, store=tmp_path / "ref.sqlite")
+    ref = comparable(store_trials(tmp_path / "ref.sqlite", reference["campaign_id"]))
+    store = tmp_path / "killed.sqlite"
+    env = {**os.environ, "COLUMNS": "200"}
+    rng = random.Random(20261213)
+    cid = None
+    for attempt in range(12):
+        args = [sys.executable, "-m", "flickctl", "batch", "--store", str(store), "--json"]
+        args += ["--resume", cid] if cid else [str(camp)]
+        proc = subprocess.Popen(args, cwd=ROOT, env=env, stdout=subprocess.PIPE, stderr=subprocess.PIPE)
+        deadline = time.time() + rng.uniform(1.0, 3.0)
+        while time.time() < deadline and proc.poll() is None:
+            time.sleep(0.05)
+        if proc.poll() is None:
+            os.kill(proc.pid, signal.SIGKILL)
+        proc.wait()
+        if cid is None and store.exists():
+            with open_store(store, create=False) as st:
+                camps = st.campaigns()
+                cid = camps[0]["campaign_id"] if camps else None
+        if cid is not None:
+            with open_store(store, create=False) as st:
+                if not st.missing_trials(cid):
+                    break
+    assert cid is not None
+    with open_store(store, create=False) as st:
+        assert not st.missing_trials(cid)
+        got = st.trials(cid)
+    assert sorted(t["trial_index"] for t in got) == list(range(6))  # each planned trial once
+    assert comparable([{**t} for t in got]) == ref
+
+
+@pytest.mark.parametrize(
+    ("edit", "words"),
+    [
+        ({"object: disc14": "object: disc99"}, "unknown object"),
+        ({"bucket: bucket1": "bucket: bucket9"}, "unknown bucket"),
+        ({"trials: 2": "trials: 0"}, "trials"),
+        ({"cells:": "colour: red\ncells:"}, "colour"),
+    ],
+)
+def test_bad_campaigns_write_nothing(capsys, tmp_path, edit, words):
+    camp = write_campaign(tmp_path, **edit)
+    store = tmp_path / "s.sqlite"
+    code, out, err = run(capsys, "batch", camp, "--store", store)
+    assert code == 2 and words in err and "Traceback" not in err
+    assert not store.exists()
+
+
+def test_unreadable_newer_and_locked_stores_are_clean_errors(capsys, tmp_path):
+    camp = write_campaign(tmp_path)
+    junk = tmp_path / "junk.sqlite"
+    junk.write_bytes(b"this is not a database" * 100)
+    code, _, err = run(capsys, "batch", camp, "--store", junk)
+    assert code == 2 and "not a database" in err
+    assert junk.read_bytes() == b"this is not a database" * 100
+    # a store from a newer flickctl
+    newer = tmp_path / "newer.sqlite"
+    from flickctl.store import open_store
+
+    with open_store(newer):
+        pass
+    con = sqlite3.connect(newer)
+    con.execute("UPDATE meta SET value = '999' WHERE key = 'format_version'")
+    con.commit()
+    con.close()
+    code, _, err = run(capsys, "runs", "--store", newer)
+    assert code == 2 and "newer" in err
+    # a locked store
+    locked = tmp_path / "locked.sqlite"
+    with open_store(locked):
+        pass
+    holder = sqlite3.connect(locked, timeout=0.1)
+    holder.execute("BEGIN EXCLUSIVE")
+    try:
+        from flickctl.api import run_batch
+        from flickctl.store import StoreError
+
+        with pytest.raises(StoreError, match="locked"):
+            run_batch(camp, store=locked)
+    finally:
+        holder.rollback()
+        holder.close()
+
+
+def test_ray_engine_says_what_to_install_when_missing(capsys, tmp_path):
+    try:
+        import ray  # noqa: F401
+    except ImportError:
+        camp = write_campaign(tmp_path)
+        code, _, err = run(capsys, "batch", camp, "--store", tmp_path / "s.sqlite", "--engine", "ray")
+        assert code == 2 and "pip install" in err
+    else:
+        pytest.skip("Ray is installed: the local-cluster test below covers it")
+
+
+def test_ray_engine_on_a_local_cluster(tmp_path):
+    pytest.importorskip("ray", reason="Ray is an optional engine (pip install 'ray[default]'); not installed here")
+    from flickctl.api import run_batch
+
+    camp = write_campaign(tmp_path)
+    rep = run_batch(camp, store=tmp_path / "ray.sqlite", engine="ray")
+    local = run_batch(camp, store=tmp_path / "local.sqlite")
+    assert comparable(store_trials(tmp_path / "ray.sqlite", rep["campaign_id"])) == \
+        comparable(store_trials(tmp_path / "local.sqlite", local["campaign_id"]))
