@@ -246,7 +246,10 @@ def calibration_train(profile, data=None, out=None, *, epochs: int = 3000, densi
     result = train(flights, epochs=epochs, density_weighting=density_weighting, seed=seed, on_epoch=on_epoch)
     save_model(out, result, dataset_hash=file_hash(data), profile_hash=lp.hash,
                meta={"dataset": str(data), "profile": str(lp.path), "seed": seed,
-                     "code_version": provenance(profile_hash=lp.hash)["code_version"]})
+                     "code_version": provenance(profile_hash=lp.hash)["code_version"],
+                     # the calibration flicks (m, α_i, α_f, apex, range): the planner's forward check
+                     "flights": [[float(v) for v in row] for row in zip(flights.mass, flights.alpha_i, flights.alpha_f,
+                                                                         flights.height, flights.range)]})
     return {"model": str(out), "dataset": str(data), "flights": len(flights), "n_train": result.n_train,
             "n_val": result.n_val, "best_epoch": result.best_epoch, "epochs_run": result.epochs_run,
             "val_mae_deg": result.val_mae_deg, "density_weighting": density_weighting, "profile_hash": lp.hash}

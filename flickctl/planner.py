@@ -155,14 +155,41 @@ def plan_throw(
         notes.append(f"this flight passes {-clearance:.3f} m too low over the bar at x = {bar.x:.3f} m")
     if model is None:
         notes.append("finger parameters not available: no learned finger model (planner step 1) is loaded")
-    else:
-        ai, af = model.predict(obj.mass, parabola)
-        plan.alpha_i_deg = math.degrees(ai)
-        plan.alpha_f_deg = math.degrees(af)
-        plan.finger_model = model.hash
-        lo, hi = profile.finger.alpha_i_range
-        lo_f, hi_f = profile.finger.alpha_f_range
-        if not (lo <= ai <= hi and lo_f <= af <= hi_f):
-            notes.append("the model's finger parameters lie outside the commandable ranges; the target is outside "
-                         "the calibrated flicks")
+        return plan
+    ai, af = model.predict(obj.mass, parabola)
+    lo, hi = profile.finger.alpha_i_range
+    lo_f, hi_f = profile.finger.alpha_f_range
+    plan.finger_model = model.hash
+    if lo <= ai <= hi and lo_f <= af <= hi_f:
+        plan.alpha_i_deg, plan.alpha_f_deg = math.degrees(ai), math.degrees(af)
+        return plan
+    # the target lies outside the calibrated flicks: command the nearest commandable flick and plan step 2 on the
+    # flight it really makes (the calibration flicks near that command), so the arm speed still aims at the target
+    ai_c, af_c = min(max(ai, lo), hi), min(max(af, lo_f), hi_f)
+    plan.alpha_i_deg, plan.alpha_f_deg = math.degrees(ai_c), math.degrees(af_c)
+    fwd = model.forward(obj.mass, ai_c, af_c) if hasattr(model, "forward") else None
+    notes.append(f"the model asks for alpha_i {math.degrees(ai):.1f} deg, alpha_f {math.degrees(af):.1f} deg, outside "
+                 "the commandable ranges: the target is outside the calibrated flicks; commanding the nearest "
+                 "commandable flick")
+    if fwd is None or b is None:
+        return plan
+    h2, r2 = fwd
+    t2 = ballistics.flight_time(h2)
+    v2 = (b.range - r2) / t2
+    if not 0 <= v2 <= arm.max_speed:
+        raise PlanningError(f"bucket {bucket!r}: the nearest commandable flick (apex {h2:.3f} m, range {r2:.3f} m) "
+                            f"would need an arm speed of {v2:.3f} m/s (limit 0..{arm.max_speed:.3f} m/s)")
+    vx2, vz2 = ballistics.launch_velocity(h2, r2, v2)
+    path2 = ballistics.sample_trajectory(0.0, 0.0, vx2, vz2, dt=1e-3)
+    clear2 = ballistics.bar_clearance(path2, bar.x, bar.height, bar.thickness, half)
+    notes.append(f"its calibrated flight: apex {h2:.3f} m, stationary range {r2:.3f} m; arm speed re-planned for it")
+    plan.predicted_height_m = h2
+    plan.stationary_range_m = r2
+    plan.flight_time_s = t2
+    plan.arm_speed_mps = v2
+    plan.predicted_range_m = ballistics.range_with_arm(r2, v2, h2)
+    plan.bar_clearance_m = None if math.isinf(clear2) else clear2
+    plan.enters_bucket = ballistics.enters_bucket(path2, b.range, b.opening_diameter, b.rim_height)
+    if clear2 < 0:
+        notes.append(f"that flight passes {-clear2:.3f} m too low over the bar: this object cannot clear it")
     return plan

@@ -422,6 +422,9 @@ class LearnedFingerModel:
         self.n_train = payload.get("n_train")
         self.n_val = payload.get("n_val")
         self.created = payload.get("created")
+        meta = payload.get("meta") if isinstance(payload.get("meta"), dict) else {}
+        fl = meta.get("flights")
+        self._flights = np.asarray(fl, dtype=float) if isinstance(fl, list) and fl else None
         self.losses = payload.get("losses", {})
         self.domain = payload.get("domain", {})
         self.val_mae_deg = payload.get("val_mae_deg")
@@ -469,6 +472,20 @@ class LearnedFingerModel:
                 f"the model was trained for profile {model.profile_hash[:12] or '(none)'} but the loaded profile is "
                 f"{profile_hash[:12]}; {RETRAIN}", file=file, field="profile_hash")
         return model
+
+    def forward(self, mass: float, alpha_i: float, alpha_f: float, k: int = 6) -> tuple[float, float] | None:
+        """The flight (apex, stationary range) of a command, from the calibration flicks the model was trained on:
+        an inverse-distance mean of the k nearest flicks in (mass / 10 g, α_i / 5°, α_f / 5°). None without data."""
+        f = self._flights
+        if f is None or len(f) < k:
+            return None
+        scale = np.array([0.01, math.radians(5.0), math.radians(5.0)])
+        d = np.sqrt((((f[:, :3] - np.array([mass, alpha_i, alpha_f])) / scale) ** 2).sum(axis=1))
+        idx = np.argsort(d)[:k]
+        w = 1.0 / (d[idx] + 1e-3)
+        h = float((f[idx, 3] * w).sum() / w.sum())
+        r = float((f[idx, 4] * w).sum() / w.sum())
+        return h, r
 
     def predict(self, mass: float, parabola: Parabola) -> tuple[float, float]:
         """(α_i, α_f) [rad] for an object of ``mass`` [kg] and the target ``parabola`` (pure numpy)."""
