@@ -336,6 +336,7 @@ def campaign_report(campaign_id: str, store=None) -> dict:
     except Exception:  # noqa: BLE001 - the report does not need the paper column
         report["paper_table"] = None
     report["_trials"] = trials
+    report["profile_path"] = info["profile_path"]
     return report
 
 

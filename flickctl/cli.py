@@ -236,6 +236,7 @@ def _print_report(report: dict, fmt: str) -> None:
 
     paper = report.pop("paper_table", None)
     report.pop("_trials", None)
+    report.pop("profile_path", None)
     if fmt == "table":
         from .console import print_report
 

@@ -122,3 +122,58 @@ def plot_throw(profile: Profile, results: Sequence[dict[str, Any]], out: str | P
     fig.tight_layout()
     fig.savefig(out, format="png")
     return out
+
+
+def plot_campaign(report: dict[str, Any], folder: str | Path) -> list[Path]:
+    """A campaign's figures: landing points per target bucket (scatter over the bucket's opening) and the side view
+    of each cell's trajectories (the paper's Fig. 8 style). Needs ``report["_trials"]`` (stored trial results)."""
+    from matplotlib.backends.backend_agg import FigureCanvasAgg
+    from matplotlib.figure import Figure
+
+    from .profile import load_profile
+
+    folder = Path(folder)
+    trials = report.get("_trials") or []
+    if not trials:
+        return []
+    out: list[Path] = []
+    by_cell: dict[int, list[dict]] = {}
+    for t in trials:
+        by_cell.setdefault(t["cell_index"], []).append(t["result"])
+    # landing scatter per bucket target
+    buckets: dict[str, list[dict]] = {}
+    for t in trials:
+        b = (t.get("target") or {}).get("bucket")
+        if b:
+            buckets.setdefault(b, []).append(t["result"])
+    for b, results in buckets.items():
+        fig = Figure(figsize=(6, 3.2), dpi=100)
+        FigureCanvasAgg(fig)
+        ax = fig.add_subplot(1, 1, 1)
+        xs = [r["landing_x_m"] for r in results if r.get("landing_x_m") is not None]
+        ys = [r["max_height_m"] for r in results if r.get("landing_x_m") is not None]
+        colours = ["tab:green" if r["outcome"] == "in_bucket" and r.get("bucket") == b else "tab:red"
+                   for r in results if r.get("landing_x_m") is not None]
+        ax.scatter(xs, ys, c=colours, s=18)
+        target = next((r["plan"] for r in results if r.get("plan")), None)
+        if target:
+            ax.axvline(target["predicted_range_m"], color="tab:blue", lw=1, ls="--", label="planned landing")
+            ax.axhline(target["target_height_m"], color="tab:gray", lw=1, ls=":", label="planned apex")
+        ax.set_xlabel("landing x [m]")
+        ax.set_ylabel("apex [m]")
+        ax.set_title(f"{report['campaign_id']}: landings, target {b} (green: in it)")
+        ax.legend(fontsize=7)
+        ax.grid(True, lw=0.4, alpha=0.5)
+        p = folder / f"landings-{b}.png"
+        fig.savefig(p)
+        out.append(p)
+    # trajectories of each cell, over the cell's geometry
+    profile = load_profile(report["profile_path"]).profile
+    for ci, results in sorted(by_cell.items()):
+        obj = results[0].get("object", "object")
+        tgt = trials[[t["cell_index"] for t in trials].index(ci)].get("target", {})
+        label = tgt.get("bucket") or "target"
+        p = folder / f"cell{ci:02d}-{obj}-{label}.png"
+        plot_throw(profile, results, p, title=f"cell {ci}: {obj} -> {label}")
+        out.append(p)
+    return out

@@ -80,6 +80,12 @@ def test_batch_json_report(capsys, tmp_path):
         code, out, err = run(capsys, "report", rep["campaign_id"], "--store", tmp_path / "s.sqlite", "--format", fmt)
         assert code == 0, err
         assert "disc14" in out
+    plots = tmp_path / "plots"
+    plots.mkdir()
+    code, out, err = run(capsys, "report", rep["campaign_id"], "--store", tmp_path / "s.sqlite", "--plot", plots)
+    assert code == 0, err
+    names = sorted(p.name for p in plots.iterdir())
+    assert "landings-bucket1.png" in names and any(n.startswith("cell00-disc14") for n in names)
 
 
 def test_results_do_not_depend_on_the_number_of_workers(tmp_path):
