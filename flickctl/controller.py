@@ -17,7 +17,6 @@ object for longer than ``lost_after`` while carrying). Every period is logged.
 
 from __future__ import annotations
 
-import dataclasses
 import math
 from dataclasses import dataclass, field
 from enum import Enum
@@ -37,8 +36,6 @@ class State(str, Enum):
     SCOOP_FAILED = "scoop_failed"
     DROPPED = "dropped"
     ABORTED = "aborted"
-    HOLD = "hold"  # weighing: the object lifted on the finger, settling
-    WEIGH = "weigh"  # weighing: motor torques averaged
 
 
 TERMINAL = {State.DONE, State.SCOOP_FAILED, State.DROPPED, State.ABORTED}
@@ -55,11 +52,6 @@ class ThrowParams:
     carry_acceleration_ratio: float = 0.5  # share of the arm's acceleration limit used while carrying
     settle_time: float = 0.06  # the arm holds v_arm this long before the flick, so the object settles on the blade
     extend_after: float = 0.005  # fingertip travel past the object's known near edge that starts the extension [m]
-    weigh_alpha: float | None = None  # weighing instead of flicking: hold at (weigh_alpha, δ_s) and average torques
-    tare: bool = False  # weighing the empty finger: hold from the start, no scoop
-    lift_time: float = 0.5  # weighing: the setpoint moves from (α_s, δ_s) to the hold configuration this slowly [s]
-    hold_time: float = 0.8  # from the start of the lift to the averaging window [s]
-    weigh_time: float = 0.5  # averaging window [s]
 
 
 @dataclass
@@ -99,9 +91,7 @@ class ThrowController:
         self.sp_i = self.kin.motors_from_config(params.alpha_i, f.delta_i)
         self.sp_s = self.kin.motors_from_config(self.alpha_s, f.delta_s)
         self.sp_f = self.kin.motors_from_config(params.alpha_f, f.delta_f)
-        self.sp_w = (self.kin.motors_from_config(params.weigh_alpha, f.delta_s)
-                     if params.weigh_alpha is not None else None)
-        self.state = State.HOLD if params.tare else State.APPROACH
+        self.state = State.APPROACH
         self.log = ThrowLog()
         self.object_far_x = object_far_x
         self.object_near_x = object_near_x
@@ -173,13 +163,7 @@ class ThrowController:
                     self._stopped_since = s.t if self._stopped_since is None else self._stopped_since
                 if tip >= 0.0 or (self._stopped_since is not None and s.t - self._stopped_since >= self.p.settle_time):
                     self._flick_t = s.t
-                    self._switch(State.HOLD if self.sp_w is not None else State.FLICK, s.t)
-        elif st == State.HOLD:
-            if s.t - self._t_state >= self.p.hold_time:
-                self._switch(State.WEIGH, s.t)
-        elif st == State.WEIGH:
-            if s.t - self._t_state >= self.p.weigh_time:
-                self._switch(State.DONE, s.t)
+                    self._switch(State.FLICK, s.t)
         elif st == State.FLICK:
             if s.t - self._flick_t >= arm.follow_through:
                 self._switch(State.DECEL, s.t)
@@ -198,14 +182,6 @@ class ThrowController:
             cmd = Command(self.p.arm_speed, self.sp_f, g.p_high, g.d)
         elif st == State.DECEL:
             cmd = Command(0.0, self.sp_f, g.p_high, g.d)
-        elif st == State.DONE and self.sp_w is not None:
-            cmd = Command(0.0, self.sp_w, g.p_low, g.d)
-        elif st == State.HOLD and not self.p.tare:
-            u = min(1.0, (s.t - self._t_state) / self.p.lift_time)
-            sp = tuple(a + u * (b - a) for a, b in zip(self.sp_s, self.sp_w))
-            cmd = Command(0.0, sp, g.p_low, g.d)
-        elif st in (State.HOLD, State.WEIGH):
-            cmd = Command(0.0, self.sp_w, g.p_low, g.d)
         elif st in (State.SCOOP_FAILED, State.DROPPED):
             cmd = Command(0.0, self.sp_i if st == State.SCOOP_FAILED else self.sp_s, g.p_low, g.d)
         else:
@@ -246,11 +222,9 @@ def throw_setup(profile: Profile, object_name: str, alpha_i: float, seed: int = 
 
 
 def run_throw(backend: Backend, profile: Profile, object_name: str, params: ThrowParams, seed: int = 0,
-              t_max: float = 4.0, on_step=None, setup_extras: dict | None = None) -> tuple[ThrowController, CellState]:
+              t_max: float = 4.0, on_step=None) -> tuple[ThrowController, CellState]:
     """Drive one throw to its end on ``backend``; keep stepping while the backend reports the object in flight."""
     setup, far_x = throw_setup(profile, object_name, params.alpha_i, seed)
-    if setup_extras:
-        setup = dataclasses.replace(setup, extras={**setup.extras, **setup_extras})
     s = backend.reset(setup)
     ctl = ThrowController(profile, params, setup, far_x, object_near_x=-profile.arm.object_offset)
     try:

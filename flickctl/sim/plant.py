@@ -366,8 +366,6 @@ class BulletPlant(Backend):
         yaw = ns.object_yaw
         orn = p.getQuaternionFromEuler([0, 0, yaw])
         x0 = setup.object_x0 + ns.object_dx
-        if setup.extras.get("object_absent"):  # the empty finger (a tare): the object lies far out of reach
-            x0 = 1.9
         com = [o.com_offset[0], o.com_offset[1], 0.0]
         self.obj = c.createMultiBody(baseMass=o.mass * ns.mass_scale, baseCollisionShapeIndex=col,
                                      basePosition=[x0, ns.object_dy, o.thickness / 2 + 0.002],
