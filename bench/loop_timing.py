@@ -38,6 +38,7 @@ def main() -> None:
             missed += backend.timing.missed
             print(f"throw {seed}: {r.outcome.outcome:10s} {len(backend.timing.periods)} periods, "
                   f"{backend.timing.missed} missed")
+    cell.close()
     a = np.asarray(periods) * 1e3
     p50, p99 = np.percentile(a, 50), np.percentile(a, 99)
     share = missed / len(a)

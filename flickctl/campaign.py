@@ -77,7 +77,11 @@ class Campaign(BaseModel):
 
     name: str = Field(min_length=1, description="Campaign name.")
     profile: str = Field(description="Cell profile, relative to the campaign file.")
-    backend: Literal["sim"] = Field("sim", description="Backend ('sim'; hardware campaigns need an operator).")
+    backend: Literal["sim", "hardware"] = Field("sim", description="Backend: the pybullet plant, or the hardware "
+                                                "drivers (on the emulated cell with emulate: true).")
+    emulate: bool = Field(False, description="With backend hardware: the emulated cell instead of the real devices.")
+    hardware: str | None = Field(None, description="Hardware file, relative to the campaign file (default "
+                                 "hardware/cell.yaml).")
     trials: int = Field(gt=0, description="Trials per cell.")
     base_seed: int = Field(0, ge=0, description="Trial k uses seed base_seed + k.")
     planner: Literal["model"] = Field("model", description="Planner variant: the learned step 1 + ballistic step 2.")
@@ -109,6 +113,8 @@ def load_campaign(path: str | Path, trials: int | None = None) -> tuple[Campaign
         if c.bucket is not None and c.bucket not in names:
             raise CampaignError(f"unknown bucket {c.bucket!r}; the cell has {', '.join(sorted(names))}",
                                 file=str(p), field=f"cells[{i}].bucket")
+    if camp.hardware is not None and not Path(camp.hardware).is_absolute():
+        camp = camp.model_copy(update={"hardware": str((p.parent / camp.hardware).resolve())})
     return camp, lp, p.read_text(encoding="utf-8")
 
 
@@ -147,10 +153,10 @@ def cell_plans(camp: Campaign, lp: LoadedProfile) -> list[dict]:
 _worker: dict = {}
 
 
-def _init_worker(lp: LoadedProfile, open_table: bool) -> None:
+def _init_worker(lp: LoadedProfile, open_table: bool, backend: dict | None = None) -> None:
     signal.signal(signal.SIGINT, signal.SIG_IGN)  # Ctrl-C is the parent's: it stops after the trials in flight
     _worker.clear()
-    _worker.update(lp=lp, open_table=open_table)
+    _worker.update(lp=lp, open_table=open_table, backend=backend or {"name": "sim"})
 
 
 def _run_trial(job: dict) -> dict:
@@ -161,14 +167,27 @@ def _run_trial(job: dict) -> dict:
 
     lp = _worker["lp"]
     plant = _worker.get("plant")
+    spec = _worker["backend"]
+    settings = PlantSettings(obstacles=not _worker["open_table"])
     if plant is None:
-        plant = BulletPlant(lp.profile, settings=PlantSettings(obstacles=not _worker["open_table"]),
-                            noise=NoiseModel.default())
+        if spec["name"] == "hardware":
+            from .hardware.cell import open_backend
+            from .hardware.config import load_hardware
+
+            plant = open_backend(lp.profile, load_hardware(spec.get("hardware")), emulate=spec.get("emulate", False),
+                                 noise=NoiseModel.default(), settings=settings)
+        else:
+            plant = BulletPlant(lp.profile, settings=settings, noise=NoiseModel.default())
         plant.connect()
         _worker["plant"] = plant
     target_bucket = job["target"].get("bucket")
+    enter = None
+    if spec["name"] == "hardware" and not spec.get("emulate"):
+        from .throw import operator_outcome
+
+        enter = operator_outcome(input)
     r = throw_once(plant, lp, job["object"], ThrowParams(job["alpha_i"], job["alpha_f"], job["arm_speed"]),
-                   job["seed"], target_bucket=target_bucket)
+                   job["seed"], target_bucket=target_bucket, enter_outcome=enter)
     r.plan = job.get("plan")
     d = r.to_dict()
     path = r.outcome.path
@@ -195,6 +214,9 @@ def run_campaign(store, campaign_id: str, camp: Campaign, lp: LoadedProfile, *, 
                      "plan": p["plan"]})
     ran = 0
     store.set_status(campaign_id, "running")
+    backend = {"name": camp.backend, "emulate": camp.emulate, "hardware": camp.hardware}
+    if camp.backend == "hardware" and not camp.emulate:
+        workers = 1  # a real cell is one cell, and its operator answers in this terminal
 
     def record(job, result):
         nonlocal ran
@@ -205,9 +227,11 @@ def run_campaign(store, campaign_id: str, camp: Campaign, lp: LoadedProfile, *, 
             on_trial({**result, "trial_index": job["trial_index"], "cell_index": job["cell_index"]})
 
     if engine == "ray":
+        if camp.backend != "sim":
+            raise CampaignError("--engine ray runs simulated campaigns only", field="--engine")
         _run_ray(jobs, lp, camp.open_table, address, record, stop)
     elif workers <= 1:
-        _init_worker(lp, camp.open_table)
+        _init_worker(lp, camp.open_table, backend)
         signal.signal(signal.SIGINT, signal.default_int_handler)
         try:
             for job in jobs:
@@ -222,7 +246,7 @@ def run_campaign(store, campaign_id: str, camp: Campaign, lp: LoadedProfile, *, 
         import multiprocessing as mp
 
         ctx = mp.get_context("fork")
-        with ctx.Pool(workers, initializer=_init_worker, initargs=(lp, camp.open_table)) as pool:
+        with ctx.Pool(workers, initializer=_init_worker, initargs=(lp, camp.open_table, backend)) as pool:
             pending = list(jobs)
             in_flight: list = []
             while pending or in_flight:

@@ -208,3 +208,20 @@ def test_ray_engine_on_a_local_cluster(tmp_path):
     local = run_batch(camp, store=tmp_path / "local.sqlite")
     assert comparable(store_trials(tmp_path / "ray.sqlite", rep["campaign_id"])) == \
         comparable(store_trials(tmp_path / "local.sqlite", local["campaign_id"]))
+
+
+def test_a_campaign_on_the_emulated_hardware_stores_the_same_records(tmp_path):
+    pytest.importorskip("can", reason="python-can (the hardware extra) is needed for the emulated cell")
+    from flickctl.api import run_batch
+
+    sim = write_campaign(tmp_path, trials=1, name="sim.yaml")
+    hw = write_campaign(tmp_path, trials=1, name="hw.yaml", **{
+        "backend: sim": f"backend: hardware\nemulate: true\nhardware: {ROOT / 'hardware' / 'cell.yaml'}"})
+    a = run_batch(sim, store=tmp_path / "a.sqlite")
+    b = run_batch(hw, store=tmp_path / "b.sqlite")
+    ta, tb = store_trials(tmp_path / "a.sqlite", a["campaign_id"]), store_trials(tmp_path / "b.sqlite", b["campaign_id"])
+    assert set(ta[0]["result"]) <= set(tb[0]["result"])  # the same record, plus the loop timing
+    for x, y in zip(ta, tb):
+        assert x["result"]["outcome"] == y["result"]["outcome"]
+        assert abs(x["result"]["landing_x_m"] - y["result"]["landing_x_m"]) < 0.02
+    assert tb[0]["result"]["provenance"]["backend"] == "hardware" and "loop_timing" in tb[0]["result"]

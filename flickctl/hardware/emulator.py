@@ -124,6 +124,10 @@ class EmulatedCell:
         self.rtde = RTDEStandIn(hw.arm.frequency, axis=hw.arm.x_axis, origin=hw.arm.x_origin, realtime=realtime,
                                 on_period=self._on_period)
         self.rtde.set_tcp_source(self._tcp)
+        if realtime:
+            # pace like a real-time control loop on a dedicated core: busy-wait the whole period (a sleep on this
+            # 2-core VM overshoots by up to ~3 ms about once in 700 periods)
+            self.rtde.SPIN_S = 1.0 / hw.arm.frequency
         s = profile.finger.sensor
         self.sensor = EmulatedIRSensor(window=(s.window_min, s.window_max))
         self.faults = tuple(faults)
