@@ -345,3 +345,36 @@ def list_campaigns(store=None) -> list[dict]:
 
     with open_store(store, create=False) as st:
         return st.campaigns()
+
+
+def import_landing(campaign_id: str, trial_index: int, tracker_file, *, store=None, track: str | None = None,
+                   x0: float = 0.0, z0: float = 0.0) -> dict:
+    """A real cell's trial measured afterwards with Tracker: fit its flight and merge apex, range, landing and the
+    outcome (from where the fitted flight comes down) into the stored trial."""
+    from .ballistics import fit_parabola
+    from .outcome import classify_landing
+    from .store import open_store
+    from .tracker import read_tracker
+
+    tr = read_tracker(tracker_file, track=track)
+    par, rmse = fit_parabola(tr.x - x0, tr.y - z0)
+    with open_store(store, create=False) as st:
+        info = st.campaign(campaign_id)
+        lp = load_profile(info["profile_path"])
+        trial = next((t for t in st.trials(campaign_id) if t["trial_index"] == trial_index), None)
+        if trial is None:
+            raise PlanningError(f"campaign {campaign_id} has no finished trial {trial_index}", field="TRIAL")
+        target_bucket = (trial.get("target") or {}).get("bucket")
+        try:
+            landing = par.range
+        except ValueError:
+            landing = None
+        fields = {"parabola": par.as_dict(), "fit_rmse_m": rmse, "max_height_m": par.max_height,
+                  "range_m": landing, "landing_x_m": landing, "landing_source": f"tracker:{Path(tracker_file).name}"}
+        if landing is not None:
+            kind = classify_landing(lp.profile, "table", landing, target_bucket)
+            for b in lp.profile.cell.buckets:
+                if abs(landing - b.range) <= b.opening_diameter / 2:
+                    kind, fields["bucket"] = "in_bucket", b.name
+            fields["outcome"] = kind
+        return st.update_landing(campaign_id, trial_index, fields)

@@ -293,6 +293,32 @@ def runs(
         print_runs(rows)
 
 
+@app.command("import-landing")
+def import_landing_cmd(
+    campaign_id: str = typer.Argument(..., help="Campaign id."),
+    trial: int = typer.Argument(..., help="Trial index within the campaign."),
+    tracker_file: Path = typer.Argument(..., help="Tracker project (.trk) or exported table of the flight."),
+    track: Optional[str] = typer.Option(None, "--track", help="Point-mass track name (default: the first)."),
+    x0: str = typer.Option("0", "--x0", help="Tracker x of the flick point."),
+    z0: str = typer.Option("0", "--z0", help="Tracker y of the table surface."),
+    store: Optional[Path] = StoreOpt,
+    as_json: bool = typer.Option(False, "--json", help="Print the updated trial result as JSON."),
+) -> None:
+    """Measure a real cell's trial afterwards: fit the Tracker flight and record apex, landing and outcome.
+
+    Example: flickctl import-landing c-20261213-151103-541d 4 trial4.trk --x0 0.12 --z0 0.03
+    """
+    from .api import import_landing
+
+    res = import_landing(campaign_id, trial, tracker_file, store=store, track=track,
+                         x0=_quantity_option(x0, "length", "--x0") or 0.0, z0=_quantity_option(z0, "length", "--z0") or 0.0)
+    if as_json:
+        _emit_json(res)
+    else:
+        typer.echo(f"trial {trial}: {res.get('outcome')} (apex {res['max_height_m']:.3f} m, landing "
+                   f"{res['landing_x_m'] if res['landing_x_m'] is None else round(res['landing_x_m'], 3)} m)")
+
+
 calibrate_app = typer.Typer(help="Calibration: flick data, Tracker import, the finger model, figures.",
                             no_args_is_help=True)
 app.add_typer(calibrate_app, name="calibrate")

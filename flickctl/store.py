@@ -462,6 +462,20 @@ class TrialStore:
             inserted = cur.rowcount == 1
         return inserted
 
+    def update_landing(self, campaign_id: str, trial_index: int, fields: dict) -> dict:
+        """Merge a landing measured after the trial (operator, Tracker) into a stored result; returns the result."""
+        self._writable("update a trial")
+        with self._guard("update a trial"), self._write() as conn:
+            row = conn.execute("SELECT result FROM trials WHERE campaign_id = ? AND trial_index = ?",
+                               (campaign_id, trial_index)).fetchone()
+            if row is None:
+                self._require_campaign(campaign_id)
+                raise self._err(f"campaign {campaign_id} has no finished trial {trial_index}", field="trial_index")
+            result = {**_loads(row[0]), **fields}
+            conn.execute("UPDATE trials SET result = ?, outcome = ? WHERE campaign_id = ? AND trial_index = ?",
+                         (_dumps(result), result.get("outcome"), campaign_id, trial_index))
+        return result
+
     def trials(self, campaign_id: str) -> list[dict]:
         """The recorded trials, ordered by trial_index, with ``target`` and ``result`` decoded."""
         with self._guard("read trials"):
