@@ -98,3 +98,27 @@ def test_a_fault_after_the_flight_is_measured_does_not_lose_the_trial(lp, hw):
     # the watchdog still trips after the flick, but the throw has already been thrown: the trial is recorded
     result, _, _ = emulated_throw(lp, hw, faults=[Fault("sensor_dropout", at=2.5)])
     assert result.outcome.outcome == "in_bucket"
+
+
+def test_ctrl_c_stops_the_arm_and_idles_the_motors(lp, hw):
+    from flickctl.controller import run_throw
+
+    cell = EmulatedCell(lp.profile, hw, noise=NoiseModel.default())
+    backend = cell.make_backend()
+    calls = {"n": 0}
+
+    def interrupt(be, state):
+        calls["n"] += 1
+        if calls["n"] == 100:  # mid-throw, during the carry
+            raise KeyboardInterrupt
+
+    try:
+        with backend:
+            with pytest.raises(KeyboardInterrupt):
+                run_throw(backend, lp.profile, "disc24", PARAMS, seed=0, on_step=interrupt)
+            cell._drain_commands()
+            assert backend.stopped is not None and "Ctrl-C" in backend.stopped[1]
+            assert all(a.state == oc.AxisState.IDLE for a in cell.axes.values())
+            assert cell.rtde.target_speed_mps == 0.0
+    finally:
+        cell.close()
