@@ -378,3 +378,30 @@ def import_landing(campaign_id: str, trial_index: int, tracker_file, *, store=No
                     kind, fields["bucket"] = "in_bucket", b.name
             fields["outcome"] = kind
         return st.update_landing(campaign_id, trial_index, fields)
+
+
+def calibration_curve(profile, data=None, *, out="curve.png", csv_out=None, sizes=(50, 100, 200, 300, 440),
+                      object_name: str = "disc35", trials: int = 5, seed: int = 0, on_row=None) -> dict:
+    """The paper's Fig. 6 learning curves, as PNG and CSV."""
+    import csv
+
+    from .calibration.curve import learning_curve
+    from .calibration.dataset import load_flights
+    from .calibration.figures import learning_curve_figure
+
+    lp = profile if isinstance(profile, LoadedProfile) else load_profile(profile)
+    lp.profile.object(object_name)
+    data = Path(data) if data is not None else Path("calibration") / lp.profile.name / "flicks.csv"
+    flights = load_flights(data)
+    out = Path(out)
+    csv_out = Path(csv_out) if csv_out is not None else out.with_suffix(".csv")
+    for p in (out, csv_out):
+        if not p.resolve().parent.is_dir():
+            raise PlanningError("the folder does not exist", file=str(p))
+    rows = learning_curve(lp, flights, sizes, object_name=object_name, trials=trials, seed=seed, on_row=on_row)
+    with open(csv_out, "w", newline="") as fh:
+        w = csv.DictWriter(fh, fieldnames=list(rows[0]))
+        w.writeheader()
+        w.writerows(rows)
+    learning_curve_figure([r for r in rows if r["height_mae_m"] is not None], out)
+    return {"png": str(out), "csv": str(csv_out), "rows": rows}

@@ -429,6 +429,41 @@ def calibrate_density(
     typer.echo(calibration_density(profile, data, out))
 
 
+@calibrate_app.command("curve")
+def calibrate_curve(
+    profile: Optional[Path] = ProfileOpt,
+    data: Optional[Path] = typer.Option(None, "--data", help="Flick dataset (default calibration/<cell>/flicks.csv)."),
+    out: Path = typer.Option(Path("curve.png"), "--out", help="PNG to write (the CSV goes beside it)."),
+    sizes: str = typer.Option("50,100,200,300,440", "--sizes", help="Training-set sizes, comma separated."),
+    object: str = typer.Option("disc35", "--object", help="Object thrown (its mass should not be in the training set)."),
+    trials: int = typer.Option(5, "--trials", min=1, help="Throws per query and size."),
+    seed: int = typer.Option(0, "--seed", help="Seed of the subsets, the training and the throws."),
+    as_json: bool = typer.Option(False, "--json", help="Print the rows as JSON."),
+) -> None:
+    """Learning curves (the paper's Fig. 6): apex and range errors of a low-, a moderate- and a high-density query
+    against the number of training flicks, each the mean absolute error of simulated throws.
+
+    Example: flickctl calibrate curve --out curve.png --sizes 50,100,200,440
+    """
+    from .api import calibration_curve
+
+    try:
+        size_list = [int(v) for v in sizes.split(",") if v.strip()]
+    except ValueError:
+        raise FlickctlError(f"{sizes!r} is not a comma-separated list of numbers", field="--sizes") from None
+    if not size_list or min(size_list) < 10:
+        raise FlickctlError("training-set sizes must be at least 10", field="--sizes")
+    res = calibration_curve(profile, data, out=out, sizes=size_list, object_name=object, trials=trials, seed=seed)
+    if as_json:
+        _emit_json(res)
+    else:
+        for r in res["rows"]:
+            h = "n/a" if r["height_mae_m"] is None else f"{100 * r['height_mae_m']:.1f} cm"
+            rr = "n/a" if r["range_mae_m"] is None else f"{100 * r['range_mae_m']:.1f} cm"
+            typer.echo(f"n {r['n_samples']:4d} {r['query']:9s} apex MAE {h:>8}, range MAE {rr:>8}")
+        typer.echo(f"wrote {res['png']} and {res['csv']}")
+
+
 hardware_app = typer.Typer(help="The cell's hardware: pre-flight checks.", no_args_is_help=True)
 app.add_typer(hardware_app, name="hardware")
 

@@ -30,3 +30,20 @@ def test_the_shipped_model_matches_the_profile_and_the_dataset():
     model = load_model(lp, required=True)  # raises when the profile hash does not match
     assert model.profile_hash == lp.hash
     assert model.dataset_hash == file_hash(DATA)
+
+
+def test_learning_curve_writes_png_and_csv(tmp_path, capsys):
+    import csv
+
+    from PIL import Image
+
+    from flickctl.cli import main
+
+    out = tmp_path / "curve.png"
+    code = main(["calibrate", "curve", "--profile", str(LAB), "--data", str(DATA), "--out", str(out), "--sizes",
+                 "20,60", "--trials", "1", "--json"])
+    captured = capsys.readouterr()
+    assert code == 0, captured.err
+    rows = list(csv.DictReader(open(out.with_suffix(".csv"))))
+    assert {r["query"] for r in rows} == {"low", "moderate", "high"} and {r["n_samples"] for r in rows} == {"20", "60"}
+    assert Image.open(out).size[0] > 200

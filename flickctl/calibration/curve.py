@@ -1,0 +1,80 @@
+"""Learning curves (the paper's Fig. 6): flight errors against the number of training flicks.
+
+Three queries are picked from the data's density over range × height — the fullest bin (high), a bin of median
+count (moderate) and a sparsely filled bin (low) — and for each training-set size a model is trained on a seeded
+subset; each query is then thrown ``trials`` times, arm still, on the open table, with an object whose mass is not
+in the training set (disc35 by default), and the error is the mean absolute error of apex and range.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from .dataset import FlightData
+
+
+def pick_queries(data: FlightData, bins: int = 8) -> dict[str, tuple[float, float]]:
+    """(range, height) of a high-, a moderate- and a low-density bin centre of the data."""
+    counts, r_edges, h_edges = np.histogram2d(data.range, data.height, bins=bins)
+    centres = [((r_edges[i] + r_edges[i + 1]) / 2, (h_edges[j] + h_edges[j + 1]) / 2, counts[i, j])
+               for i in range(bins) for j in range(bins) if counts[i, j] > 0]
+    centres.sort(key=lambda c: c[2])
+    low = next(c for c in centres if c[2] >= 2) if any(c[2] >= 2 for c in centres) else centres[0]
+    moderate = centres[len(centres) // 2]
+    high = centres[-1]
+    return {"low": (low[0], low[1]), "moderate": (moderate[0], moderate[1]), "high": (high[0], high[1])}
+
+
+def learning_curve(lp, data: FlightData, sizes, *, object_name: str = "disc35", trials: int = 5, seed: int = 0,
+                   on_row=None) -> list[dict]:
+    from ..api import make_plan
+    from ..controller import ThrowParams
+    from ..sim.noise import NoiseModel
+    from ..sim.plant import BulletPlant, PlantSettings
+    from ..throw import throw_once
+    from .model import train
+
+    queries = pick_queries(data)
+    rng = np.random.default_rng(seed)
+    order = rng.permutation(len(data))
+    f = lp.profile.finger
+    rows = []
+    with BulletPlant(lp.profile, settings=PlantSettings(obstacles=False), noise=NoiseModel.default()) as plant:
+        for n in sizes:
+            n = min(int(n), len(data))
+            sub = data.subset(np.sort(order[:n]))
+            result = train(sub, seed=seed)
+            model = _InMemoryModel(result)
+            for kind, (r, h) in queries.items():
+                plan = make_plan(lp, object_name, height=h, range_=r, arm_speed=0.0, model=model)
+                ai = min(max(math.radians(plan["alpha_i_deg"]), f.alpha_i_range[0]), f.alpha_i_range[1])
+                af = min(max(math.radians(plan["alpha_f_deg"]), f.alpha_f_range[0]), f.alpha_f_range[1])
+                herr, rerr = [], []
+                for k in range(trials):
+                    o = throw_once(plant, lp, object_name, ThrowParams(ai, af, 0.0), seed * 1000 + 10 * n + k).outcome
+                    if o.max_height_m is not None and o.range_m is not None:
+                        herr.append(abs(o.max_height_m - h))
+                        rerr.append(abs(o.range_m - r))
+                row = {"n_samples": n, "query": kind, "query_range_m": r, "query_height_m": h,
+                       "alpha_i_deg": math.degrees(ai), "alpha_f_deg": math.degrees(af), "flights": len(herr),
+                       "height_mae_m": float(np.mean(herr)) if herr else None,
+                       "range_mae_m": float(np.mean(rerr)) if rerr else None}
+                rows.append(row)
+                if on_row:
+                    on_row(row)
+    return rows
+
+
+class _InMemoryModel:
+    """A freshly trained model used without writing it to disk (same interface as LearnedFingerModel)."""
+
+    def __init__(self, result):
+        self._r = result
+        self.hash = "in-memory"
+        self.query_c = float(result.query_c)
+
+    def predict(self, mass, parabola):
+        out = self._r.predict_batch(np.array([[mass, parabola.a, parabola.b, parabola.c]]))[0]
+        return float(out[0]), float(out[1])
