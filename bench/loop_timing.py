@@ -33,7 +33,7 @@ def main() -> None:
     backend = cell.make_backend()
     with backend:
         for seed in range(args.throws):
-            r = throw_once(backend, lp, "disc24", ThrowParams(math.radians(20), math.radians(-10), 0.5), seed)
+            r = throw_once(backend, lp, "disc24", ThrowParams(math.radians(25), math.radians(-10), 0.6), seed)
             periods.extend(backend.timing.periods)
             missed += backend.timing.missed
             print(f"throw {seed}: {r.outcome.outcome:10s} {len(backend.timing.periods)} periods, "

@@ -48,8 +48,9 @@ class ThrowParams:
     arm_speed: float  # v_arm at the flick [m/s]
     contact_torque: float = 0.03  # torque departure that signals contact [N·m]
     lost_after: float = 0.06  # sensor silence that counts as a dropped object [s]
-    approach_margin: float = 0.03  # past the object's far edge without a scoop -> failure [m]
-    carry_acceleration_ratio: float = 0.5  # share of the arm's acceleration limit used while carrying
+    approach_margin: float | None = None  # past the object's far edge by this without a scoop -> failure [m];
+    # default: the blade's length (the object may still be riding up a long blade)
+    carry_acceleration_ratio: float = 0.5  # share of the arm's acceleration limit used to brake while carrying
     settle_time: float = 0.06  # the arm holds v_arm this long before the flick, so the object settles on the blade
     extend_after: float = 0.005  # fingertip travel past the object's known near edge that starts the extension [m]
 
@@ -94,6 +95,8 @@ class ThrowController:
         self.state = State.APPROACH
         self.log = ThrowLog()
         self.object_far_x = object_far_x
+        self._margin = (params.approach_margin if params.approach_margin is not None
+                        else profile.finger.geometry.blade_length)
         self.object_near_x = object_near_x
         self._baseline: list[float] | None = None
         self._last_seen: float | None = None
@@ -112,7 +115,8 @@ class ThrowController:
         a = self.p.carry_acceleration_ratio * self.profile.arm.max_acceleration
         v_arm = self.p.arm_speed
         if v_arm >= s.tcp_v:
-            return min(s.tcp_v + a * CONTROL_PERIOD, v_arm)
+            # speed up at the arm's full acceleration so that v_arm is reached (and held) before the flick point
+            return min(s.tcp_v + self.profile.arm.max_acceleration * CONTROL_PERIOD, v_arm)
         v_brake = math.sqrt(v_arm * v_arm + 2 * a * max(0.0, -tip_x - v_arm * self.p.settle_time))
         v = max(v_arm, min(s.tcp_v, v_brake))
         # a (near) zero flick speed: creep so that the fingertip still arrives at the flick point
@@ -148,12 +152,12 @@ class ThrowController:
             reached = self.object_near_x is not None and tip >= self.object_near_x + self.p.extend_after
             if (s.t >= 0.02 and dev > self.p.contact_torque) or seen or reached:
                 self._switch(State.EXTEND, s.t)
-            elif tip > self.object_far_x + self.p.approach_margin:
+            elif tip > self.object_far_x + self._margin:
                 self._switch(State.SCOOP_FAILED, s.t)
         elif st == State.EXTEND:
             if seen:
                 self._switch(State.CARRY, s.t)
-            elif tip > self.object_far_x + self.p.approach_margin or tip >= 0.0:
+            elif tip > self.object_far_x + self._margin or tip >= 0.0:
                 self._switch(State.SCOOP_FAILED, s.t)
         elif st == State.CARRY:
             if self._last_seen is None or s.t - self._last_seen > self.p.lost_after:

@@ -24,16 +24,16 @@ arm:
   max_acceleration: 4 m/s^2
   follow_through: 0.2 s        # paper, Sec. IV-A
   approach_speed: 0.3 m/s      # assumption: the fingertip's speed when it slides under the object
-  object_offset: 12 cm         # object's near edge to the flick point at the start of a throw
+  object_offset: 20 cm         # object's near edge to the flick point: room to reach 1 m/s and settle before the flick
   start_gap: 3 cm              # fingertip edge to the object's near edge at the start (arm already at approach speed)
 
 finger:
   geometry:                    # links of the lab's public five-bar fingers (about 50 mm and 35 mm, ~100 mm tip)
     proximal: 50 mm
     crank: 35 mm
-    distal: 50 mm              # elbow to the L's inner corner; with the blade a 100 mm tip
-    blade_length: 50 mm
-    blade_angle: -10 deg       # chosen so that alpha_s(alpha_i) = 29.2-42.7 deg, near the paper's 29.7-43.3 deg
+    distal: 40 mm              # elbow to the L's inner corner; with the blade a 110 mm tip
+    blade_length: 70 mm        # as long as the 70 mm discs: a scooped disc lies on the blade, not on its edge
+    blade_angle: -10 deg       # chosen so that alpha_s(alpha_i) = 28.6-42.5 deg, near the paper's 29.7-43.3 deg
     wall_angle: 90 deg
     blade_thickness: 3.5 mm    # a 1.5 mm blade plus pybullet's 1 mm link collision margin on each side
     width: 50 mm
@@ -60,8 +60,8 @@ finger:
 contact:
   table_friction: 0.6          # PLA on a laminate bench; the plant's scoop needs the far edge to grip the table
   finger_friction: 0.3         # a smooth blade
-  corner_friction: 0.95        # Eq. (1) pre-check at corner C: tan(alpha*) = 1/0.95, alpha* = 46.5 deg; the plant
-                               # scoops disc24 up to 45 deg and fails from 50 deg (calibrated, see simulation/README.md)
+  corner_friction: 1.3         # Eq. (1) pre-check at corner C: tan(alpha*) = 1/1.3, alpha* = 37.6 deg; the plant
+                               # scoops disc24 up to 35 deg and fails from 40 deg (calibrated, see simulation/README.md)
   restitution: 0.0
 
 objects:
@@ -148,10 +148,10 @@ objects:
     description: carton box 118x10 mm, 23 g (Table II column 7)
 
 planner:
-  bar_clearance_margin: 7 cm   # target apex 0.57 m for the 0.50 m bar (the plant's light discs reach ~0.6 m)
+  bar_clearance_margin: 7 cm   # target apex 0.57 m for the 0.50 m bar
   # The paper sets the target range equal to the target height (range_rule: equal_height). This plant's flicks come
-  # down 1.4-3 times as far out as they rise (calibration/lab/flicks.csv), so no H = R flick exists for it; the
-  # planner targets range = 1.8 x height, inside the calibrated flicks.
+  # down 0.96-2.2 times as far out as they rise (median 1.47, calibration/lab/flicks.csv), so H = R lies on the edge
+  # of the calibrated flicks; the planner targets range = 1.4 x height, inside them.
   range_rule: ratio
-  range_ratio: 1.8
+  range_ratio: 1.4
   model: ../calibration/lab/model.json # planner step 1, relative to this file (flickctl calibrate train)

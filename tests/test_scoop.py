@@ -135,13 +135,14 @@ def test_threshold_for_0_6_is_about_59_deg():
     assert math.degrees(crit) == pytest.approx(59.04, abs=0.01)
 
 
-def test_lab_profile_friction_scoops_the_whole_alpha_i_range():
-    """Whatever corner friction the lab profile carries, its commandable α_i range (20–40°) must scoop."""
+def test_lab_profile_corner_friction_scoops_the_lower_alpha_i_range():
+    """The lab profile's Eq. (1) corner friction is calibrated to the plant: 20-35 deg scoop, 40 deg does not."""
     prof = load_profile(LAB).profile
     mu = prof.contact.scoop_corner_friction
     lo, hi = prof.finger.alpha_i_range
-    for a in (lo, 0.5 * (lo + hi), hi):
-        assert scoop_feasible(a, mu), f"alpha_i {math.degrees(a):.1f} deg does not scoop with mu = {mu}"
+    for deg in (20, 30, 35):
+        assert scoop_feasible(math.radians(deg), mu), f"alpha_i {deg} deg does not scoop with mu = {mu}"
+    assert not scoop_feasible(hi, mu)  # the top of the commandable range: the plant pushes the disc along there
     crit = scoop_impact(lo, mu).critical_alpha
     assert crit == pytest.approx(math.atan(1 / mu))
     assert not scoop_feasible(min(crit + 0.01, math.radians(89)), mu)
