@@ -64,6 +64,9 @@ class Backend(abc.ABC):
 
     name: str = "backend"
     period: float = CONTROL_PERIOD
+    #: paced by a real clock: the throw loop then runs with Python's garbage collector paused (a full collection of
+    #: a throw's logs takes milliseconds, longer than a control period)
+    realtime: bool = False
 
     def __enter__(self) -> Backend:
         self.connect()

@@ -17,6 +17,7 @@ object for longer than ``lost_after`` while carrying). Every period is logged.
 
 from __future__ import annotations
 
+import gc
 import math
 from dataclasses import dataclass, field
 from enum import Enum
@@ -229,8 +230,18 @@ def run_throw(backend: Backend, profile: Profile, object_name: str, params: Thro
               t_max: float = 4.0, on_step=None) -> tuple[ThrowController, CellState]:
     """Drive one throw to its end on ``backend``; keep stepping while the backend reports the object in flight."""
     setup, far_x = throw_setup(profile, object_name, params.alpha_i, seed)
-    s = backend.reset(setup)
+    # everything slow happens before the backend starts its clock at reset: the controller's set-up, a collection
     ctl = ThrowController(profile, params, setup, far_x, object_near_x=-profile.arm.object_offset)
+    paused_gc = backend.realtime and gc.isenabled()
+    if paused_gc:
+        gc.collect()
+        gc.disable()
+    try:
+        s = backend.reset(setup)
+    except BaseException:
+        if paused_gc:
+            gc.enable()
+        raise
     try:
         while s.t < t_max:
             cmd = ctl.update(s)
@@ -245,4 +256,7 @@ def run_throw(backend: Backend, profile: Profile, object_name: str, params: Thro
     except KeyboardInterrupt:
         backend.safe_stop("interrupted (Ctrl-C)")
         raise
+    finally:
+        if paused_gc:
+            gc.enable()
     return ctl, s

@@ -69,6 +69,7 @@ class HardwareBackend(Backend):
         self.stopped: tuple[float, str] | None = None
         self.flight = world.flight if world is not None else None
         self.owns_world = False  # the emulator's devices are closed with the backend
+        self.realtime = world is None or bool(getattr(world, "realtime", False))
 
     # -- connection ------------------------------------------------------------------------------------------------
     @property

@@ -131,6 +131,7 @@ class EmulatedCell:
         s = profile.finger.sensor
         self.sensor = EmulatedIRSensor(window=(s.window_min, s.window_max))
         self.faults = tuple(faults)
+        self.realtime = realtime
         self.flight = self.plant.flight
         self._state = None
         self._held: list[tuple[int, int, bytes]] = []  # (release period, arb, data) of delayed frames
