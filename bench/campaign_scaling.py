@@ -1,6 +1,6 @@
 """Speedup of `flickctl batch` with 2 workers over 1 on the same campaign (measured side by side in one run).
 
-Runs the Table II campaign with --trials N (default 2: 28 throws) into two temporary stores, checks that both give
+Runs the Table II campaign with --trials N (default 4: 56 throws) into two temporary stores, checks that both give
 the same outcomes trial by trial, and prints the wall times and the speedup. Goal (campaign issue): >= 1.8x on 2 cores.
 Usage: python bench/campaign_scaling.py [--trials N]
 """
@@ -18,7 +18,7 @@ from flickctl.store import open_store
 
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__)
-    ap.add_argument("--trials", type=int, default=2)
+    ap.add_argument("--trials", type=int, default=4)
     ap.add_argument("--campaign", default="profiles/campaigns/table2.yaml")
     args = ap.parse_args()
     times, outcomes = {}, {}
