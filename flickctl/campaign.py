@@ -21,7 +21,6 @@ they were planned with, so an interrupted campaign ends with the same results as
 
 from __future__ import annotations
 
-import hashlib
 import math
 import signal
 from pathlib import Path
@@ -284,7 +283,3 @@ def _run_ray(jobs, lp, open_table, address, record, stop) -> None:
             for r in refs:
                 ray.cancel(r)
             break
-
-
-def campaign_hash(text: str) -> str:
-    return hashlib.sha256(text.encode()).hexdigest()

@@ -16,7 +16,6 @@ Outcome kinds:
 
 from __future__ import annotations
 
-import math
 from dataclasses import asdict, dataclass, field
 
 import numpy as np
@@ -123,15 +122,3 @@ def _bar_cleared(a: np.ndarray, bar_x: float, bar_height: float, landing_body: s
     return bool(np.interp(bar_x, x, z) > bar_height) if np.all(np.diff(x) > 0) else bool(
         z[np.argmin(np.abs(x - bar_x))] > bar_height
     )
-
-
-def summary_line(o: Outcome) -> str:
-    if o.max_height_m is None:
-        return o.outcome
-    where = o.bucket or o.landing_body
-    return (f"{o.outcome} ({where} at x = {o.landing_x_m:.3f} m): apex {o.max_height_m:.3f} m, "
-            f"range {o.range_m:.3f} m, flight {o.flight_time_s:.3f} s" if o.range_m is not None else o.outcome)
-
-
-def finite_or_none(x: float | None) -> float | None:
-    return None if x is None or not math.isfinite(x) else x

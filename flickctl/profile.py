@@ -27,7 +27,6 @@ from .units import (
     Inertia,
     Length,
     Mass,
-    Ratio,
     Speed,
     Stiffness,
     Time,

@@ -132,8 +132,3 @@ Inertia = _quantity("inertia")
 Density = _quantity("density")
 Frequency = _quantity("frequency")
 Ratio = _quantity("dimensionless")
-
-
-def format_si(value: float, unit: str, digits: int = 4) -> str:
-    """Format an SI value for human output, e.g. ``format_si(0.5, "m") -> "0.5 m"``."""
-    return f"{value:.{digits}g} {unit}"

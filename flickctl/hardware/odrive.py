@@ -126,9 +126,3 @@ class FingerMotors:
     def set_setpoint(self, angles: tuple[float, float]) -> None:
         for m, a in zip(self.motors, angles):
             self._send(oc.set_input_pos(m.node_id, m.turns_from_angle(a), 0.0, 0.0))
-
-    def request_telemetry(self) -> None:
-        """Ask for encoder estimates and torques by remote frame (for drives without cyclic messages)."""
-        for m in self.motors:
-            self._send(oc.request_encoder_estimates(m.node_id), remote=True)
-            self._send(oc.request_torques(m.node_id), remote=True)

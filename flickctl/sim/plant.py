@@ -124,7 +124,6 @@ class BulletPlant(Backend):
         if self._client is None:
             self.connect()
         c = self._client
-        p = self._p
         s = self.settings
         c.resetSimulation()
         c.setPhysicsEngineParameter(
@@ -194,7 +193,6 @@ class BulletPlant(Backend):
         c, p = self._client, self._p
         f = self.profile.finger
         g = f.geometry
-        kin = self.kin
         contact = self.profile.contact
         # link frames: x along the link at zero joint angle; joints rotate about -y (positive lifts +x to +z)
         prox_col = c.createCollisionShape(p.GEOM_BOX, halfExtents=[g.proximal / 2, 0.004, 0.004])
