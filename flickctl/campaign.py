@@ -265,7 +265,7 @@ def _run_ray(jobs, lp, open_table, address, record, stop) -> None:
     try:
         import ray
     except ImportError:
-        raise CampaignError("--engine ray needs Ray: pip install 'ray[default]'", field="--engine") from None
+        raise CampaignError("--engine ray needs Ray: pip install 'flickctl[ray]'", field="--engine") from None
     ray.init(address=address, ignore_reinit_error=True, log_to_driver=False)
 
     @ray.remote
