@@ -228,8 +228,9 @@ def import_tracker(profile, file, *, object_name: str, alpha_i: float, alpha_f: 
 def _predicted_path(plan: dict) -> list[tuple[float, float]]:
     from .ballistics import launch_velocity, sample_trajectory
 
-    vx, vz = launch_velocity(plan["target_height_m"], plan["stationary_range_m"], plan["arm_speed_mps"])
-    path = sample_trajectory(0.0, 0.0, vx, vz, dt=2e-3)
+    c = float(plan["parabola"]["c"])
+    vx, vz = launch_velocity(plan["predicted_height_m"], plan["stationary_range_m"], plan["arm_speed_mps"], c=c)
+    path = sample_trajectory(0.0, c, vx, vz, dt=2e-3)
     return [(float(x), float(z)) for x, z in zip(path[:, 1], path[:, 2])]
 
 
@@ -247,9 +248,10 @@ def calibration_train(profile, data=None, out=None, *, epochs: int = 3000, densi
     save_model(out, result, dataset_hash=file_hash(data), profile_hash=lp.hash,
                meta={"dataset": str(data), "profile": str(lp.path), "seed": seed,
                      "code_version": provenance(profile_hash=lp.hash)["code_version"],
-                     # the calibration flicks (m, α_i, α_f, apex, range): the planner's forward check
+                     # the calibration flicks (m, α_i, α_f, apex, range, c): the planner's forward check and
+                     # the release offset c its target parabolas take
                      "flights": [[float(v) for v in row] for row in zip(flights.mass, flights.alpha_i, flights.alpha_f,
-                                                                         flights.height, flights.range)]})
+                                                                         flights.height, flights.range, flights.c)]})
     return {"model": str(out), "dataset": str(data), "flights": len(flights), "n_train": result.n_train,
             "n_val": result.n_val, "best_epoch": result.best_epoch, "epochs_run": result.epochs_run,
             "val_mae_deg": result.val_mae_deg, "density_weighting": density_weighting, "profile_hash": lp.hash}

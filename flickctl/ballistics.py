@@ -15,16 +15,19 @@ G = 9.81  # m/s², the value that reproduces the paper's Table I flight duration
 AIR_DENSITY = 1.204  # kg/m³ at 20 °C
 
 
-def flight_time(height: float, g: float = G) -> float:
-    """Flight time of a launch and landing at table height whose apex is ``height`` above the table: 2·sqrt(2H/g)."""
+def flight_time(height: float, g: float = G, c: float = 0.0) -> float:
+    """Flight time to the table of a flight whose apex is ``height`` above the table and which passes z = ``c`` at
+    the flick point: sqrt(2(H − c)/g) + sqrt(2H/g); 2·sqrt(2H/g) for a launch at table height (c = 0)."""
     if height <= 0:
         raise ValueError("height must be positive")
-    return 2.0 * math.sqrt(2.0 * height / g)
+    if not c < height:
+        raise ValueError("c must be below the apex height")
+    return math.sqrt(2.0 * (height - c) / g) + math.sqrt(2.0 * height / g)
 
 
-def range_with_arm(stationary_range: float, arm_speed: float, height: float, g: float = G) -> float:
-    """Landing distance from the flick point when the arm moves at ``arm_speed``: R + v_arm·T(H)."""
-    return stationary_range + arm_speed * flight_time(height, g)
+def range_with_arm(stationary_range: float, arm_speed: float, height: float, g: float = G, c: float = 0.0) -> float:
+    """Landing distance from the flick point when the arm moves at ``arm_speed``: R + v_arm·T(H, c)."""
+    return stationary_range + arm_speed * flight_time(height, g, c)
 
 
 @dataclass(frozen=True)
@@ -88,10 +91,12 @@ def fit_parabola(x, z) -> tuple[Parabola, float]:
     return Parabola(float(coef[0]), float(coef[1]), float(coef[2])), float(np.sqrt(np.mean(resid**2)))
 
 
-def launch_velocity(height: float, range_: float, arm_speed: float = 0.0, g: float = G) -> tuple[float, float]:
-    """Launch velocity (vx, vz) of a table-height launch with apex ``height`` and stationary range ``range_``."""
-    t = flight_time(height, g)
-    return range_ / t + arm_speed, g * t / 2.0
+def launch_velocity(height: float, range_: float, arm_speed: float = 0.0, g: float = G,
+                    c: float = 0.0) -> tuple[float, float]:
+    """Velocity (vx, vz) at the flick point (z = ``c``) of a flight with apex ``height`` and stationary range
+    ``range_``; for c = 0 a table-height launch."""
+    t = flight_time(height, g, c)
+    return range_ / t + arm_speed, math.sqrt(2.0 * g * (height - c))
 
 
 @dataclass(frozen=True)

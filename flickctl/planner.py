@@ -74,6 +74,27 @@ def target_for_bucket(profile: Profile, height: float | None = None) -> tuple[fl
     return h, r
 
 
+def _consistent_step1(profile: Profile, model: FingerModel, mass: float, h: float, r: float, c: float,
+                      iterations: int = 12, tol: float = 2e-4):
+    """Step 1 with a self-consistent c: query the model for the target (h, r) with a guess of c, look up the c that
+    the calibration flicks of that command really have, and repeat (damped) until c settles. A fixed c would ask
+    the model for a parabola (h, r, c) no flick of this cell makes, and it answers for the flicks it has seen with
+    that c instead. Models without stored flicks keep their ``query_c``."""
+    lo, hi = profile.finger.alpha_i_range
+    lo_f, hi_f = profile.finger.alpha_f_range
+    forward_c = getattr(model, "forward_c", None)
+    parabola = ballistics.parabola_from_height_range(h, r, c)
+    ai, af = model.predict(mass, parabola)
+    for _ in range(iterations if forward_c is not None else 0):
+        c_cmd = forward_c(mass, min(max(ai, lo), hi), min(max(af, lo_f), hi_f))
+        if c_cmd is None or abs(c_cmd - c) < tol:
+            break
+        c = 0.5 * (c + c_cmd)
+        parabola = ballistics.parabola_from_height_range(h, r, c)
+        ai, af = model.predict(mass, parabola)
+    return parabola, ai, af
+
+
 def plan_throw(
     profile: Profile,
     object_name: str,
@@ -95,7 +116,24 @@ def plan_throw(
         h, r = target_for_bucket(profile, height)
         if range_ is not None:
             r = range_
-        t = ballistics.flight_time(h)
+    else:
+        if height is None or range_ is None:
+            raise PlanningError("give --bucket, or both --height and --range")
+        if height <= 0 or range_ <= 0:
+            raise PlanningError("target height and range must be positive")
+        h, r = height, range_
+        b = None
+    # step 1 first: the target parabola in the form the model learned (z = a·x² + b·x + c in the flick frame). Its c,
+    # the flight's height at the flick point, depends on where and how the finger releases, i.e. on the command
+    # itself, and step 2's flight time is that of this parabola. Without a model: the paper's symmetric target.
+    c0 = float(getattr(model, "query_c", 0.0) or 0.0)
+    parabola = ballistics.parabola_from_height_range(h, r, c0) if model is None else None
+    ai = af = None
+    if model is not None:
+        parabola, ai, af = _consistent_step1(profile, model, obj.mass, h, r, c0)
+    c = parabola.c if model is not None else 0.0
+    t = ballistics.flight_time(h, c=c)
+    if b is not None:
         v = (b.range - r) / t
         if v < 0:
             raise PlanningError(
@@ -109,18 +147,11 @@ def plan_throw(
                 f"{arm.max_speed:.3f} m/s (arm.max_speed)"
             )
     else:
-        if height is None or range_ is None:
-            raise PlanningError("give --bucket, or both --height and --range")
-        if height <= 0 or range_ <= 0:
-            raise PlanningError("target height and range must be positive")
-        h, r = height, range_
-        t = ballistics.flight_time(h)
         v = 0.0 if arm_speed is None else arm_speed
         if abs(v) > arm.max_speed:
             raise PlanningError(f"arm speed {v:.3f} m/s exceeds the arm's limit {arm.max_speed:.3f} m/s (arm.max_speed)")
-        b = None
-    vx, vz = ballistics.launch_velocity(h, r, v)
-    path = ballistics.sample_trajectory(0.0, 0.0, vx, vz, dt=1e-3)
+    vx, vz = ballistics.launch_velocity(h, r, v, c=c)
+    path = ballistics.sample_trajectory(0.0, c, vx, vz, dt=1e-3)
     bar = profile.cell.bar
     # the object near its apex flies roughly flat (the plant's flights tumble slowly), so the planner keeps its
     # centre half a thickness plus the margin above the bar; the bounding radius would rule out every box
@@ -134,8 +165,6 @@ def plan_throw(
     enters = (
         ballistics.enters_bucket(path, b.range, b.opening_diameter, b.rim_height) if b is not None else None
     )
-    # the target parabola in the form the model learned: its c is the typical c of the calibration flights
-    parabola = ballistics.parabola_from_height_range(h, r, float(getattr(model, "query_c", 0.0) or 0.0))
     plan = Plan(
         object=object_name,
         mass_kg=obj.mass,
@@ -145,7 +174,7 @@ def plan_throw(
         flight_time_s=t,
         arm_speed_mps=v,
         predicted_height_m=h,
-        predicted_range_m=ballistics.range_with_arm(r, v, h),
+        predicted_range_m=ballistics.range_with_arm(r, v, h, c=c),
         bar_clearance_m=None if math.isinf(clearance) else clearance,
         enters_bucket=enters,
         parabola=parabola.as_dict(),
@@ -156,7 +185,6 @@ def plan_throw(
     if model is None:
         notes.append("finger parameters not available: no learned finger model (planner step 1) is loaded")
         return plan
-    ai, af = model.predict(obj.mass, parabola)
     lo, hi = profile.finger.alpha_i_range
     lo_f, hi_f = profile.finger.alpha_f_range
     plan.finger_model = model.hash
@@ -174,20 +202,22 @@ def plan_throw(
     if fwd is None or b is None:
         return plan
     h2, r2 = fwd
-    t2 = ballistics.flight_time(h2)
+    c2 = model.forward_c(obj.mass, ai_c, af_c) if hasattr(model, "forward_c") else None
+    c2 = c if c2 is None or not c2 < h2 else c2
+    t2 = ballistics.flight_time(h2, c=c2)
     v2 = (b.range - r2) / t2
     if not 0 <= v2 <= arm.max_speed:
         raise PlanningError(f"bucket {bucket!r}: the nearest commandable flick (apex {h2:.3f} m, range {r2:.3f} m) "
                             f"would need an arm speed of {v2:.3f} m/s (limit 0..{arm.max_speed:.3f} m/s)")
-    vx2, vz2 = ballistics.launch_velocity(h2, r2, v2)
-    path2 = ballistics.sample_trajectory(0.0, 0.0, vx2, vz2, dt=1e-3)
+    vx2, vz2 = ballistics.launch_velocity(h2, r2, v2, c=c2)
+    path2 = ballistics.sample_trajectory(0.0, c2, vx2, vz2, dt=1e-3)
     clear2 = ballistics.bar_clearance(path2, bar.x, bar.height, bar.thickness, half)
     notes.append(f"its calibrated flight: apex {h2:.3f} m, stationary range {r2:.3f} m; arm speed re-planned for it")
     plan.predicted_height_m = h2
     plan.stationary_range_m = r2
     plan.flight_time_s = t2
     plan.arm_speed_mps = v2
-    plan.predicted_range_m = ballistics.range_with_arm(r2, v2, h2)
+    plan.predicted_range_m = ballistics.range_with_arm(r2, v2, h2, c=c2)
     plan.bar_clearance_m = None if math.isinf(clear2) else clear2
     plan.enters_bucket = ballistics.enters_bucket(path2, b.range, b.opening_diameter, b.rim_height)
     if clear2 < 0:

@@ -46,7 +46,7 @@ def learning_curve(lp, data: FlightData, sizes, *, object_name: str = "disc35", 
             n = min(int(n), len(data))
             sub = data.subset(np.sort(order[:n]))
             result = train(sub, seed=seed)
-            model = _InMemoryModel(result)
+            model = _InMemoryModel(result, sub)
             for kind, (r, h) in queries.items():
                 plan = make_plan(lp, object_name, height=h, range_=r, arm_speed=0.0, model=model)
                 ai = min(max(math.radians(plan["alpha_i_deg"]), f.alpha_i_range[0]), f.alpha_i_range[1])
@@ -70,11 +70,21 @@ def learning_curve(lp, data: FlightData, sizes, *, object_name: str = "disc35", 
 class _InMemoryModel:
     """A freshly trained model used without writing it to disk (same interface as LearnedFingerModel)."""
 
-    def __init__(self, result):
+    def __init__(self, result, data: FlightData):
+        from .model import CalibrationFlights
+
         self._r = result
         self.hash = "in-memory"
         self.query_c = float(result.query_c)
+        self._flights = CalibrationFlights(np.column_stack([data.mass, data.alpha_i, data.alpha_f, data.height,
+                                                            data.range, data.c]))
 
     def predict(self, mass, parabola):
         out = self._r.predict_batch(np.array([[mass, parabola.a, parabola.b, parabola.c]]))[0]
         return float(out[0]), float(out[1])
+
+    def forward(self, mass, alpha_i, alpha_f, k: int = 6):
+        return self._flights.forward(mass, alpha_i, alpha_f, k)
+
+    def forward_c(self, mass, alpha_i, alpha_f, k: int = 6):
+        return self._flights.forward_c(mass, alpha_i, alpha_f, k)

@@ -388,6 +388,39 @@ def _array(raw, shape: tuple[int, ...], name: str, file: str) -> np.ndarray:
     return a
 
 
+class CalibrationFlights:
+    """The calibration flicks a model was trained on, rows of (m, α_i, α_f, apex, stationary range[, c]): the
+    planner's forward look-up of what a command really does. Each answer is an inverse-distance mean over the k
+    flicks nearest the command in (mass / 10 g, α_i / 5°, α_f / 5°)."""
+
+    _SCALE = np.array([0.01, math.radians(5.0), math.radians(5.0)])
+
+    def __init__(self, rows: np.ndarray):
+        rows = np.asarray(rows, dtype=float)
+        if rows.ndim != 2 or rows.shape[1] < 5:
+            raise ValueError(f"calibration flights must be rows of at least 5 values, got shape {rows.shape}")
+        self.rows = rows
+
+    def _mean(self, col: int, mass: float, alpha_i: float, alpha_f: float, k: int) -> float | None:
+        f = self.rows
+        if len(f) < k or f.shape[1] <= col:
+            return None
+        d = np.sqrt((((f[:, :3] - np.array([mass, alpha_i, alpha_f])) / self._SCALE) ** 2).sum(axis=1))
+        idx = np.argsort(d, kind="stable")[:k]
+        w = 1.0 / (d[idx] + 1e-3)
+        return float((f[idx, col] * w).sum() / w.sum())
+
+    def forward(self, mass: float, alpha_i: float, alpha_f: float, k: int = 6) -> tuple[float, float] | None:
+        """(apex, stationary range) of a command; None with fewer than k flicks."""
+        h = self._mean(3, mass, alpha_i, alpha_f, k)
+        return None if h is None else (h, self._mean(4, mass, alpha_i, alpha_f, k))
+
+    def forward_c(self, mass: float, alpha_i: float, alpha_f: float, k: int = 6) -> float | None:
+        """The parabola's c (its height at the flick point, x = 0) of a command's flights; None for flights stored
+        without c (models trained before it was kept)."""
+        return self._mean(5, mass, alpha_i, alpha_f, k)
+
+
 class LearnedFingerModel:
     """A trained finger model loaded from its file; implements the planner's ``FingerModel`` protocol."""
 
@@ -424,7 +457,7 @@ class LearnedFingerModel:
         self.created = payload.get("created")
         meta = payload.get("meta") if isinstance(payload.get("meta"), dict) else {}
         fl = meta.get("flights")
-        self._flights = np.asarray(fl, dtype=float) if isinstance(fl, list) and fl else None
+        self._flights = CalibrationFlights(np.asarray(fl, dtype=float)) if isinstance(fl, list) and fl else None
         self.losses = payload.get("losses", {})
         self.domain = payload.get("domain", {})
         self.val_mae_deg = payload.get("val_mae_deg")
@@ -474,18 +507,12 @@ class LearnedFingerModel:
         return model
 
     def forward(self, mass: float, alpha_i: float, alpha_f: float, k: int = 6) -> tuple[float, float] | None:
-        """The flight (apex, stationary range) of a command, from the calibration flicks the model was trained on:
-        an inverse-distance mean of the k nearest flicks in (mass / 10 g, α_i / 5°, α_f / 5°). None without data."""
-        f = self._flights
-        if f is None or len(f) < k:
-            return None
-        scale = np.array([0.01, math.radians(5.0), math.radians(5.0)])
-        d = np.sqrt((((f[:, :3] - np.array([mass, alpha_i, alpha_f])) / scale) ** 2).sum(axis=1))
-        idx = np.argsort(d)[:k]
-        w = 1.0 / (d[idx] + 1e-3)
-        h = float((f[idx, 3] * w).sum() / w.sum())
-        r = float((f[idx, 4] * w).sum() / w.sum())
-        return h, r
+        """The flight (apex, stationary range) of a command from the calibration flicks (``CalibrationFlights``)."""
+        return None if self._flights is None else self._flights.forward(mass, alpha_i, alpha_f, k)
+
+    def forward_c(self, mass: float, alpha_i: float, alpha_f: float, k: int = 6) -> float | None:
+        """The c of a command's flights from the calibration flicks (``CalibrationFlights``)."""
+        return None if self._flights is None else self._flights.forward_c(mass, alpha_i, alpha_f, k)
 
     def predict(self, mass: float, parabola: Parabola) -> tuple[float, float]:
         """(α_i, α_f) [rad] for an object of ``mass`` [kg] and the target ``parabola`` (pure numpy)."""
