@@ -78,9 +78,9 @@ def main() -> None:
 
     with tempfile.TemporaryDirectory() as tmp:
         path = Path(tmp) / "finger.pt"
-        save_model(path, result, dataset_hash=dhash, profile_hash=lp.hash, query_c=result.query_c)
+        save_model(path, result, dataset_hash=dhash, profile_hash=lp.model_key, query_c=result.query_c)
         t0 = time.perf_counter()
-        model = LearnedFingerModel.load(path, profile_hash=lp.hash)
+        model = LearnedFingerModel.load(path, profile_hash=lp.model_key)
         t_load = time.perf_counter() - t0
     print(f"model load: {1e3 * t_load:.1f} ms")
 

@@ -27,7 +27,7 @@ def main() -> None:
     if args.no_density_weighting:
         tmp = Path(tempfile.mkdtemp()) / "unweighted.json"
         calibration_train(lp, out=tmp, density_weighting=False)
-        model = LearnedFingerModel.load(tmp, profile_hash=lp.hash)
+        model = LearnedFingerModel.load(tmp, profile_hash=lp.model_key)
     else:
         model = load_model(lp, required=True)
     print(f"model: {'unweighted' if args.no_density_weighting else 'density-weighted'} ({model.hash[:12]})")

@@ -35,7 +35,7 @@ def load_model(lp: LoadedProfile, *, required: bool = False):
         if required:
             raise ModelUnavailable("model file not found; train it with `flickctl calibrate train`", file=str(path))
         return None
-    return LearnedFingerModel.load(path, profile_hash=lp.hash)
+    return LearnedFingerModel.load(path, profile_hash=lp.model_key)
 
 
 def make_plan(profile: str | os.PathLike | LoadedProfile | None, object_name: str, *, bucket: str | None = None,
@@ -245,7 +245,7 @@ def calibration_train(profile, data=None, out=None, *, epochs: int = 3000, densi
     out = Path(out) if out is not None else (model_path(lp) or Path("calibration") / lp.profile.name / "model.json")
     flights = load_flights(data)
     result = train(flights, epochs=epochs, density_weighting=density_weighting, seed=seed, on_epoch=on_epoch)
-    save_model(out, result, dataset_hash=file_hash(data), profile_hash=lp.hash,
+    save_model(out, result, dataset_hash=file_hash(data), profile_hash=lp.model_key,
                meta={"dataset": str(data), "profile": str(lp.path), "seed": seed,
                      "code_version": provenance(profile_hash=lp.hash)["code_version"],
                      # the calibration flicks (m, α_i, α_f, apex, range, c): the planner's forward check and
@@ -254,7 +254,7 @@ def calibration_train(profile, data=None, out=None, *, epochs: int = 3000, densi
                                                                          flights.height, flights.range, flights.c)]})
     return {"model": str(out), "dataset": str(data), "flights": len(flights), "n_train": result.n_train,
             "n_val": result.n_val, "best_epoch": result.best_epoch, "epochs_run": result.epochs_run,
-            "val_mae_deg": result.val_mae_deg, "density_weighting": density_weighting, "profile_hash": lp.hash}
+            "val_mae_deg": result.val_mae_deg, "density_weighting": density_weighting, "profile_hash": lp.model_key}
 
 
 def calibration_density(profile, data=None, out="density.png") -> str:
@@ -407,3 +407,41 @@ def calibration_curve(profile, data=None, *, out="curve.png", csv_out=None, size
         w.writerows(rows)
     learning_curve_figure([r for r in rows if r["height_mae_m"] is not None], out)
     return {"png": str(out), "csv": str(csv_out), "rows": rows}
+
+
+def calibration_mass(profile, object_name: str, *, alpha_i: float | None = None, seed: int = 0, write: bool = False,
+                     backend: str = "sim", noise: bool = True, noise_file=None, hardware=None, emulate: bool = False,
+                     realtime: bool = False) -> dict:
+    """Weigh ``object_name`` with the finger (a tare and a loaded run on one backend); with ``write``, record the
+    mass in the profile's mass calibration file. Returns the weighing as a JSON-ready dict."""
+    from .calibration.mass import masses_path, weigh, write_mass
+    from .throw import load_noise, make_backend
+
+    given = profile.path if isinstance(profile, LoadedProfile) else profile
+    # the world is the catalog's object; the calibration file is what the planner believes about it
+    lp = load_profile(given, masses=False)
+    current = load_profile(given)
+    if alpha_i is not None:
+        lo, hi = lp.profile.finger.alpha_i_range
+        if not lo <= alpha_i <= hi:
+            raise PlanningError(f"alpha_i {math.degrees(alpha_i):.1f} deg is outside the commandable "
+                                f"{math.degrees(lo):.0f}..{math.degrees(hi):.0f} deg", field="--alpha-i")
+    lp.profile.object(object_name)  # an unknown object is a clear error before any backend starts
+    nm = load_noise(noise_file, noise)
+    with make_backend(backend, lp, noise=nm, settings=_open_table(backend, emulate), hardware=hardware, emulate=emulate,
+                      realtime=realtime) as be:
+        w = weigh(be, lp, object_name, alpha_i=alpha_i, seed=seed)
+    out = w.to_dict()
+    out["calibrated_mass_kg"] = current.calibrated_masses.get(object_name)
+    out["written_to"] = str(write_mass(lp, w)) if write else None
+    out["masses_file"] = str(masses_path(lp))
+    return out
+
+
+def _open_table(backend: str, emulate: bool):
+    """Weighing moves the arm forward past the flick point: the simulator runs it on the open table."""
+    if backend != "sim" and not emulate:
+        return None
+    from .sim.plant import PlantSettings
+
+    return PlantSettings(obstacles=False)

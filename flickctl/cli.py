@@ -414,6 +414,43 @@ def calibrate_train(
                    f"alpha_i {mae[0]:.2f} deg, alpha_f {mae[1]:.2f} deg")
 
 
+@calibrate_app.command("mass")
+def calibrate_mass(
+    object: str = typer.Option(..., "--object", "-o", help="Object name from the profile's catalog."),
+    profile: Optional[Path] = ProfileOpt,
+    alpha_i: Optional[str] = typer.Option(None, "--alpha-i", help="α_i of the scoop (degrees; default 25)."),
+    write: bool = typer.Option(False, "--write", help="Record the mass in the profile's mass calibration file "
+                               "(masses.yaml beside the finger model), which the profile loader reads."),
+    seed: int = typer.Option(0, "--seed", help="Seed of the simulated cell's noise."),
+    backend: str = typer.Option("sim", "--backend", help="'sim' (the pybullet plant) or 'hardware' (the drivers)."),
+    emulate: bool = typer.Option(False, "--emulate", help="With --backend hardware: emulated devices driven by the plant."),
+    realtime: bool = typer.Option(False, "--realtime", help="With --emulate: pace the loop in real time (500 Hz)."),
+    hardware: Optional[Path] = typer.Option(None, "--hardware", help="Hardware file (default hardware/cell.yaml)."),
+    no_noise: bool = typer.Option(False, "--no-noise", help="The nominal plant: no noise."),
+    noise: Optional[Path] = typer.Option(None, "--noise", help="Noise model YAML (default: simulation/noise.yaml)."),
+    as_json: bool = typer.Option(False, "--json", help="Print the weighing as JSON."),
+) -> None:
+    """Weigh an object with the finger: scoop it, tilt it back onto the fingertip off the table, hold still and
+    average the motor torques; minus an empty-finger tare, through the five-bar's Jacobian, that is its weight.
+
+    Needs about half a metre of free table ahead of the flick point (the arm moves forward while tilting).
+    Example: flickctl calibrate mass --object disc24 --write
+    """
+    from .api import calibration_mass
+
+    res = calibration_mass(profile, object, alpha_i=_angle_option(alpha_i, "--alpha-i") if alpha_i else None,
+                           seed=seed, write=write, backend=backend, noise=not no_noise, noise_file=noise,
+                           hardware=hardware, emulate=emulate, realtime=realtime)
+    if as_json:
+        _emit_json(res)
+        return
+    cat = res["catalog_mass_kg"]
+    typer.echo(f"{res['object']}: {res['mass_kg'] * 1e3:.2f} ± {res['uncertainty_kg'] * 1e3:.2f} g"
+               + (f" (catalog {cat * 1e3:.1f} g)" if cat is not None else "")
+               + f", load {res['lever_m'] * 1e3:.0f} mm from the elbow, {res['samples']} torque samples"
+               + (f"; written to {res['written_to']}" if res["written_to"] else ""))
+
+
 @calibrate_app.command("density")
 def calibrate_density(
     profile: Optional[Path] = ProfileOpt,

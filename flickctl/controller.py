@@ -232,6 +232,15 @@ def run_throw(backend: Backend, profile: Profile, object_name: str, params: Thro
     setup, far_x = throw_setup(profile, object_name, params.alpha_i, seed)
     # everything slow happens before the backend starts its clock at reset: the controller's set-up, a collection
     ctl = ThrowController(profile, params, setup, far_x, object_near_x=-profile.arm.object_offset)
+    s = drive(backend, setup, ctl, lambda: ctl.state in TERMINAL and backend.object_in_flight() is not True,
+              t_max=t_max, on_step=on_step)
+    return ctl, s
+
+
+def drive(backend: Backend, setup: ThrowSetup, ctl, finished, *, t_max: float, on_step=None) -> CellState:
+    """The 500 Hz loop shared by every procedure: reset the backend, then read -> ``ctl.update`` -> send -> step
+    until ``finished()`` or ``t_max``. A backend's SafetyStop becomes ``ctl.abort``; Ctrl-C stops the cell safely
+    and propagates. Real-time backends run with Python's garbage collector paused (its pauses miss deadlines)."""
     paused_gc = backend.realtime and gc.isenabled()
     if paused_gc:
         gc.collect()
@@ -246,7 +255,7 @@ def run_throw(backend: Backend, profile: Profile, object_name: str, params: Thro
         while s.t < t_max:
             cmd = ctl.update(s)
             backend.send(cmd)
-            if ctl.state in TERMINAL and backend.object_in_flight() is not True:
+            if finished():
                 break
             s = backend.step()
             if on_step is not None:
@@ -259,4 +268,4 @@ def run_throw(backend: Backend, profile: Profile, object_name: str, params: Thro
     finally:
         if paused_gc:
             gc.enable()
-    return ctl, s
+    return s

@@ -21,6 +21,7 @@ from pydantic import BaseModel, ConfigDict, Field, ValidationError, field_valida
 
 from .errors import ProfileError
 from .units import (
+    parse_quantity,
     Acceleration,
     Angle,
     Damping,
@@ -304,10 +305,22 @@ class LoadedProfile(BaseModel):
 
     profile: Profile
     path: Path
+    #: the mass calibration file applied over the catalog's masses (``flickctl calibrate mass --write``), if any
+    masses_file: Path | None = None
+    #: object -> calibrated mass [kg] taken from it
+    calibrated_masses: dict[str, float] = {}
+    #: content hash of the profile before the mass calibration (what a finger model is trained for: the learned
+    #: map takes the mass as an input, so weighing an object does not invalidate it)
+    base_hash: str | None = None
 
     @property
     def hash(self) -> str:
         return self.profile.content_hash()
+
+    @property
+    def model_key(self) -> str:
+        """The hash a finger model must carry to be used with this profile."""
+        return self.base_hash or self.hash
 
 
 def _format_loc(loc: tuple) -> str:
@@ -391,8 +404,47 @@ def resolve_profile_path(path: str | os.PathLike | None) -> Path:
     )
 
 
-def load_profile(path: str | os.PathLike | None = None) -> LoadedProfile:
+def load_profile(path: str | os.PathLike | None = None, *, masses: bool = True) -> LoadedProfile:
+    """Read and validate a profile; with ``masses``, apply its mass calibration file when there is one."""
     p = resolve_profile_path(path)
     data = read_yaml(p)
     profile = parse_profile(data, str(p))
-    return LoadedProfile(profile=profile, path=p)
+    lp = LoadedProfile(profile=profile, path=p)
+    if not masses:
+        return lp
+    from .calibration.mass import masses_path
+
+    mp = masses_path(lp)
+    if not mp.is_file():
+        return lp
+    calibrated = read_masses(mp, profile)
+    objects = {k: (o.model_copy(update={"mass": calibrated[k]}) if k in calibrated else o)
+               for k, o in profile.objects.items()}
+    return LoadedProfile(profile=profile.model_copy(update={"objects": objects}), path=p, masses_file=mp,
+                         calibrated_masses=calibrated, base_hash=lp.hash)
+
+
+def read_masses(path: Path, profile: Profile) -> dict[str, float]:
+    """object -> mass [kg] from a mass calibration file (``masses: {name: {mass: "24.1 g", ...}}``)."""
+    data = _plain(read_yaml(path))
+    file = str(path)
+    if data is None:
+        return {}
+    if not isinstance(data, dict) or not isinstance(data.get("masses"), dict) or set(data) - {"masses"}:
+        raise ProfileError("a mass calibration file holds one mapping, masses: {object: {mass: ...}}", file=file,
+                           field="masses")
+    out = {}
+    for name, entry in data["masses"].items():
+        if name not in profile.objects:
+            raise ProfileError(f"unknown object {name!r}; the catalog has {', '.join(sorted(profile.objects))}",
+                               file=file, field=f"masses.{name}")
+        if not isinstance(entry, dict) or "mass" not in entry:
+            raise ProfileError("each entry needs a mass", file=file, field=f"masses.{name}.mass")
+        try:
+            m = parse_quantity(entry["mass"], "mass")
+        except ValueError as e:
+            raise ProfileError(str(e), file=file, field=f"masses.{name}.mass") from None
+        if not m > 0:
+            raise ProfileError("a mass must be positive", file=file, field=f"masses.{name}.mass")
+        out[str(name)] = m
+    return out

@@ -364,6 +364,8 @@ class BulletPlant(Backend):
         yaw = ns.object_yaw
         orn = p.getQuaternionFromEuler([0, 0, yaw])
         x0 = setup.object_x0 + ns.object_dx
+        if setup.extras.get("object_absent", False):  # a tare: the object lies far behind the finger's reach
+            x0 = setup.object_x0 - 1.0
         com = [o.com_offset[0], o.com_offset[1], 0.0]
         self.obj = c.createMultiBody(baseMass=o.mass * ns.mass_scale, baseCollisionShapeIndex=col,
                                      basePosition=[x0, ns.object_dy, o.thickness / 2 + 0.002],

@@ -1,0 +1,124 @@
+"""``flickctl calibrate mass``: the finger weighs a scooped object (tare, tilt onto the fingertip, hold, average)."""
+
+from __future__ import annotations
+
+import importlib.util
+import json
+import shutil
+from pathlib import Path
+
+import pytest
+
+from flickctl.cli import main
+from flickctl.errors import ProfileError
+from flickctl.profile import load_profile
+from flickctl.throw import load_noise
+
+ROOT = Path(__file__).resolve().parents[1]
+LAB = ROOT / "profiles" / "lab.yaml"
+# every catalog object of 14-43 g this finger can scoop and hold (the 118 mm carton slides off a 70 mm blade)
+WEIGHABLE = ["disc14", "disc24", "disc33", "disc43", "disc35", "thin19", "nut27", "pcb1", "pcb2"]
+
+
+def run(capsys, *args):
+    code = main([str(a) for a in args])
+    out, err = capsys.readouterr()
+    return code, out, err
+
+
+def true_mass(name: str, seed: int) -> float:
+    """The simulated object's mass: the catalog's times the seeded mass tolerance of the default noise model."""
+    lp = load_profile(LAB, masses=False)
+    return lp.profile.object(name).mass * load_noise(None, True).sample(seed).mass_scale
+
+
+@pytest.fixture
+def cell(tmp_path, monkeypatch):
+    """A copy of the lab cell's profile and model, so --write has somewhere harmless to write."""
+    (tmp_path / "profiles").mkdir()
+    (tmp_path / "calibration" / "lab").mkdir(parents=True)
+    shutil.copy(LAB, tmp_path / "profiles" / "lab.yaml")
+    shutil.copy(ROOT / "calibration" / "lab" / "model.json", tmp_path / "calibration" / "lab" / "model.json")
+    shutil.copytree(ROOT / "simulation", tmp_path / "simulation")
+    monkeypatch.chdir(tmp_path)
+    return tmp_path
+
+
+def test_weighs_disc24_within_a_gram_and_writes_the_calibration(cell, capsys):
+    code, out, err = run(capsys, "calibrate", "mass", "--object", "disc24", "--write", "--json")
+    assert code == 0, err
+    res = json.loads(out)
+    assert {"object", "mass_kg", "uncertainty_kg", "catalog_mass_kg"} <= set(res)
+    assert res["object"] == "disc24" and res["catalog_mass_kg"] == pytest.approx(0.024)
+    assert abs(res["mass_kg"] - true_mass("disc24", 0)) < 1e-3
+    assert 0 < res["uncertainty_kg"] < 1e-3
+    written = Path(res["written_to"]).resolve()
+    assert written == (cell / "calibration" / "lab" / "masses.yaml").resolve()
+    lp = load_profile(cell / "profiles" / "lab.yaml")
+    assert lp.masses_file is not None and lp.calibrated_masses["disc24"] == pytest.approx(res["mass_kg"], abs=1e-5)
+    assert lp.profile.object("disc24").mass == pytest.approx(res["mass_kg"], abs=1e-5)
+    # the finger model is trained for the profile without the weighing: still usable
+    code, out, err = run(capsys, "plan", "--object", "disc24", "--bucket", "bucket1", "--json")
+    assert code == 0, err
+    assert json.loads(out)["mass_kg"] == pytest.approx(res["mass_kg"], abs=1e-5)
+    # a second --write keeps the first entry and the file's header comment
+    from flickctl.calibration.mass import Weighing, write_mass
+
+    write_mass(lp, Weighing("disc14", 0.0141, 1e-5, 0.014, 0.09, 10, (0, 0), (0, 0), (0, 0), 25.0, 0))
+    text = written.read_text()
+    assert "disc24" in text and "disc14" in text and text.startswith("#")
+
+
+def test_same_seed_same_weighing(cell, capsys):
+    outs = [run(capsys, "calibrate", "mass", "--object", "thin19", "--seed", "3", "--json")[1] for _ in range(2)]
+    a, b = (json.loads(o) for o in outs)
+    a["provenance"].pop("code_version"), b["provenance"].pop("code_version")
+    assert a == b
+
+
+def test_an_object_that_cannot_be_scooped_is_a_clear_error(capsys):
+    code, out, err = run(capsys, "calibrate", "mass", "--profile", LAB, "--object", "carton")
+    assert code == 2
+    assert "carton" in err and "scoop_failed" in err and "Traceback" not in err
+
+
+def test_unknown_object_and_bad_alpha(capsys):
+    code, _, err = run(capsys, "calibrate", "mass", "--profile", LAB, "--object", "brick")
+    assert code == 2 and "brick" in err and "catalog" in err
+    code, _, err = run(capsys, "calibrate", "mass", "--profile", LAB, "--object", "disc24", "--alpha-i", "60")
+    assert code == 2 and "--alpha-i" in err
+
+
+@pytest.mark.parametrize("text, field", [
+    ("masses:\n  brick: {mass: 10 g}\n", "masses.brick"),
+    ("masses:\n  disc24: {mass: 10 m}\n", "masses.disc24.mass"),
+    ("masses:\n  disc24: {mass: -3 g}\n", "masses.disc24.mass"),
+    ("masses:\n  disc24: {}\n", "masses.disc24.mass"),
+    ("weights: {}\n", "masses"),
+])
+def test_a_bad_mass_calibration_file_names_file_and_field(cell, text, field):
+    path = cell / "calibration" / "lab" / "masses.yaml"
+    path.write_text(text)
+    with pytest.raises(ProfileError) as e:
+        load_profile(cell / "profiles" / "lab.yaml")
+    assert e.value.field == field and str(path.name) in str(e.value.file)
+
+
+@pytest.mark.skipif(any(importlib.util.find_spec(m) is None for m in ("can", "serial")),
+                    reason="python-can and pyserial (the hardware extra) are needed for the emulated cell")
+def test_the_same_weighing_runs_on_the_hardware_drivers(capsys):
+    code, out, err = run(capsys, "calibrate", "mass", "--profile", LAB, "--object", "nut27", "--backend", "hardware",
+                         "--emulate", "--json")
+    assert code == 0, err
+    res = json.loads(out)
+    assert res["provenance"]["backend"] == "hardware"
+    assert abs(res["mass_kg"] - true_mass("nut27", 0)) < 1e-3
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("name", WEIGHABLE)
+def test_every_weighable_catalog_object_within_a_gram(name, capsys):
+    seed = 11
+    code, out, err = run(capsys, "calibrate", "mass", "--profile", LAB, "--object", name, "--seed", seed, "--json")
+    assert code == 0, err
+    assert abs(json.loads(out)["mass_kg"] - true_mass(name, seed)) < 1e-3
