@@ -40,7 +40,7 @@ def load_model(lp: LoadedProfile, *, required: bool = False):
 
 def make_plan(profile: str | os.PathLike | LoadedProfile | None, object_name: str, *, bucket: str | None = None,
               height: float | None = None, range_: float | None = None, arm_speed: float | None = None,
-              model=None, require_model: bool = False) -> dict:
+              model=None, require_model: bool = False, drag: bool = True) -> dict:
     """Plan a throw (see :func:`flickctl.planner.plan_throw`) and return it as a JSON-ready dict."""
     lp = profile if isinstance(profile, LoadedProfile) else load_profile(profile)
     if bucket is not None and (range_ is not None and height is None):
@@ -49,7 +49,7 @@ def make_plan(profile: str | os.PathLike | LoadedProfile | None, object_name: st
         model = load_model(lp, required=require_model)
     try:
         plan = plan_throw(lp.profile, object_name, bucket=bucket, height=height, range_=range_, arm_speed=arm_speed,
-                          model=model)
+                          model=model, drag=drag)
     except ProfileError as e:  # an unknown object or bucket: name the profile it is not in
         if e.file is not None:
             raise
@@ -199,9 +199,16 @@ def calibration_collect(profile, out=None, *, samples: int = 440, seed: int = 0,
     return collect(lp, out, samples=samples, seed=seed, workers=workers, noise=noise, on_row=on_row)
 
 
+def _or_blank(v):
+    return "" if v is None else v
+
+
 def import_tracker(profile, file, *, object_name: str, alpha_i: float, alpha_f: float, append=None,
                    track: str | None = None, x0: float = 0.0, z0: float = 0.0) -> dict:
     """A measured flight from a Tracker project or exported table, as one dataset row (appended if asked)."""
+    import numpy as np
+
+    from .ballistics import estimate_drag
     from .calibration.dataset import append_row
     from .tracker import flight_parabola, read_tracker
 
@@ -218,6 +225,7 @@ def import_tracker(profile, file, *, object_name: str, alpha_i: float, alpha_f: 
         "alpha_f_deg": math.degrees(alpha_f), "a": par.a, "b": par.b, "c": par.c,
         "max_height_m": par.max_height, "range_m": "" if rng is None else rng,
         "flight_time_s": float(tr.t[-1] - tr.t[0]), "fit_rmse_m": rmse,
+        "drag_k_per_m": _or_blank(estimate_drag(tr.t, np.asarray(tr.x) - x0, np.asarray(tr.y) - z0)),
         "outcome": "measured" if rng is not None else "no_launch", "seed": "", "source": f"tracker:{Path(file).name}:{tr.name}",
     }
     if append is not None:
@@ -226,12 +234,21 @@ def import_tracker(profile, file, *, object_name: str, alpha_i: float, alpha_f: 
 
 
 def _predicted_path(plan: dict) -> list[tuple[float, float]]:
-    from .ballistics import launch_velocity, sample_trajectory
+    from .ballistics import planned_flight
 
     c = float(plan["parabola"]["c"])
-    vx, vz = launch_velocity(plan["predicted_height_m"], plan["stationary_range_m"], plan["arm_speed_mps"], c=c)
-    path = sample_trajectory(0.0, c, vx, vz, dt=2e-3)
+    path = planned_flight(plan["predicted_height_m"], plan["stationary_range_m"], c, plan["arm_speed_mps"],
+                          plan.get("drag_k_per_m", 0.0))
     return [(float(x), float(z)) for x, z in zip(path[:, 1], path[:, 2])]
+
+
+def _flight_rows(profile, flights) -> list[list[float | None]]:
+    from .calibration.dataset import drag_area_factors
+
+    drag = drag_area_factors(profile, flights)
+    return [[float(v) for v in row] + [float(k) if math.isfinite(k) else None]
+            for row, k in zip(zip(flights.mass, flights.alpha_i, flights.alpha_f, flights.height, flights.range,
+                                  flights.c), drag)]
 
 
 def calibration_train(profile, data=None, out=None, *, epochs: int = 3000, density_weighting: bool = True,
@@ -248,10 +265,9 @@ def calibration_train(profile, data=None, out=None, *, epochs: int = 3000, densi
     save_model(out, result, dataset_hash=file_hash(data), profile_hash=lp.model_key,
                meta={"dataset": str(data), "profile": str(lp.path), "seed": seed,
                      "code_version": provenance(profile_hash=lp.hash)["code_version"],
-                     # the calibration flicks (m, α_i, α_f, apex, range, c): the planner's forward check and
-                     # the release offset c its target parabolas take
-                     "flights": [[float(v) for v in row] for row in zip(flights.mass, flights.alpha_i, flights.alpha_f,
-                                                                         flights.height, flights.range, flights.c)]})
+                     # the calibration flicks (m, α_i, α_f, apex, range, c, drag area factor or null): the
+                     # planner's forward check, the c its target parabolas take and the drag step 2 allows for
+                     "flights": _flight_rows(lp.profile, flights)})
     return {"model": str(out), "dataset": str(data), "flights": len(flights), "n_train": result.n_train,
             "n_val": result.n_val, "best_epoch": result.best_epoch, "epochs_run": result.epochs_run,
             "val_mae_deg": result.val_mae_deg, "density_weighting": density_weighting, "profile_hash": lp.model_key}

@@ -201,3 +201,77 @@ def enters_bucket(path: np.ndarray, bucket_range: float, opening_diameter: float
     """Whether the path comes down through the rim plane inside the opening."""
     xc = crossing_x(path, rim_height)
     return xc is not None and abs(xc - bucket_range) <= opening_diameter / 2
+
+
+def tumbling_drag(mass: float, cd: float, face_area: float, side_area: float, rho: float = AIR_DENSITY,
+                  area_factor: float = 2.0 / math.pi) -> float:
+    """k = F / (m·|v|²) of a flat object whose frontal area is ``area_factor``·(face + side): 2/π when it tumbles
+    evenly in the flight plane (its face normal turning through every angle to the velocity)."""
+    return 0.5 * rho * cd * area_factor * (face_area + side_area) / mass
+
+
+def _drag_displacement(vx: float, vz: float, t: np.ndarray, k: float, g: float) -> tuple[np.ndarray, np.ndarray]:
+    """First-order displacement (δx(t), δz(t)) that quadratic drag k adds to the vacuum flight launched at (vx, vz):
+    the drag acceleration along the vacuum path, integrated twice (cumulative trapezoid)."""
+    ux = np.full_like(t, vx)
+    uz = vz - g * t
+    sp = np.hypot(ux, uz)
+    out = []
+    for a in (-k * sp * ux, -k * sp * uz):
+        dt = np.diff(t)
+        vel = np.concatenate([[0.0], np.cumsum(0.5 * (a[1:] + a[:-1]) * dt)])
+        out.append(np.concatenate([[0.0], np.cumsum(0.5 * (vel[1:] + vel[:-1]) * dt)]))
+    return out[0], out[1]
+
+
+def planned_flight(height: float, range_: float, c: float, arm_speed: float, drag_k: float = 0.0, *,
+                   samples: int = 240, g: float = G) -> np.ndarray:
+    """The flight the planner expects, rows of (t, x, z, vx, vz) from the flick point (z = c) down to the table.
+
+    The stationary flight (apex ``height``, range ``range_``, through z = ``c`` at x = 0) is what the calibration
+    flicks measured, drag included. Moving the arm at ``arm_speed`` adds v·t and changes the drag: the difference
+    between the first-order drag displacement of the faster launch and that of the stationary one is added (with
+    ``drag_k`` = 0 this is the paper's v·T and the exact parabola).
+    """
+    vx0, vz0 = launch_velocity(height, range_, 0.0, g, c)
+    t_vac = flight_time(height, g, c)
+    t = np.linspace(0.0, 1.3 * t_vac, samples)
+    x = vx0 * t + arm_speed * t
+    z = c + vz0 * t - 0.5 * g * t * t
+    vx = np.full_like(t, vx0 + arm_speed)
+    vz = vz0 - g * t
+    if drag_k > 0.0 and arm_speed != 0.0:
+        dx1, dz1 = _drag_displacement(vx0 + arm_speed, vz0, t, drag_k, g)
+        dx0, dz0 = _drag_displacement(vx0, vz0, t, drag_k, g)
+        x = x + dx1 - dx0
+        z = z + dz1 - dz0
+    below = np.nonzero((z < 0.0) & (t > 0.5 * t_vac))[0]
+    if len(below) == 0:
+        return np.column_stack([t, x, z, vx, vz])
+    i = int(below[0])
+    frac = z[i - 1] / (z[i - 1] - z[i])
+    end = [v[i - 1] + frac * (v[i] - v[i - 1]) for v in (t, x, z, vx, vz)]
+    end[2] = 0.0
+    return np.vstack([np.column_stack([t[:i], x[:i], z[:i], vx[:i], vz[:i]]), end])
+
+
+def estimate_drag(t, x, z, min_samples: int = 10) -> float | None:
+    """Effective quadratic drag k [1/m] of a measured flight (samples of time, x, z): the horizontal deceleration of
+    a quadratic fit x(t), divided by the mean |v|·vx of the fitted motion. None when the flight is too short or
+    does not move forward. Attitude, tumbling and area are all in it, as measured (simulated or from video)."""
+    t = np.asarray(t, dtype=float)
+    x = np.asarray(x, dtype=float)
+    z = np.asarray(z, dtype=float)
+    if len(t) < min_samples or not (np.all(np.isfinite(t)) and np.all(np.isfinite(x)) and np.all(np.isfinite(z))):
+        return None
+    t = t - t[0]
+    if t[-1] <= 0:
+        return None
+    px = np.polyfit(t, x, 2)
+    pz = np.polyfit(t, z, 2)
+    vx = 2 * px[0] * t + px[1]
+    vz = 2 * pz[0] * t + pz[1]
+    den = float(np.mean(np.hypot(vx, vz) * vx))
+    if den < 0.05:
+        return None
+    return float(-2 * px[0] / den)

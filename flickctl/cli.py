@@ -70,6 +70,7 @@ def plan(
     ),
     arm_speed: Optional[str] = typer.Option(None, "--arm-speed", help="Arm speed for an explicit target [m/s]."),
     profile: Optional[Path] = ProfileOpt,
+    no_drag: bool = typer.Option(False, "--no-drag", help="Step 2 without air drag: the paper's v_arm·T."),
     as_json: bool = typer.Option(False, "--json", help="Print one JSON object instead of a table."),
 ) -> None:
     """Plan a throw: apex, flight time, arm speed, landing point and bar clearance (the two-step planner).
@@ -81,7 +82,7 @@ def plan(
     h = _quantity_option(height, "length", "--height")
     r = _quantity_option(range_, "length", "--range")
     v = _quantity_option(arm_speed, "speed", "--arm-speed")
-    result = make_plan(profile, object, bucket=bucket, height=h, range_=r, arm_speed=v)
+    result = make_plan(profile, object, bucket=bucket, height=h, range_=r, arm_speed=v, drag=not no_drag)
     if as_json:
         _emit_json(result)
     else:

@@ -20,7 +20,7 @@ from dataclasses import asdict, dataclass, field
 
 import numpy as np
 
-from .ballistics import fit_parabola
+from .ballistics import estimate_drag, fit_parabola
 from .profile import Profile
 
 OUTCOMES = ("in_bucket", "short", "long", "hit_bar", "scoop_failed", "dropped", "no_launch", "aborted")
@@ -41,6 +41,7 @@ class Outcome:
     bar_cleared: bool | None = None
     parabola: dict[str, float] | None = None
     fit_rmse_m: float | None = None
+    drag_k_per_m: float | None = None  # effective air drag of the flight, measured from its path
     release_t_s: float | None = None
     landing_t_s: float | None = None
     abort_reason: str | None = None
@@ -106,6 +107,7 @@ def measure(profile: Profile, final_state: str, flight, target_bucket: str | Non
         bar_cleared=_bar_cleared(a, bar.x, bar.height, flight.landing_body),
         parabola=par.as_dict(),
         fit_rmse_m=rmse,
+        drag_k_per_m=estimate_drag(a[:, 0], a[:, 1], a[:, 3]),
         release_t_s=flight.release_t,
         landing_t_s=flight.landing_t,
         path=[tuple(float(v) for v in row) for row in samples],

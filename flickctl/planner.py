@@ -48,6 +48,7 @@ class Plan:
     alpha_f_deg: float | None = None
     finger_model: str | None = None
     notes: list[str] = field(default_factory=list)
+    drag_k_per_m: float = 0.0  # the air drag the planned flight includes (k = F / (m·|v|²))
 
     def to_dict(self) -> dict:
         return asdict(self)
@@ -72,6 +73,66 @@ def target_for_bucket(profile: Profile, height: float | None = None) -> tuple[fl
     else:
         r = float(profile.planner.fixed_range)  # type: ignore[arg-type]
     return h, r
+
+
+def object_drag(obj, area_factor: float | None = None) -> float:
+    """The planner's drag constant k [1/m] for an object: its catalog drag coefficient over ``area_factor`` of its
+    face + side area (as the calibration flicks of the command flew; evenly tumbling, 2/π, when unknown)."""
+    side = obj.footprint_length * obj.thickness
+    phi = 2.0 / math.pi if area_factor is None or not math.isfinite(area_factor) else max(0.0, area_factor)
+    return ballistics.tumbling_drag(obj.mass, obj.drag_coefficient, obj.face_area, side, area_factor=phi)
+
+
+def _drag_for(model, obj, profile: Profile, ai: float | None, af: float | None) -> float:
+    """k for the commanded flick: the area factor its calibration flicks showed, applied to this object."""
+    fwd = getattr(model, "forward_drag", None)
+    phi = None
+    if fwd is not None and ai is not None and af is not None:
+        lo, hi = profile.finger.alpha_i_range
+        lo_f, hi_f = profile.finger.alpha_f_range
+        phi = fwd(obj.mass, min(max(ai, lo), hi), min(max(af, lo_f), hi_f))
+    return object_drag(obj, phi)
+
+
+def _arm_speed_for(target: float, h: float, r: float, c: float, t: float, k: float, iterations: int = 8) -> float:
+    """Step 2: the arm speed whose planned flight lands on ``target``. In vacuum v = (target − R) / T, the paper's
+    rule; with drag, the faster launch also loses more range, so v is corrected until the planned landing (first-
+    order drag, ``ballistics.planned_flight``) is on the target."""
+    v = (target - r) / t
+    if k <= 0.0:
+        return v
+    for _ in range(iterations):
+        land = float(ballistics.planned_flight(h, r, c, v, k)[-1, 1])
+        if abs(target - land) < 1e-4:
+            break
+        v += (target - land) / t
+    return v
+
+
+def _nearest_commandable(model, profile: Profile, mass: float, ai: float, af: float, h: float, r: float,
+                         steps: int = 31) -> tuple[float, float]:
+    """For a model answer outside the commandable box: clip the coordinate(s) that left it and, along the one that
+    stayed free, pick the command whose calibrated flight (``model.forward``) comes nearest the target (h, r).
+    Clipping both independently is not the nearest flight: the map from (α_i, α_f) to (apex, range) is not
+    separable. Without stored flights: plain clipping."""
+    lo, hi = profile.finger.alpha_i_range
+    lo_f, hi_f = profile.finger.alpha_f_range
+    ai_c, af_c = min(max(ai, lo), hi), min(max(af, lo_f), hi_f)
+    forward = getattr(model, "forward", None)
+    if forward is None or forward(mass, ai_c, af_c) is None:
+        return ai_c, af_c
+    if ai_c != ai and af_c != af:
+        candidates = [(ai_c, af_c)]
+    elif ai_c != ai:
+        candidates = [(ai_c, lo_f + (hi_f - lo_f) * j / (steps - 1)) for j in range(steps)]
+    else:
+        candidates = [(lo + (hi - lo) * j / (steps - 1), af_c) for j in range(steps)]
+
+    def miss(cmd):
+        fh, fr = forward(mass, *cmd)
+        return (fh - h) ** 2 + (fr - r) ** 2
+
+    return min(candidates, key=miss)
 
 
 def _consistent_step1(profile: Profile, model: FingerModel, mass: float, h: float, r: float, c: float,
@@ -104,8 +165,12 @@ def plan_throw(
     range_: float | None = None,
     arm_speed: float | None = None,
     model: FingerModel | None = None,
+    drag: bool = True,
 ) -> Plan:
-    """Plan a throw of ``object_name`` into ``bucket``, or to an explicit (height, range[, arm_speed]) target."""
+    """Plan a throw of ``object_name`` into ``bucket``, or to an explicit (height, range[, arm_speed]) target.
+
+    With ``drag`` (the default) step 2 accounts for the extra air drag of the faster launch a moving arm gives;
+    without it, the paper's drag-free v·T."""
     obj = profile.object(object_name)
     arm = profile.arm
     notes: list[str] = []
@@ -133,8 +198,9 @@ def plan_throw(
         parabola, ai, af = _consistent_step1(profile, model, obj.mass, h, r, c0)
     c = parabola.c if model is not None else 0.0
     t = ballistics.flight_time(h, c=c)
+    k = _drag_for(model, obj, profile, ai, af) if drag else 0.0
     if b is not None:
-        v = (b.range - r) / t
+        v = _arm_speed_for(b.range, h, r, c, t, k)
         if v < 0:
             raise PlanningError(
                 f"bucket {bucket!r} at {b.range:.3f} m is nearer than the stationary range {r:.3f} m; "
@@ -150,8 +216,7 @@ def plan_throw(
         v = 0.0 if arm_speed is None else arm_speed
         if abs(v) > arm.max_speed:
             raise PlanningError(f"arm speed {v:.3f} m/s exceeds the arm's limit {arm.max_speed:.3f} m/s (arm.max_speed)")
-    vx, vz = ballistics.launch_velocity(h, r, v, c=c)
-    path = ballistics.sample_trajectory(0.0, c, vx, vz, dt=1e-3)
+    path = ballistics.planned_flight(h, r, c, v, k)
     bar = profile.cell.bar
     # the object near its apex flies roughly flat (the plant's flights tumble slowly), so the planner keeps its
     # centre half a thickness plus the margin above the bar; the bounding radius would rule out every box
@@ -174,11 +239,12 @@ def plan_throw(
         flight_time_s=t,
         arm_speed_mps=v,
         predicted_height_m=h,
-        predicted_range_m=ballistics.range_with_arm(r, v, h, c=c),
+        predicted_range_m=float(path[-1, 1]),
         bar_clearance_m=None if math.isinf(clearance) else clearance,
         enters_bucket=enters,
         parabola=parabola.as_dict(),
         notes=notes,
+        drag_k_per_m=k,
     )
     if b is None and clearance < 0 and not math.isinf(clearance):
         notes.append(f"this flight passes {-clearance:.3f} m too low over the bar at x = {bar.x:.3f} m")
@@ -193,7 +259,7 @@ def plan_throw(
         return plan
     # the target lies outside the calibrated flicks: command the nearest commandable flick and plan step 2 on the
     # flight it really makes (the calibration flicks near that command), so the arm speed still aims at the target
-    ai_c, af_c = min(max(ai, lo), hi), min(max(af, lo_f), hi_f)
+    ai_c, af_c = _nearest_commandable(model, profile, obj.mass, ai, af, h, r)
     plan.alpha_i_deg, plan.alpha_f_deg = math.degrees(ai_c), math.degrees(af_c)
     fwd = model.forward(obj.mass, ai_c, af_c) if hasattr(model, "forward") else None
     notes.append(f"the model asks for alpha_i {math.degrees(ai):.1f} deg, alpha_f {math.degrees(af):.1f} deg, outside "
@@ -201,23 +267,24 @@ def plan_throw(
                  "commandable flick")
     if fwd is None or b is None:
         return plan
+    if drag:
+        k = _drag_for(model, obj, profile, ai_c, af_c)
     h2, r2 = fwd
     c2 = model.forward_c(obj.mass, ai_c, af_c) if hasattr(model, "forward_c") else None
     c2 = c if c2 is None or not c2 < h2 else c2
     t2 = ballistics.flight_time(h2, c=c2)
-    v2 = (b.range - r2) / t2
+    v2 = _arm_speed_for(b.range, h2, r2, c2, t2, k)
     if not 0 <= v2 <= arm.max_speed:
         raise PlanningError(f"bucket {bucket!r}: the nearest commandable flick (apex {h2:.3f} m, range {r2:.3f} m) "
                             f"would need an arm speed of {v2:.3f} m/s (limit 0..{arm.max_speed:.3f} m/s)")
-    vx2, vz2 = ballistics.launch_velocity(h2, r2, v2, c=c2)
-    path2 = ballistics.sample_trajectory(0.0, c2, vx2, vz2, dt=1e-3)
+    path2 = ballistics.planned_flight(h2, r2, c2, v2, k)
     clear2 = ballistics.bar_clearance(path2, bar.x, bar.height, bar.thickness, half)
     notes.append(f"its calibrated flight: apex {h2:.3f} m, stationary range {r2:.3f} m; arm speed re-planned for it")
     plan.predicted_height_m = h2
     plan.stationary_range_m = r2
     plan.flight_time_s = t2
     plan.arm_speed_mps = v2
-    plan.predicted_range_m = ballistics.range_with_arm(r2, v2, h2, c=c2)
+    plan.predicted_range_m = float(path2[-1, 1])
     plan.bar_clearance_m = None if math.isinf(clear2) else clear2
     plan.enters_bucket = ballistics.enters_bucket(path2, b.range, b.opening_diameter, b.rim_height)
     if clear2 < 0:

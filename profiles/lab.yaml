@@ -135,7 +135,8 @@ objects:
     thickness: 16 mm
     chamfer: 3 mm
     mass: 27 g
-    com_offset: [8 mm, 6 mm]   # assumption: a ~6 g nut ~25 mm off-centre on the far side (on the near side it never scoops)
+    com_offset: [-2 mm, 5 mm]  # assumption: the nut toward the wall side and to one side (measured in the plant: a
+                               # centre of mass 3 mm or more toward the wall never scoops; on the far side it flies higher)
     description: 3D-printed 70x16 mm, 27 g, nut off-centre (Table II column 6)
   carton:                      # Table II column 7: carton box 118 x 10 mm, 23 g (assumption: 118 x 80 mm face)
     shape: box

@@ -107,12 +107,12 @@ def test_a_bad_mass_calibration_file_names_file_and_field(cell, text, field):
 @pytest.mark.skipif(any(importlib.util.find_spec(m) is None for m in ("can", "serial")),
                     reason="python-can and pyserial (the hardware extra) are needed for the emulated cell")
 def test_the_same_weighing_runs_on_the_hardware_drivers(capsys):
-    code, out, err = run(capsys, "calibrate", "mass", "--profile", LAB, "--object", "nut27", "--backend", "hardware",
+    code, out, err = run(capsys, "calibrate", "mass", "--profile", LAB, "--object", "disc33", "--backend", "hardware",
                          "--emulate", "--json")
     assert code == 0, err
     res = json.loads(out)
     assert res["provenance"]["backend"] == "hardware"
-    assert abs(res["mass_kg"] - true_mass("nut27", 0)) < 1e-3
+    assert abs(res["mass_kg"] - true_mass("disc33", 0)) < 1e-3
 
 
 @pytest.mark.slow

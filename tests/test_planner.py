@@ -56,9 +56,24 @@ def plan_json(capsys, *args: str) -> dict:
 # --- Table I ---------------------------------------------------------------------------------------------------------
 
 
+def test_drag_shortens_a_moving_throw_and_step2_makes_up_for_it(capsys):
+    still = plan_json(capsys, "--object", "disc24", "--height", "0.5", "--range", "0.5", "--arm-speed", "0")
+    assert still["predicted_range_m"] == pytest.approx(0.5, abs=1e-3)  # the calibrated flight already has its drag
+    fast = plan_json(capsys, "--object", "disc24", "--height", "0.5", "--range", "0.5", "--arm-speed", "1.0")
+    vac = plan_json(capsys, "--object", "disc24", "--height", "0.5", "--range", "0.5", "--arm-speed", "1.0",
+                    "--no-drag")
+    assert fast["drag_k_per_m"] > 0 and vac["drag_k_per_m"] == 0
+    assert 0.02 < vac["predicted_range_m"] - fast["predicted_range_m"] < 0.2
+    b = plan_json(capsys, "--object", "disc24", "--bucket", "bucket2")
+    b_vac = plan_json(capsys, "--object", "disc24", "--bucket", "bucket2", "--no-drag")
+    assert b["predicted_range_m"] == pytest.approx(1.35, abs=1e-3)
+    assert b["arm_speed_mps"] > b_vac["arm_speed_mps"] + 0.02
+
+
 @pytest.mark.parametrize(("v", "h", "t", "r"), TABLE_I, ids=[f"row{i + 1}" for i in range(len(TABLE_I))])
 def test_table_i_row(capsys, v, h, t, r):
-    out = plan_json(capsys, "--object", "disc24", "--height", str(h), "--range", str(h), "--arm-speed", str(v))
+    out = plan_json(capsys, "--object", "disc24", "--height", str(h), "--range", str(h), "--arm-speed", str(v),
+                    "--no-drag")
     assert out["flight_time_s"] == pytest.approx(t, abs=1e-3)
     assert out["predicted_range_m"] == pytest.approx(r, abs=1e-3)
     assert out["predicted_height_m"] == pytest.approx(h)
@@ -73,13 +88,15 @@ def test_table_i_all_seven_rows(capsys):
     """All seven rows in one go, compared with the paper's numbers to the printed precision."""
     got = []
     for v, h, _, _ in TABLE_I:
-        out = plan_json(capsys, "--object", "disc24", "--height", str(h), "--range", str(h), "--arm-speed", str(v))
+        out = plan_json(capsys, "--object", "disc24", "--height", str(h), "--range", str(h), "--arm-speed", str(v),
+                        "--no-drag")
         got.append((round(out["flight_time_s"], 3), round(out["predicted_range_m"], 3)))
     assert got == [(t, r) for _, _, t, r in TABLE_I]
 
 
 def test_table_i_with_unit_strings(capsys):
-    out = plan_json(capsys, "--object", "disc24", "--height", "50 cm", "--range", "500 mm", "--arm-speed", "100 cm/s")
+    out = plan_json(capsys, "--object", "disc24", "--height", "50 cm", "--range", "500 mm", "--arm-speed", "100 cm/s",
+                    "--no-drag")
     assert out["flight_time_s"] == pytest.approx(0.639, abs=1e-3)
     assert out["predicted_range_m"] == pytest.approx(1.139, abs=1e-3)
 
@@ -98,7 +115,7 @@ def test_json_has_the_documented_keys(capsys):
 def test_subprocess_entry_point():
     proc = subprocess.run(
         [sys.executable, "-m", "flickctl", "plan", "--profile", str(LAB), "--object", "disc24", "--height", "0.5",
-         "--range", "0.5", "--arm-speed", "1.0", "--json"],
+         "--range", "0.5", "--arm-speed", "1.0", "--no-drag", "--json"],
         capture_output=True, text=True, timeout=60, cwd=ROOT,
     )
     assert proc.returncode == 0, proc.stderr
@@ -111,7 +128,7 @@ def test_subprocess_entry_point():
 
 
 def test_bucket1_plan(capsys):
-    out = plan_json(capsys, "--object", "disc24", "--bucket", "bucket1")
+    out = plan_json(capsys, "--object", "disc24", "--bucket", "bucket1", "--no-drag")
     assert out["bucket"] == "bucket1"
     assert out["predicted_range_m"] == pytest.approx(1.15, abs=1e-3)
     assert out["bar_clearance_m"] is not None and out["bar_clearance_m"] > 0
@@ -183,7 +200,8 @@ def _slow_profile(tmp_path: Path, speed: str = "0.5 m/s") -> Path:
 
 def test_unreachable_bucket(capsys, tmp_path):
     slow = _slow_profile(tmp_path)
-    code, out, err = run(capsys, "plan", "--profile", str(slow), "--object", "disc24", "--bucket", "bucket1", "--json")
+    code, out, err = run(capsys, "plan", "--profile", str(slow), "--object", "disc24", "--bucket", "bucket1", "--json",
+                         "--no-drag")
     assert code == 2
     assert out == ""  # no half-written JSON
     need = (1.15 - 0.60) / (2 * math.sqrt(2 * 0.6 / 9.81))
@@ -199,10 +217,10 @@ def test_unreachable_bucket_in_the_library(tmp_path):
 
     prof = load_profile(_slow_profile(tmp_path)).profile
     with pytest.raises(PlanningError, match=r"needs an arm speed of 0\.786 m/s"):
-        plan_throw(prof, "disc24", bucket="bucket1")
+        plan_throw(prof, "disc24", bucket="bucket1", drag=False)
     # bucket 2 needs even more
     with pytest.raises(PlanningError, match=r"needs an arm speed of 1\.072 m/s"):
-        plan_throw(prof, "disc24", bucket="bucket2")
+        plan_throw(prof, "disc24", bucket="bucket2", drag=False)
 
 
 def test_arm_speed_over_the_limit(capsys, tmp_path):

@@ -19,12 +19,12 @@ ROOT = Path(__file__).resolve().parents[1]
 LAB = ROOT / "profiles" / "lab.yaml"
 
 OUTSIDE = ("measured: H = R = {h} m needs alpha_i below the commandable 20 deg in this plant (its calibration "
-           "flicks at apex {h} m have range/apex >= {ratio}); the clipped command lands {err} cm from the target")
+           "flicks at apex {h} m have range/apex >= {ratio}); the nearest commandable flick misses by {err}")
 XFAIL = {
-    1: OUTSIDE.format(h=0.3, ratio=1.24, err="~7"),
-    2: OUTSIDE.format(h=0.4, ratio=1.07, err="~5"),
-    7: "measured: at 1.0 m/s the landing scatters ~4 cm about R + v·T (arm-speed tracking noise times the 0.6 s "
-       "flight, and drag on the faster flight); the paper measured 5.2 cm",
+    1: OUTSIDE.format(h=0.3, ratio=1.24, err="~8 cm in range"),
+    2: OUTSIDE.format(h=0.4, ratio=1.07, err="~4 cm in apex"),
+    7: "measured: at 1.0 m/s the landings scatter ~4.5 cm about the planned point (arm-speed tracking noise over "
+       "the 0.6 s flight, drag on the faster flight); the paper measured 5.2 cm",
 }
 
 

@@ -70,6 +70,7 @@ def _flick(job: dict) -> dict:
         "range_m": "" if o.range_m is None else o.range_m,
         "flight_time_s": "" if o.flight_time_s is None else o.flight_time_s,
         "fit_rmse_m": "" if o.fit_rmse_m is None else o.fit_rmse_m,
+        "drag_k_per_m": "" if o.drag_k_per_m is None else o.drag_k_per_m,
         "outcome": o.outcome,
         "seed": job["seed"],
         "source": f"sim:{lp.hash[:12]}",

@@ -36,7 +36,10 @@ def learning_curve(lp, data: FlightData, sizes, *, object_name: str = "disc35", 
     from ..throw import throw_once
     from .model import train
 
+    from .dataset import drag_area_factors
+
     queries = pick_queries(data)
+    factors = drag_area_factors(lp.profile, data)
     rng = np.random.default_rng(seed)
     order = rng.permutation(len(data))
     f = lp.profile.finger
@@ -46,7 +49,7 @@ def learning_curve(lp, data: FlightData, sizes, *, object_name: str = "disc35", 
             n = min(int(n), len(data))
             sub = data.subset(np.sort(order[:n]))
             result = train(sub, seed=seed)
-            model = _InMemoryModel(result, sub)
+            model = _InMemoryModel(result, sub, factors[np.sort(order[:n])])
             for kind, (r, h) in queries.items():
                 plan = make_plan(lp, object_name, height=h, range_=r, arm_speed=0.0, model=model)
                 ai = min(max(math.radians(plan["alpha_i_deg"]), f.alpha_i_range[0]), f.alpha_i_range[1])
@@ -70,14 +73,14 @@ def learning_curve(lp, data: FlightData, sizes, *, object_name: str = "disc35", 
 class _InMemoryModel:
     """A freshly trained model used without writing it to disk (same interface as LearnedFingerModel)."""
 
-    def __init__(self, result, data: FlightData):
+    def __init__(self, result, data: FlightData, drag_factors: np.ndarray):
         from .model import CalibrationFlights
 
         self._r = result
         self.hash = "in-memory"
         self.query_c = float(result.query_c)
         self._flights = CalibrationFlights(np.column_stack([data.mass, data.alpha_i, data.alpha_f, data.height,
-                                                            data.range, data.c]))
+                                                            data.range, data.c, drag_factors]))
 
     def predict(self, mass, parabola):
         out = self._r.predict_batch(np.array([[mass, parabola.a, parabola.b, parabola.c]]))[0]
@@ -88,3 +91,6 @@ class _InMemoryModel:
 
     def forward_c(self, mass, alpha_i, alpha_f, k: int = 6):
         return self._flights.forward_c(mass, alpha_i, alpha_f, k)
+
+    def forward_drag(self, mass, alpha_i, alpha_f, k: int = 6):
+        return self._flights.forward_drag(mass, alpha_i, alpha_f, k)

@@ -13,7 +13,7 @@ import numpy as np
 from ..errors import FlickctlError
 
 COLUMNS = ["sample", "object", "mass_kg", "alpha_i_deg", "alpha_f_deg", "a", "b", "c", "max_height_m", "range_m",
-           "flight_time_s", "fit_rmse_m", "outcome", "seed", "source"]
+           "flight_time_s", "fit_rmse_m", "drag_k_per_m", "outcome", "seed", "source"]
 REQUIRED = ["mass_kg", "alpha_i_deg", "alpha_f_deg", "a", "b", "c", "max_height_m", "range_m", "outcome"]
 FLEW = ("short", "long", "in_bucket", "measured")  # outcomes with a usable free flight ("measured": Tracker)
 
@@ -62,6 +62,8 @@ class FlightData:
     alpha_f: np.ndarray
     height: np.ndarray
     range: np.ndarray
+    drag_k: np.ndarray | None = None  # effective drag per flight [1/m]; NaN where a row lacks it (optional column)
+    objects: np.ndarray | None = None  # the object of each flight (catalog name)
 
     def __len__(self) -> int:
         return len(self.mass)
@@ -73,13 +75,22 @@ class FlightData:
         return np.column_stack([self.alpha_i, self.alpha_f])
 
     def subset(self, idx) -> FlightData:
-        return FlightData(*(getattr(self, f)[idx] for f in self.__dataclass_fields__))
+        return FlightData(*(None if getattr(self, f) is None else getattr(self, f)[idx]
+                            for f in self.__dataclass_fields__))
 
 
 def load_flights(path: str | Path) -> FlightData:
     """The flights of a dataset, validated: every used value finite, at least 10 flights."""
     rows = read_rows(path)
-    used = [r for r in rows if r["outcome"] in FLEW]
+
+    def order(i_r):  # collected rows by sample number (parallel workers append them as they finish), others after
+        i, r = i_r
+        try:
+            return (0, int(r.get("sample") or ""), i)
+        except ValueError:
+            return (1, 0, i)
+
+    used = [r for _, r in sorted(enumerate(rows), key=order) if r["outcome"] in FLEW]
     cols = {k: [] for k in ("mass_kg", "a", "b", "c", "alpha_i_deg", "alpha_f_deg", "max_height_m", "range_m")}
     for i, r in enumerate(used):
         for k in cols:
@@ -91,10 +102,34 @@ def load_flights(path: str | Path) -> FlightData:
                 raise DatasetError(f"row {rows.index(r) + 2}: {k} is {r[k]!r}, not a finite number", file=str(path),
                                    field=k)
             cols[k].append(v)
+    drag = []
+    for r in used:
+        try:
+            v = float(r.get("drag_k_per_m") or "nan")
+        except ValueError:
+            v = math.nan
+        drag.append(v if math.isfinite(v) else math.nan)
     if len(used) < 10:
         raise DatasetError(f"only {len(used)} usable flights (at least 10 are needed)", file=str(path))
     return FlightData(
         mass=np.array(cols["mass_kg"]), a=np.array(cols["a"]), b=np.array(cols["b"]), c=np.array(cols["c"]),
         alpha_i=np.radians(cols["alpha_i_deg"]), alpha_f=np.radians(cols["alpha_f_deg"]),
-        height=np.array(cols["max_height_m"]), range=np.array(cols["range_m"]),
+        height=np.array(cols["max_height_m"]), range=np.array(cols["range_m"]), drag_k=np.array(drag, dtype=float),
+        objects=np.array([str(r.get("object") or "") for r in used], dtype=object),
     )
+
+
+def drag_area_factors(profile, flights: FlightData) -> np.ndarray:
+    """Each flight's measured drag as a share of its object's face + side area: φ = k·m / (½·ρ·Cd·(face + side)),
+    the attitude it flew in (2/π for an object tumbling evenly in the flight plane). NaN where unknown."""
+    from ..ballistics import AIR_DENSITY
+
+    out = np.full(len(flights), np.nan)
+    if flights.drag_k is None or flights.objects is None:
+        return out
+    for i, (name, k, m) in enumerate(zip(flights.objects, flights.drag_k, flights.mass)):
+        o = profile.objects.get(name)
+        if o is None or not math.isfinite(k) or o.drag_coefficient <= 0:
+            continue
+        out[i] = k * m / (0.5 * AIR_DENSITY * o.drag_coefficient * (o.face_area + o.footprint_length * o.thickness))
+    return out

@@ -389,7 +389,7 @@ def _array(raw, shape: tuple[int, ...], name: str, file: str) -> np.ndarray:
 
 
 class CalibrationFlights:
-    """The calibration flicks a model was trained on, rows of (m, α_i, α_f, apex, stationary range[, c]): the
+    """The calibration flicks a model was trained on, rows of (m, α_i, α_f, apex, stationary range[, c[, φ]]): the
     planner's forward look-up of what a command really does. Each answer is an inverse-distance mean over the k
     flicks nearest the command in (mass / 10 g, α_i / 5°, α_f / 5°)."""
 
@@ -403,7 +403,10 @@ class CalibrationFlights:
 
     def _mean(self, col: int, mass: float, alpha_i: float, alpha_f: float, k: int) -> float | None:
         f = self.rows
-        if len(f) < k or f.shape[1] <= col:
+        if f.shape[1] <= col:
+            return None
+        f = f[np.isfinite(f[:, col])]
+        if len(f) < k:
             return None
         d = np.sqrt((((f[:, :3] - np.array([mass, alpha_i, alpha_f])) / self._SCALE) ** 2).sum(axis=1))
         idx = np.argsort(d, kind="stable")[:k]
@@ -419,6 +422,11 @@ class CalibrationFlights:
         """The parabola's c (its height at the flick point, x = 0) of a command's flights; None for flights stored
         without c (models trained before it was kept)."""
         return self._mean(5, mass, alpha_i, alpha_f, k)
+
+    def forward_drag(self, mass: float, alpha_i: float, alpha_f: float, k: int = 6) -> float | None:
+        """The drag area factor φ (share of face + side area) a command's flights showed; None for flights stored
+        without it."""
+        return self._mean(6, mass, alpha_i, alpha_f, k)
 
 
 class LearnedFingerModel:
@@ -457,7 +465,8 @@ class LearnedFingerModel:
         self.created = payload.get("created")
         meta = payload.get("meta") if isinstance(payload.get("meta"), dict) else {}
         fl = meta.get("flights")
-        self._flights = CalibrationFlights(np.asarray(fl, dtype=float)) if isinstance(fl, list) and fl else None
+        self._flights = (CalibrationFlights(np.array([[math.nan if v is None else v for v in row] for row in fl],
+                                                     dtype=float)) if isinstance(fl, list) and fl else None)
         self.losses = payload.get("losses", {})
         self.domain = payload.get("domain", {})
         self.val_mae_deg = payload.get("val_mae_deg")
@@ -513,6 +522,10 @@ class LearnedFingerModel:
     def forward_c(self, mass: float, alpha_i: float, alpha_f: float, k: int = 6) -> float | None:
         """The c of a command's flights from the calibration flicks (``CalibrationFlights``)."""
         return None if self._flights is None else self._flights.forward_c(mass, alpha_i, alpha_f, k)
+
+    def forward_drag(self, mass: float, alpha_i: float, alpha_f: float, k: int = 6) -> float | None:
+        """The drag area factor of a command's flights from the calibration flicks (``CalibrationFlights``)."""
+        return None if self._flights is None else self._flights.forward_drag(mass, alpha_i, alpha_f, k)
 
     def predict(self, mass: float, parabola: Parabola) -> tuple[float, float]:
         """(α_i, α_f) [rad] for an object of ``mass`` [kg] and the target ``parabola`` (pure numpy)."""
