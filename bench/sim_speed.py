@@ -1,7 +1,8 @@
 """Speed of the pybullet plant on the standard throw (disc24, α_i 30°, α_f 0°, arm 0.5 m/s), one core.
 
-Prints simulated seconds per wall second and trials per second, and the outcome of each trial so that a fast but
-broken plant cannot pass unnoticed. Goal (simulated-cell issue): at least 20x faster than real time.
+Prints simulated seconds per wall second and trials per second, the outcome of each trial (so that a fast but broken
+plant cannot pass unnoticed), and where the time goes: simulated and wall time per controller state, and the free
+flight after release. Goal (simulated-cell issue): at least 20x faster than real time.
 Usage: python bench/sim_speed.py [--trials N]
 """
 
@@ -10,6 +11,7 @@ from __future__ import annotations
 import argparse
 import math
 import time
+from collections import defaultdict
 
 from flickctl.controller import ThrowParams, run_throw
 from flickctl.profile import load_profile
@@ -25,17 +27,37 @@ def main() -> None:
     profile = load_profile(args.profile).profile
     params = ThrowParams(math.radians(30), 0.0, 0.5)
     sim_total = wall_total = 0.0
+    phase_sim: dict[str, float] = defaultdict(float)
+    phase_wall: dict[str, float] = defaultdict(float)
     with BulletPlant(profile, noise=NoiseModel.default()) as plant:
         for seed in range(args.trials):
+            ticks: list[tuple[float, float, bool]] = []  # (sim t, wall clock, released) after each period
+
+            def on_step(backend, s, ticks=ticks):
+                ticks.append((s.t, time.perf_counter(), backend.flight.release_t is not None))
+
             t0 = time.perf_counter()
-            ctl, state = run_throw(plant, profile, "disc24", params, seed=seed)
+            ctl, state = run_throw(plant, profile, "disc24", params, seed=seed, on_step=on_step)
             wall = time.perf_counter() - t0
             sim_total += state.t
             wall_total += wall
+            # each period is charged to the controller state it ran in (the log row at its start), or to the flight
+            states = {round(r.t, 6): r.state for r in ctl.log.rows}
+            prev_t, prev_w = 0.0, t0
+            for t, w, released in ticks:
+                phase = "flight (after release)" if released else states.get(round(prev_t, 6), "?")
+                phase_sim[phase] += t - prev_t
+                phase_wall[phase] += w - prev_w
+                prev_t, prev_w = t, w
             f = plant.flight
             print(f"seed {seed}: {ctl.state.value:12s} landed on {f.landing_body!s:8s} sim {state.t:.3f} s "
                   f"wall {wall:.3f} s ({state.t / wall:.1f}x real time)")
     ratio = sim_total / wall_total
+    print("\nwhere the time goes (all trials):")
+    for phase in sorted(phase_sim, key=lambda k: -phase_wall[k]):
+        s, w = phase_sim[phase], phase_wall[phase]
+        print(f"  {phase:24s} sim {s:6.3f} s  wall {w:6.3f} s  ({s / w if w else float('inf'):5.1f}x)  "
+              f"{1e6 * w / max(1, round(s / plant.settings.physics_dt)):6.1f} us per physics step")
     print(f"\nsimulated s per wall s: {ratio:.1f}x   trials per second: {args.trials / wall_total:.2f}   "
           f"goal >= 20x: {'met' if ratio >= 20 else 'NOT met'}")
 
