@@ -427,16 +427,43 @@ def calibration_curve(profile, data=None, *, out="curve.png", csv_out=None, size
 
 def calibration_mass(profile, object_name: str, *, alpha_i: float | None = None, seed: int = 0, write: bool = False,
                      backend: str = "sim", noise: bool = True, noise_file=None, hardware=None, emulate: bool = False,
-                     realtime: bool = False) -> dict:
+                     realtime: bool = False, shape: dict | None = None, sim_mass: float | None = None) -> dict:
     """Weigh ``object_name`` with the finger (a tare and a loaded run on one backend); with ``write``, record the
-    mass in the profile's mass calibration file. Returns the weighing as a JSON-ready dict."""
+    mass in the profile's mass calibration file. Returns the weighing as a JSON-ready dict.
+
+    An object the catalog lacks is given by ``shape`` (ObjectSpec fields: shape, diameter or length/width,
+    thickness, chamfer); in the simulator (or the emulated cell) ``sim_mass`` is the world object's true mass."""
+    from pydantic import ValidationError
+
     from .calibration.mass import masses_path, weigh, write_mass
+    from .profile import ObjectSpec, format_validation_error
     from .throw import load_noise, make_backend
 
     given = profile.path if isinstance(profile, LoadedProfile) else profile
     # the world is the catalog's object; the calibration file is what the planner believes about it
     lp = load_profile(given, masses=False)
     current = load_profile(given)
+    simulated = backend == "sim" or emulate
+    spec = None
+    if shape is not None:
+        if object_name in lp.profile.objects:
+            raise ProfileError(f"{object_name!r} is in the catalog already; give its name without a shape",
+                               file=str(lp.path), field="--shape")
+        if simulated and sim_mass is None:
+            raise PlanningError("an object the catalog lacks needs --sim-mass in the simulator (the simulated world "
+                                "must know what it weighs)", field="--sim-mass")
+        if not simulated and sim_mass is not None:
+            raise PlanningError("--sim-mass is for the simulator; a real cell's object weighs what it weighs",
+                                field="--sim-mass")
+        try:
+            spec = ObjectSpec.model_validate({**shape, "mass": sim_mass if sim_mass is not None else 0.02})
+        except ValidationError as e:
+            err = format_validation_error(e, "<command line>")
+            raise ProfileError(err.reason, field="--shape" if err.field == "(top level)" else f"--{err.field}") from None
+        lp = LoadedProfile(profile=lp.profile.model_copy(update={"objects": {**lp.profile.objects, object_name: spec}}),
+                           path=lp.path, base_hash=lp.hash)
+    elif sim_mass is not None:
+        raise PlanningError("--sim-mass goes with --shape (an object the catalog lacks)", field="--sim-mass")
     if alpha_i is not None:
         lo, hi = lp.profile.finger.alpha_i_range
         if not lo <= alpha_i <= hi:
@@ -448,8 +475,11 @@ def calibration_mass(profile, object_name: str, *, alpha_i: float | None = None,
                       realtime=realtime) as be:
         w = weigh(be, lp, object_name, alpha_i=alpha_i, seed=seed)
     out = w.to_dict()
+    if spec is not None:
+        out["catalog_mass_kg"] = None
+        out["shape"] = spec.model_dump(include={"shape", "diameter", "length", "width", "thickness", "chamfer"})
     out["calibrated_mass_kg"] = current.calibrated_masses.get(object_name)
-    out["written_to"] = str(write_mass(lp, w)) if write else None
+    out["written_to"] = str(write_mass(lp, w, shape=spec)) if write else None
     out["masses_file"] = str(masses_path(lp))
     return out
 

@@ -429,6 +429,14 @@ def calibrate_mass(
     hardware: Optional[Path] = typer.Option(None, "--hardware", help="Hardware file (default hardware/cell.yaml)."),
     no_noise: bool = typer.Option(False, "--no-noise", help="The nominal plant: no noise."),
     noise: Optional[Path] = typer.Option(None, "--noise", help="Noise model YAML (default: simulation/noise.yaml)."),
+    shape: Optional[str] = typer.Option(None, "--shape", help="For an object not in the catalog: 'disc' or 'box'."),
+    diameter: Optional[str] = typer.Option(None, "--diameter", help="With --shape disc, e.g. '70 mm'."),
+    length: Optional[str] = typer.Option(None, "--length", help="With --shape box: length along x, e.g. '84 mm'."),
+    width: Optional[str] = typer.Option(None, "--width", help="With --shape box: width, e.g. '60 mm'."),
+    thickness: Optional[str] = typer.Option(None, "--thickness", help="With --shape: thickness, e.g. '12 mm'."),
+    chamfer: Optional[str] = typer.Option(None, "--chamfer", help="With --shape: edge chamfer (default 0), e.g. '2 mm'."),
+    sim_mass: Optional[str] = typer.Option(None, "--sim-mass", help="With --shape in the simulator: the simulated "
+                                           "object's true mass, e.g. '30 g'."),
     as_json: bool = typer.Option(False, "--json", help="Print the weighing as JSON."),
 ) -> None:
     """Weigh an object with the finger: scoop it, tilt it back onto the fingertip off the table, hold still and
@@ -436,12 +444,21 @@ def calibrate_mass(
 
     Needs about half a metre of free table ahead of the flick point (the arm moves forward while tilting).
     Example: flickctl calibrate mass --object disc24 --write
+    Example: flickctl calibrate mass --object lid --shape disc --diameter 68mm --thickness 12mm --chamfer 3mm --sim-mass 30g
     """
     from .api import calibration_mass
 
+    dims = {"diameter": diameter, "length": length, "width": width, "thickness": thickness, "chamfer": chamfer}
+    shape_fields = None
+    if shape is not None:
+        shape_fields = {"shape": shape, **{k: _quantity_option(v, "length", f"--{k}") for k, v in dims.items()
+                                           if v is not None}}
+    elif any(v is not None for v in dims.values()):
+        raise FlickctlError("dimensions describe an object the catalog lacks: give --shape too", field="--shape")
     res = calibration_mass(profile, object, alpha_i=_angle_option(alpha_i, "--alpha-i") if alpha_i else None,
                            seed=seed, write=write, backend=backend, noise=not no_noise, noise_file=noise,
-                           hardware=hardware, emulate=emulate, realtime=realtime)
+                           hardware=hardware, emulate=emulate, realtime=realtime, shape=shape_fields,
+                           sim_mass=_quantity_option(sim_mass, "mass", "--sim-mass"))
     if as_json:
         _emit_json(res)
         return

@@ -417,34 +417,56 @@ def load_profile(path: str | os.PathLike | None = None, *, masses: bool = True) 
     mp = masses_path(lp)
     if not mp.is_file():
         return lp
-    calibrated = read_masses(mp, profile)
+    calibrated, added = read_masses(mp, profile)
     objects = {k: (o.model_copy(update={"mass": calibrated[k]}) if k in calibrated else o)
                for k, o in profile.objects.items()}
+    objects.update(added)
     return LoadedProfile(profile=profile.model_copy(update={"objects": objects}), path=p, masses_file=mp,
                          calibrated_masses=calibrated, base_hash=lp.hash)
 
 
-def read_masses(path: Path, profile: Profile) -> dict[str, float]:
-    """object -> mass [kg] from a mass calibration file (``masses: {name: {mass: "24.1 g", ...}}``)."""
+SHAPE_KEYS = ("shape", "diameter", "length", "width", "thickness", "chamfer")
+RECORD_KEYS = ("mass", "uncertainty", "catalog_mass", "seed", "backend", "profile_hash")
+
+
+def read_masses(path: Path, profile: Profile) -> tuple[dict[str, float], dict[str, ObjectSpec]]:
+    """From a mass calibration file (``masses: {name: {mass: "24.1 g", ...}}``): object -> mass [kg], and the
+    objects it adds to the catalog (an entry for a name the catalog lacks carries its shape)."""
     data = _plain(read_yaml(path))
     file = str(path)
     if data is None:
-        return {}
+        return {}, {}
     if not isinstance(data, dict) or not isinstance(data.get("masses"), dict) or set(data) - {"masses"}:
         raise ProfileError("a mass calibration file holds one mapping, masses: {object: {mass: ...}}", file=file,
                            field="masses")
-    out = {}
+    out: dict[str, float] = {}
+    added: dict[str, ObjectSpec] = {}
     for name, entry in data["masses"].items():
-        if name not in profile.objects:
-            raise ProfileError(f"unknown object {name!r}; the catalog has {', '.join(sorted(profile.objects))}",
-                               file=file, field=f"masses.{name}")
+        where = f"masses.{name}"
         if not isinstance(entry, dict) or "mass" not in entry:
-            raise ProfileError("each entry needs a mass", file=file, field=f"masses.{name}.mass")
+            raise ProfileError("each entry needs a mass", file=file, field=f"{where}.mass")
+        unknown = set(entry) - set(SHAPE_KEYS) - set(RECORD_KEYS)
+        if unknown:
+            raise ProfileError(f"unknown key {sorted(unknown)[0]!r} (allowed: {', '.join(RECORD_KEYS + SHAPE_KEYS)})",
+                               file=file, field=f"{where}.{sorted(unknown)[0]}")
         try:
             m = parse_quantity(entry["mass"], "mass")
         except ValueError as e:
-            raise ProfileError(str(e), file=file, field=f"masses.{name}.mass") from None
+            raise ProfileError(str(e), file=file, field=f"{where}.mass") from None
         if not m > 0:
-            raise ProfileError("a mass must be positive", file=file, field=f"masses.{name}.mass")
+            raise ProfileError("a mass must be positive", file=file, field=f"{where}.mass")
+        if name in profile.objects:
+            out[str(name)] = m
+            continue
+        if "shape" not in entry:
+            raise ProfileError(f"unknown object {name!r}; the catalog has {', '.join(sorted(profile.objects))} (an "
+                               "object the catalog lacks needs its shape here)", file=file, field=where)
+        spec = {k: entry[k] for k in SHAPE_KEYS if k in entry}
+        try:
+            added[str(name)] = ObjectSpec.model_validate({**spec, "mass": m, "description": "weighed by the finger"})
+        except ValidationError as e:
+            err = format_validation_error(e, file)
+            raise ProfileError(err.reason, file=file,
+                               field=where if err.field == "(top level)" else f"{where}.{err.field}") from None
         out[str(name)] = m
-    return out
+    return out, added

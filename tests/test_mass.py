@@ -89,8 +89,36 @@ def test_unknown_object_and_bad_alpha(capsys):
     assert code == 2 and "--alpha-i" in err
 
 
+def test_an_object_not_in_the_catalog_is_weighed_and_added(cell, capsys):
+    code, out, err = run(capsys, "calibrate", "mass", "--object", "lid", "--shape", "disc", "--diameter", "68 mm",
+                         "--thickness", "12 mm", "--chamfer", "3 mm", "--sim-mass", "30 g", "--write", "--json")
+    assert code == 0, err
+    res = json.loads(out)
+    assert res["catalog_mass_kg"] is None and res["shape"]["diameter"] == pytest.approx(0.068)
+    assert abs(res["mass_kg"] - 0.030 * load_noise(None, True).sample(0).mass_scale) < 1e-3
+    lp = load_profile(cell / "profiles" / "lab.yaml")
+    lid = lp.profile.object("lid")  # the loader adds it to the catalog from the calibration file
+    assert lid.shape == "disc" and lid.thickness == pytest.approx(0.012) and lid.mass == pytest.approx(res["mass_kg"],
+                                                                                                      abs=1e-5)
+    code, out, err = run(capsys, "plan", "--object", "lid", "--bucket", "bucket1", "--json")
+    assert code == 0, err
+
+
+@pytest.mark.parametrize("args, field", [
+    (["--shape", "disc", "--thickness", "12mm", "--sim-mass", "30g"], "--shape"),  # a disc needs a diameter
+    (["--shape", "disc", "--diameter", "68mm", "--thickness", "12mm"], "--sim-mass"),  # the sim needs the true mass
+    (["--diameter", "68mm"], "--shape"),
+    (["--shape", "cone", "--diameter", "68mm", "--thickness", "12mm", "--sim-mass", "30g"], "--shape"),
+])
+def test_bad_shape_options(capsys, args, field):
+    code, out, err = run(capsys, "calibrate", "mass", "--profile", LAB, "--object", "lid", *args)
+    assert code == 2 and field in err and "Traceback" not in err and out == ""
+
+
 @pytest.mark.parametrize("text, field", [
     ("masses:\n  brick: {mass: 10 g}\n", "masses.brick"),
+    ("masses:\n  brick: {mass: 10 g, shape: disc, thickness: 5 mm}\n", "masses.brick"),
+    ("masses:\n  disc24: {mass: 10 g, colour: red}\n", "masses.disc24.colour"),
     ("masses:\n  disc24: {mass: 10 m}\n", "masses.disc24.mass"),
     ("masses:\n  disc24: {mass: -3 g}\n", "masses.disc24.mass"),
     ("masses:\n  disc24: {}\n", "masses.disc24.mass"),

@@ -235,8 +235,19 @@ def masses_path(lp) -> Path:
     return base / MASSES_FILE
 
 
-def write_mass(lp, weighing: Weighing) -> Path:
-    """Record a calibrated mass in the profile's mass calibration file (other entries and comments kept)."""
+def shape_entry(spec) -> dict:
+    """The shape fields of an object spec as unit strings, for the mass calibration file."""
+    out = {"shape": spec.shape}
+    for key in ("diameter", "length", "width", "thickness", "chamfer"):
+        v = getattr(spec, key)
+        if v is not None:
+            out[key] = f"{v * 1e3:.2f} mm"
+    return out
+
+
+def write_mass(lp, weighing: Weighing, shape=None) -> Path:
+    """Record a calibrated mass in the profile's mass calibration file (other entries and comments kept); ``shape``
+    (an ObjectSpec) for an object the catalog lacks."""
     from ruamel.yaml import YAML
 
     path = masses_path(lp)
@@ -251,7 +262,10 @@ def write_mass(lp, weighing: Weighing) -> Path:
         data.yaml_set_start_comment("Object masses weighed by the finger (flickctl calibrate mass --write); the "
                                     "profile loader\nreads them over the catalog's masses.")
     masses = data.setdefault("masses", {})
-    masses[weighing.object] = {"mass": f"{weighing.mass_kg * 1e3:.2f} g",
+    entry = {}
+    if shape is not None:  # an object the catalog lacks: the loader adds it with this shape
+        entry.update(shape_entry(shape))
+    masses[weighing.object] = {**entry, "mass": f"{weighing.mass_kg * 1e3:.2f} g",
                                "uncertainty": f"{weighing.uncertainty_kg * 1e3:.2f} g",
                                "catalog_mass": None if weighing.catalog_mass_kg is None else
                                f"{weighing.catalog_mass_kg * 1e3:.2f} g",
