@@ -210,22 +210,24 @@ def tumbling_drag(mass: float, cd: float, face_area: float, side_area: float, rh
     return 0.5 * rho * cd * area_factor * (face_area + side_area) / mass
 
 
-def _drag_displacement(vx: float, vz: float, t: np.ndarray, k: float, g: float) -> tuple[np.ndarray, np.ndarray]:
-    """First-order displacement (δx(t), δz(t)) that quadratic drag k adds to the vacuum flight launched at (vx, vz):
-    the drag acceleration along the vacuum path, integrated twice (cumulative trapezoid)."""
-    ux = np.full_like(t, vx)
-    uz = vz - g * t
+def _drag_displacement(vx: np.ndarray, vz: float, t: np.ndarray, k: float, g: float) -> np.ndarray:
+    """First-order displacement that quadratic drag k adds to vacuum flights launched at (vx[j], vz): the drag
+    acceleration along each vacuum path, integrated twice (cumulative trapezoid, uniform t). Rows: δx of each
+    launch, then δz of each."""
+    ux = np.asarray(vx, dtype=float)[:, None] + 0.0 * t
+    uz = np.broadcast_to(vz - g * t, ux.shape)
     sp = np.hypot(ux, uz)
-    out = []
-    for a in (-k * sp * ux, -k * sp * uz):
-        dt = np.diff(t)
-        vel = np.concatenate([[0.0], np.cumsum(0.5 * (a[1:] + a[:-1]) * dt)])
-        out.append(np.concatenate([[0.0], np.cumsum(0.5 * (vel[1:] + vel[:-1]) * dt)]))
-    return out[0], out[1]
+    a = np.vstack([-k * sp * ux, -k * sp * uz])
+    h = t[1] - t[0]
+    vel = np.zeros_like(a)
+    vel[:, 1:] = np.cumsum(0.5 * h * (a[:, 1:] + a[:, :-1]), axis=1)
+    disp = np.zeros_like(a)
+    disp[:, 1:] = np.cumsum(0.5 * h * (vel[:, 1:] + vel[:, :-1]), axis=1)
+    return disp
 
 
 def planned_flight(height: float, range_: float, c: float, arm_speed: float, drag_k: float = 0.0, *,
-                   samples: int = 240, g: float = G) -> np.ndarray:
+                   samples: int = 160, g: float = G) -> np.ndarray:
     """The flight the planner expects, rows of (t, x, z, vx, vz) from the flick point (z = c) down to the table.
 
     The stationary flight (apex ``height``, range ``range_``, through z = ``c`` at x = 0) is what the calibration
@@ -241,10 +243,9 @@ def planned_flight(height: float, range_: float, c: float, arm_speed: float, dra
     vx = np.full_like(t, vx0 + arm_speed)
     vz = vz0 - g * t
     if drag_k > 0.0 and arm_speed != 0.0:
-        dx1, dz1 = _drag_displacement(vx0 + arm_speed, vz0, t, drag_k, g)
-        dx0, dz0 = _drag_displacement(vx0, vz0, t, drag_k, g)
-        x = x + dx1 - dx0
-        z = z + dz1 - dz0
+        d = _drag_displacement(np.array([vx0 + arm_speed, vx0]), vz0, t, drag_k, g)
+        x = x + d[0] - d[1]
+        z = z + d[2] - d[3]
     below = np.nonzero((z < 0.0) & (t > 0.5 * t_vac))[0]
     if len(below) == 0:
         return np.column_stack([t, x, z, vx, vz])

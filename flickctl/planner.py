@@ -101,11 +101,14 @@ def _arm_speed_for(target: float, h: float, r: float, c: float, t: float, k: flo
     v = (target - r) / t
     if k <= 0.0:
         return v
-    for _ in range(iterations):
-        land = float(ballistics.planned_flight(h, r, c, v, k)[-1, 1])
-        if abs(target - land) < 1e-4:
+    v_prev, miss_prev = None, None
+    for _ in range(iterations):  # secant on the landing point, which is nearly linear in v
+        miss = target - float(ballistics.planned_flight(h, r, c, v, k)[-1, 1])
+        if abs(miss) < 1e-4:
             break
-        v += (target - land) / t
+        slope = t if v_prev is None or miss_prev == miss else (miss_prev - miss) / (v - v_prev)
+        v_prev, miss_prev = v, miss
+        v = v + miss / (slope if slope > 0.2 * t else t)
     return v
 
 
@@ -146,11 +149,15 @@ def _consistent_step1(profile: Profile, model: FingerModel, mass: float, h: floa
     forward_c = getattr(model, "forward_c", None)
     parabola = ballistics.parabola_from_height_range(h, r, c)
     ai, af = model.predict(mass, parabola)
-    for _ in range(iterations if forward_c is not None else 0):
+    step = None
+    for i in range(iterations if forward_c is not None else 0):
         c_cmd = forward_c(mass, min(max(ai, lo), hi), min(max(af, lo_f), hi_f))
         if c_cmd is None or abs(c_cmd - c) < tol:
             break
-        c = 0.5 * (c + c_cmd)
+        # plain fixed-point steps while they shrink (c depends only weakly on the query), damped once they do not
+        damp = 1.0 if i < 4 and (step is None or abs(c_cmd - c) < 0.7 * step) else 0.5
+        step = abs(c_cmd - c)
+        c = c + damp * (c_cmd - c)
         parabola = ballistics.parabola_from_height_range(h, r, c)
         ai, af = model.predict(mass, parabola)
     return parabola, ai, af

@@ -400,18 +400,28 @@ class CalibrationFlights:
         if rows.ndim != 2 or rows.shape[1] < 5:
             raise ValueError(f"calibration flights must be rows of at least 5 values, got shape {rows.shape}")
         self.rows = rows
+        self._scaled = rows[:, :3] / self._SCALE
+        self._by_col: dict[int, tuple[np.ndarray, np.ndarray]] = {}
+
+    def _column(self, col: int) -> tuple[np.ndarray, np.ndarray]:
+        """(scaled inputs, values) of the flights that have column ``col``."""
+        if col not in self._by_col:
+            ok = np.isfinite(self.rows[:, col])
+            self._by_col[col] = (self._scaled[ok], self.rows[ok, col])
+        return self._by_col[col]
 
     def _mean(self, col: int, mass: float, alpha_i: float, alpha_f: float, k: int) -> float | None:
-        f = self.rows
-        if f.shape[1] <= col:
+        if self.rows.shape[1] <= col:
             return None
-        f = f[np.isfinite(f[:, col])]
-        if len(f) < k:
+        x, values = self._column(col)
+        if len(values) < k:
             return None
-        d = np.sqrt((((f[:, :3] - np.array([mass, alpha_i, alpha_f])) / self._SCALE) ** 2).sum(axis=1))
-        idx = np.argsort(d, kind="stable")[:k]
+        q = np.array([mass, alpha_i, alpha_f]) / self._SCALE
+        d = np.sqrt(((x - q) ** 2).sum(axis=1))
+        idx = np.argpartition(d, k - 1)[:k]
+        idx = idx[np.argsort(d[idx], kind="stable")]
         w = 1.0 / (d[idx] + 1e-3)
-        return float((f[idx, col] * w).sum() / w.sum())
+        return float((values[idx] * w).sum() / w.sum())
 
     def forward(self, mass: float, alpha_i: float, alpha_f: float, k: int = 6) -> tuple[float, float] | None:
         """(apex, stationary range) of a command; None with fewer than k flicks."""
