@@ -14,8 +14,12 @@ from pathlib import Path
 
 from flickctl.api import calibration_train, load_model
 from flickctl.calibration.model import LearnedFingerModel
+from flickctl.calibration.curve import pick_queries, query_errors
+from flickctl.calibration.dataset import load_flights
 from flickctl.calibration.table1 import table1_rows
 from flickctl.profile import load_profile
+from flickctl.sim.noise import NoiseModel
+from flickctl.sim.plant import BulletPlant, PlantSettings
 
 
 def main() -> None:
@@ -46,6 +50,18 @@ def main() -> None:
     met = all(r["height_mae_m"] is not None and r["height_mae_m"] <= 0.015 and r["range_mae_m"] <= 0.030
               for r in rows)
     print(f"goal (every row: height MAE <= 1.5 cm, range MAE <= 3.0 cm): {'met' if met else 'NOT met'}")
+    # the Table I targets lie outside this plant's commandable flicks, where the command comes from the stored
+    # flicks rather than the model: the model itself shows on targets inside, here the learning curve's low-,
+    # moderate- and high-density queries thrown with disc35 (a mass the model was not trained on), arm still
+    data = load_flights(Path("calibration") / lp.profile.name / "flicks.csv")
+    print("\nqueries inside the calibrated flicks (disc35, not in the training set, arm still):")
+    print(f"{'query':>9} {'R m':>5} {'H m':>5} {'alpha_i':>7} {'alpha_f':>7}  {'H MAE cm':>8}  {'R MAE cm':>8}")
+    with BulletPlant(lp.profile, settings=PlantSettings(obstacles=False), noise=NoiseModel.default()) as plant:
+        for q in query_errors(lp, plant, model, pick_queries(data), trials=args.trials, seed_base=2000):
+            hm = float("nan") if q["height_mae_m"] is None else 100 * q["height_mae_m"]
+            rm = float("nan") if q["range_mae_m"] is None else 100 * q["range_mae_m"]
+            print(f"{q['query']:>9} {q['query_range_m']:>5.2f} {q['query_height_m']:>5.2f} {q['alpha_i_deg']:>7.1f} "
+                  f"{q['alpha_f_deg']:>7.1f}  {hm:>8.1f}  {rm:>8.1f}")
 
 if __name__ == "__main__":
     main()

@@ -27,43 +27,53 @@ def pick_queries(data: FlightData, bins: int = 8) -> dict[str, tuple[float, floa
     return {"low": (low[0], low[1]), "moderate": (moderate[0], moderate[1]), "high": (high[0], high[1])}
 
 
-def learning_curve(lp, data: FlightData, sizes, *, object_name: str = "disc35", trials: int = 5, seed: int = 0,
-                   on_row=None) -> list[dict]:
+def query_errors(lp, plant, model, queries: dict[str, tuple[float, float]], *, object_name: str = "disc35",
+                 trials: int = 5, seed_base: int = 0) -> list[dict]:
+    """Throw each (range, height) query ``trials`` times, arm still, with the planned finger parameters; the mean
+    absolute error of apex and range of each."""
     from ..api import make_plan
     from ..controller import ThrowParams
+    from ..throw import throw_once
+
+    f = lp.profile.finger
+    rows = []
+    for kind, (r, h) in queries.items():
+        plan = make_plan(lp, object_name, height=h, range_=r, arm_speed=0.0, model=model)
+        ai = min(max(math.radians(plan["alpha_i_deg"]), f.alpha_i_range[0]), f.alpha_i_range[1])
+        af = min(max(math.radians(plan["alpha_f_deg"]), f.alpha_f_range[0]), f.alpha_f_range[1])
+        herr, rerr = [], []
+        for k in range(trials):
+            o = throw_once(plant, lp, object_name, ThrowParams(ai, af, 0.0), seed_base + k).outcome
+            if o.max_height_m is not None and o.range_m is not None:
+                herr.append(abs(o.max_height_m - h))
+                rerr.append(abs(o.range_m - r))
+        rows.append({"query": kind, "query_range_m": r, "query_height_m": h, "alpha_i_deg": math.degrees(ai),
+                     "alpha_f_deg": math.degrees(af), "flights": len(herr),
+                     "height_mae_m": float(np.mean(herr)) if herr else None,
+                     "range_mae_m": float(np.mean(rerr)) if rerr else None})
+    return rows
+
+
+def learning_curve(lp, data: FlightData, sizes, *, object_name: str = "disc35", trials: int = 5, seed: int = 0,
+                   on_row=None) -> list[dict]:
     from ..sim.noise import NoiseModel
     from ..sim.plant import BulletPlant, PlantSettings
-    from ..throw import throw_once
-    from .model import train
-
     from .dataset import drag_area_factors
+    from .model import train
 
     queries = pick_queries(data)
     factors = drag_area_factors(lp.profile, data)
     rng = np.random.default_rng(seed)
     order = rng.permutation(len(data))
-    f = lp.profile.finger
     rows = []
     with BulletPlant(lp.profile, settings=PlantSettings(obstacles=False), noise=NoiseModel.default()) as plant:
         for n in sizes:
             n = min(int(n), len(data))
-            sub = data.subset(np.sort(order[:n]))
-            result = train(sub, seed=seed)
-            model = _InMemoryModel(result, sub, factors[np.sort(order[:n])])
-            for kind, (r, h) in queries.items():
-                plan = make_plan(lp, object_name, height=h, range_=r, arm_speed=0.0, model=model)
-                ai = min(max(math.radians(plan["alpha_i_deg"]), f.alpha_i_range[0]), f.alpha_i_range[1])
-                af = min(max(math.radians(plan["alpha_f_deg"]), f.alpha_f_range[0]), f.alpha_f_range[1])
-                herr, rerr = [], []
-                for k in range(trials):
-                    o = throw_once(plant, lp, object_name, ThrowParams(ai, af, 0.0), seed * 1000 + 10 * n + k).outcome
-                    if o.max_height_m is not None and o.range_m is not None:
-                        herr.append(abs(o.max_height_m - h))
-                        rerr.append(abs(o.range_m - r))
-                row = {"n_samples": n, "query": kind, "query_range_m": r, "query_height_m": h,
-                       "alpha_i_deg": math.degrees(ai), "alpha_f_deg": math.degrees(af), "flights": len(herr),
-                       "height_mae_m": float(np.mean(herr)) if herr else None,
-                       "range_mae_m": float(np.mean(rerr)) if rerr else None}
+            idx = np.sort(order[:n])
+            model = _InMemoryModel(train(data.subset(idx), seed=seed), data.subset(idx), factors[idx])
+            for row in query_errors(lp, plant, model, queries, object_name=object_name, trials=trials,
+                                    seed_base=seed * 1000 + 10 * n):
+                row = {"n_samples": n, **row}
                 rows.append(row)
                 if on_row:
                     on_row(row)
