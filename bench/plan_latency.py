@@ -16,6 +16,7 @@ from pathlib import Path
 
 import numpy as np
 
+from flickctl.api import flight_rows
 from flickctl.ballistics import parabola_from_height_range
 from flickctl.calibration.dataset import DatasetError, FlightData, file_hash, load_flights
 from flickctl.calibration.model import LearnedFingerModel, save_model, train
@@ -78,7 +79,9 @@ def main() -> None:
 
     with tempfile.TemporaryDirectory() as tmp:
         path = Path(tmp) / "finger.pt"
-        save_model(path, result, dataset_hash=dhash, profile_hash=lp.model_key, query_c=result.query_c)
+        # with the calibration flicks stored, as `calibrate train` writes it: the planner's look-ups of c and drag
+        save_model(path, result, dataset_hash=dhash, profile_hash=lp.model_key, query_c=result.query_c,
+                   meta={"flights": flight_rows(profile, data)})
         t0 = time.perf_counter()
         model = LearnedFingerModel.load(path, profile_hash=lp.model_key)
         t_load = time.perf_counter() - t0
@@ -99,15 +102,17 @@ def main() -> None:
         p50, p99 = percentiles(ts)
         ok = "met" if p99 < 1.0 else "NOT met"
         print(f"{name:14s} {len(ts)} calls: p50 {p50:.4f} ms  p99 {p99:.4f} ms  goal p99 < 1 ms: {ok}")
-    if percentiles(t_plan)[1] >= 1.0:
-        # the model's share is tiny; show where plan_throw's time goes
-        from flickctl import ballistics
+    # the model's share is tiny; show the other pieces of plan_throw: the planned flight (one per secant step of
+    # the arm speed and one for the bar and bucket checks) and the calibration-flick look-ups
+    from flickctl import ballistics
 
-        vx, vz = ballistics.launch_velocity(h, r, plan.arm_speed_mps)
-        t_traj = timed(lambda: ballistics.sample_trajectory(0.0, 0.0, vx, vz, dt=1e-3), max(200, args.calls // 10))
-        p50, p99 = percentiles(t_traj)
-        print(f"  of which ballistics.sample_trajectory (dt 1 ms RK4, bar/bucket check): p50 {p50:.3f} ms  "
-              f"p99 {p99:.3f} ms")
+    c = plan.launch_c_m
+    t_flight = timed(lambda: ballistics.planned_flight(h, r, c, plan.arm_speed_mps, plan.drag_k_per_m),
+                     max(200, args.calls // 10))
+    t_look = timed(lambda: model.forward_c(mass, plan.alpha_i, plan.alpha_f), max(200, args.calls // 10))
+    for name, ts in (("ballistics.planned_flight", t_flight), ("model.forward_c (k-NN)", t_look)):
+        p50, p99 = percentiles(ts)
+        print(f"  of which {name}: p50 {p50:.3f} ms  p99 {p99:.3f} ms")
     assert math.isfinite(plan.alpha_i_deg)
 
 

@@ -2,7 +2,7 @@
 
 For each of the seven rows (target apex = stationary range, arm speed), five seeded throws of disc24 on the open
 table with the planned finger parameters; prints the mean absolute error of the apex (against the target) and of the
-landing point (against the planned R + v·T), with the paper's errors beside ours.
+landing point (against the planned R + v·T, with step 2's drag allowance), with the paper's errors beside ours.
 Usage: python bench/table1.py [--no-density-weighting] [--trials 5]
 """
 

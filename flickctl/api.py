@@ -236,13 +236,14 @@ def import_tracker(profile, file, *, object_name: str, alpha_i: float, alpha_f: 
 def _predicted_path(plan: dict) -> list[tuple[float, float]]:
     from .ballistics import planned_flight
 
-    c = float(plan["parabola"]["c"])
+    c = float(plan.get("launch_c_m", plan["parabola"]["c"]))
     path = planned_flight(plan["predicted_height_m"], plan["stationary_range_m"], c, plan["arm_speed_mps"],
                           plan.get("drag_k_per_m", 0.0))
     return [(float(x), float(z)) for x, z in zip(path[:, 1], path[:, 2])]
 
 
-def _flight_rows(profile, flights) -> list[list[float | None]]:
+def flight_rows(profile, flights) -> list[list[float | None]]:
+    """The calibration flicks as a model file stores them: (m, α_i, α_f, apex, range, c, drag area factor or None)."""
     from .calibration.dataset import drag_area_factors
 
     drag = drag_area_factors(profile, flights)
@@ -267,7 +268,7 @@ def calibration_train(profile, data=None, out=None, *, epochs: int = 3000, densi
                      "code_version": provenance(profile_hash=lp.hash)["code_version"],
                      # the calibration flicks (m, α_i, α_f, apex, range, c, drag area factor or null): the
                      # planner's forward check, the c its target parabolas take and the drag step 2 allows for
-                     "flights": _flight_rows(lp.profile, flights)})
+                     "flights": flight_rows(lp.profile, flights)})
     return {"model": str(out), "dataset": str(data), "flights": len(flights), "n_train": result.n_train,
             "n_val": result.n_val, "best_epoch": result.best_epoch, "epochs_run": result.epochs_run,
             "val_mae_deg": result.val_mae_deg, "density_weighting": density_weighting, "profile_hash": lp.model_key}
@@ -441,8 +442,9 @@ def calibration_mass(profile, object_name: str, *, alpha_i: float | None = None,
 
     given = profile.path if isinstance(profile, LoadedProfile) else profile
     # the world is the catalog's object; the calibration file is what the planner believes about it
-    lp = load_profile(given, masses=False)
     current = load_profile(given)
+    lp = LoadedProfile(profile=current.world, path=current.path, base_hash=current.model_key)
+    added_before = object_name in lp.profile.objects and object_name not in load_profile(given, masses=False).profile.objects
     simulated = backend == "sim" or emulate
     spec = None
     if shape is not None:
@@ -473,12 +475,14 @@ def calibration_mass(profile, object_name: str, *, alpha_i: float | None = None,
     nm = load_noise(noise_file, noise)
     with make_backend(backend, lp, noise=nm, settings=_open_table(backend, emulate), hardware=hardware, emulate=emulate,
                       realtime=realtime) as be:
-        w = weigh(be, lp, object_name, alpha_i=alpha_i, seed=seed)
+        w = weigh(be, lp, object_name, alpha_i=alpha_i, seed=seed,
+                  catalog_mass=None if spec is not None or added_before else lp.profile.object(object_name).mass)
     out = w.to_dict()
     if spec is not None:
-        out["catalog_mass_kg"] = None
         out["shape"] = spec.model_dump(include={"shape", "diameter", "length", "width", "thickness", "chamfer"})
     out["calibrated_mass_kg"] = current.calibrated_masses.get(object_name)
+    if added_before and spec is None:  # weighed again: keep the shape the calibration file gave it
+        spec = lp.profile.object(object_name)
     out["written_to"] = str(write_mass(lp, w, shape=spec)) if write else None
     out["masses_file"] = str(masses_path(lp))
     return out

@@ -1,7 +1,9 @@
 """Ballistics of the flicked object in the flick frame (x toward the buckets, z up, z = 0 on the table).
 
 numpy only. The paper describes a flight by the parabola z = a·x² + b·x + c (Sec. III-A, from Tracker) and plans
-with the flight time of a launch and landing at table height, T(H) = 2·sqrt(2H/g) (Sec. IV, Table I).
+with the flight time of a launch and landing at table height, T(H) = 2·sqrt(2H/g) (Sec. IV, Table I). The planner
+uses the flight time from z = c at the flick point, sqrt(2(H − c)/g) + sqrt(2H/g) (the paper's T for c = 0), and
+``planned_flight`` adds the first-order drag change of a moving-arm launch.
 """
 
 from __future__ import annotations

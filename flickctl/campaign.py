@@ -173,10 +173,11 @@ def _run_trial(job: dict) -> dict:
             from .hardware.cell import open_backend
             from .hardware.config import load_hardware
 
-            plant = open_backend(lp.profile, load_hardware(spec.get("hardware")), emulate=spec.get("emulate", False),
+            world = lp.world if spec.get("emulate", False) else lp.profile
+            plant = open_backend(world, load_hardware(spec.get("hardware")), emulate=spec.get("emulate", False),
                                  noise=NoiseModel.default(), settings=settings)
         else:
-            plant = BulletPlant(lp.profile, settings=settings, noise=NoiseModel.default())
+            plant = BulletPlant(lp.world, settings=settings, noise=NoiseModel.default())
         plant.connect()
         _worker["plant"] = plant
     target_bucket = job["target"].get("bucket")

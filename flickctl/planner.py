@@ -37,7 +37,7 @@ class Plan:
     bucket: str | None
     target_height_m: float
     stationary_range_m: float
-    flight_time_s: float
+    flight_time_s: float  # T of the target parabola from the flick point (drag-free; step 2's v_arm·T)
     arm_speed_mps: float
     predicted_height_m: float
     predicted_range_m: float
@@ -49,6 +49,7 @@ class Plan:
     finger_model: str | None = None
     notes: list[str] = field(default_factory=list)
     drag_k_per_m: float = 0.0  # the air drag the planned flight includes (k = F / (m·|v|²))
+    launch_c_m: float = 0.0  # height of the planned flight at the flick point (x = 0), where it is drawn from
 
     def to_dict(self) -> dict:
         return asdict(self)
@@ -138,6 +139,12 @@ def _nearest_commandable(model, profile: Profile, mass: float, ai: float, af: fl
     return min(candidates, key=miss)
 
 
+def _check_apex(h: float, c: float) -> None:
+    if not h > c + 0.01:
+        raise PlanningError(f"target apex {h:.3f} m is not above the height at which this cell's flights pass the "
+                            f"flick point ({c:.3f} m); aim higher", field="--height")
+
+
 def _consistent_step1(profile: Profile, model: FingerModel, mass: float, h: float, r: float, c: float,
                       iterations: int = 12, tol: float = 2e-4):
     """Step 1 with a self-consistent c: query the model for the target (h, r) with a guess of c, look up the c that
@@ -147,6 +154,7 @@ def _consistent_step1(profile: Profile, model: FingerModel, mass: float, h: floa
     lo, hi = profile.finger.alpha_i_range
     lo_f, hi_f = profile.finger.alpha_f_range
     forward_c = getattr(model, "forward_c", None)
+    _check_apex(h, c)
     parabola = ballistics.parabola_from_height_range(h, r, c)
     ai, af = model.predict(mass, parabola)
     step = None
@@ -158,6 +166,7 @@ def _consistent_step1(profile: Profile, model: FingerModel, mass: float, h: floa
         damp = 1.0 if i < 4 and (step is None or abs(c_cmd - c) < 0.7 * step) else 0.5
         step = abs(c_cmd - c)
         c = c + damp * (c_cmd - c)
+        _check_apex(h, c)
         parabola = ballistics.parabola_from_height_range(h, r, c)
         ai, af = model.predict(mass, parabola)
     return parabola, ai, af
@@ -252,6 +261,7 @@ def plan_throw(
         parabola=parabola.as_dict(),
         notes=notes,
         drag_k_per_m=k,
+        launch_c_m=c,
     )
     if b is None and clearance < 0 and not math.isinf(clearance):
         notes.append(f"this flight passes {-clearance:.3f} m too low over the bar at x = {bar.x:.3f} m")
@@ -287,6 +297,8 @@ def plan_throw(
     path2 = ballistics.planned_flight(h2, r2, c2, v2, k)
     clear2 = ballistics.bar_clearance(path2, bar.x, bar.height, bar.thickness, half)
     notes.append(f"its calibrated flight: apex {h2:.3f} m, stationary range {r2:.3f} m; arm speed re-planned for it")
+    plan.drag_k_per_m = k
+    plan.launch_c_m = c2
     plan.predicted_height_m = h2
     plan.stationary_range_m = r2
     plan.flight_time_s = t2

@@ -312,6 +312,14 @@ class LoadedProfile(BaseModel):
     #: content hash of the profile before the mass calibration (what a finger model is trained for: the learned
     #: map takes the mass as an input, so weighing an object does not invalidate it)
     base_hash: str | None = None
+    #: the simulated world: the catalog's own masses (plus any object the mass calibration added), whatever the
+    #: planner believes they weigh
+    world_profile: Profile | None = None
+
+    @property
+    def world(self) -> Profile:
+        """The profile a simulated cell is built from (see ``world_profile``)."""
+        return self.world_profile or self.profile
 
     @property
     def hash(self) -> str:
@@ -421,8 +429,9 @@ def load_profile(path: str | os.PathLike | None = None, *, masses: bool = True) 
     objects = {k: (o.model_copy(update={"mass": calibrated[k]}) if k in calibrated else o)
                for k, o in profile.objects.items()}
     objects.update(added)
+    world = profile.model_copy(update={"objects": {**profile.objects, **added}})
     return LoadedProfile(profile=profile.model_copy(update={"objects": objects}), path=p, masses_file=mp,
-                         calibrated_masses=calibrated, base_hash=lp.hash)
+                         calibrated_masses=calibrated, base_hash=lp.hash, world_profile=world)
 
 
 SHAPE_KEYS = ("shape", "diameter", "length", "width", "thickness", "chamfer")

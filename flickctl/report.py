@@ -85,7 +85,7 @@ def _target_height(result: dict, target: dict) -> float | None:
 
 
 def _target_range(result: dict, target: dict) -> float | None:
-    """The landing point the plan predicted (R + v·T), the paper's 'predicted range'."""
+    """The landing point the plan predicted (R + v·T, with step 2's drag allowance), the paper's 'predicted range'."""
     plan = result.get("plan")
     return plan["predicted_range_m"] if plan else None
 

@@ -41,13 +41,14 @@ def make_backend(name: str, lp: LoadedProfile, noise=None, settings=None, *, har
     if name == "sim":
         from .sim.plant import BulletPlant
 
-        return BulletPlant(lp.profile, settings=settings, noise=noise)
+        return BulletPlant(lp.world, settings=settings, noise=noise)
     if name == "hardware":
         from .hardware.cell import open_backend
         from .hardware.config import load_hardware
 
         hw = load_hardware(hardware)
-        return open_backend(lp.profile, hw, emulate=emulate, noise=noise, settings=settings, realtime=realtime)
+        return open_backend(lp.world if emulate else lp.profile, hw, emulate=emulate, noise=noise, settings=settings,
+                            realtime=realtime)
     raise BackendError(f"unknown backend {name!r}; available: {', '.join(BACKENDS)}", field="--backend")
 
 

@@ -100,8 +100,17 @@ def test_an_object_not_in_the_catalog_is_weighed_and_added(cell, capsys):
     lid = lp.profile.object("lid")  # the loader adds it to the catalog from the calibration file
     assert lid.shape == "disc" and lid.thickness == pytest.approx(0.012) and lid.mass == pytest.approx(res["mass_kg"],
                                                                                                       abs=1e-5)
+    from ruamel.yaml import YAML
+
+    entry = YAML(typ="safe").load(Path(res["written_to"]).read_text())["masses"]["lid"]
+    assert entry["catalog_mass"] is None and entry["shape"] == "disc"  # no catalog mass for an object it lacks
     code, out, err = run(capsys, "plan", "--object", "lid", "--bucket", "bucket1", "--json")
     assert code == 0, err
+    # weighed again by name alone: the calibration file's shape is kept
+    code, out, err = run(capsys, "calibrate", "mass", "--object", "lid", "--write", "--json")
+    assert code == 0, err
+    assert json.loads(out)["catalog_mass_kg"] is None
+    assert load_profile(cell / "profiles" / "lab.yaml").profile.object("lid").diameter == pytest.approx(0.068)
 
 
 @pytest.mark.parametrize("args, field", [
@@ -150,3 +159,13 @@ def test_every_weighable_catalog_object_within_a_gram(name, capsys):
     code, out, err = run(capsys, "calibrate", "mass", "--profile", LAB, "--object", name, "--seed", seed, "--json")
     assert code == 0, err
     assert abs(json.loads(out)["mass_kg"] - true_mass(name, seed)) < 1e-3
+
+
+def test_a_mass_calibration_does_not_change_the_simulated_world(cell):
+    path = cell / "calibration" / "lab" / "masses.yaml"
+    path.write_text("masses:\n  disc24: {mass: 25 g}\n  lid: {mass: 30 g, shape: disc, diameter: 68 mm, thickness: 12 mm}\n")
+    lp = load_profile(cell / "profiles" / "lab.yaml")
+    assert lp.profile.object("disc24").mass == pytest.approx(0.025)  # what the planner believes
+    assert lp.world.object("disc24").mass == pytest.approx(0.024)  # what the simulated object weighs
+    assert lp.world.object("lid").mass == pytest.approx(0.030)  # an added object exists in the world too
+    assert lp.model_key == load_profile(cell / "profiles" / "lab.yaml", masses=False).hash

@@ -267,3 +267,31 @@ def test_learning_curve_png(tmp_path):
         assert im.format == "PNG"
     with pytest.raises(FlickctlError):
         learning_curve_figure(rows, tmp_path / "missing" / "c.png")
+
+
+@pytest.mark.parametrize("flights", [[[0.024, 0.4, 0.0]], [[0.024, "x", 0, 0.5, 0.6, 0.05]], [[1, 2, 3, 4, 5], [1]]])
+def test_malformed_stored_flights_are_a_clear_error(model_file, tmp_path, flights):
+    import json
+
+    payload = json.loads(model_file.read_text())
+    payload["meta"]["flights"] = flights
+    p = tmp_path / "bad_flights.json"
+    p.write_text(json.dumps(payload))
+    with pytest.raises(ModelUnavailable) as ei:
+        LearnedFingerModel.load(p)
+    assert ei.value.field == "meta.flights"
+
+
+def test_appending_to_a_dataset_with_an_older_header_keeps_the_columns_aligned(tmp_path):
+    import csv
+
+    from flickctl.calibration.dataset import COLUMNS, append_row, read_rows
+
+    old = [c for c in COLUMNS if c != "drag_k_per_m"]
+    p = tmp_path / "old.csv"
+    with open(p, "w", newline="") as fh:
+        csv.writer(fh).writerow(old)
+    row = {c: "1" for c in COLUMNS} | {"outcome": "short", "drag_k_per_m": "0.07", "source": "sim:x"}
+    append_row(p, row)
+    got = read_rows(p)[0]
+    assert got["outcome"] == "short" and got["source"] == "sim:x" and None not in got

@@ -301,3 +301,10 @@ def test_a_model_for_another_profile_is_a_clean_error(capsys, tmp_path):
         "model: ../calibration/lab/model.json", f"model: {LAB_FILE.parent.parent / 'calibration/lab/model.json'}"))
     code, out, err = run(capsys, "plan", "--profile", str(other), "--object", "disc14", "--bucket", "bucket1")
     assert code == 2 and "calibrate train" in err and "Traceback" not in err
+
+
+def test_an_apex_below_the_flights_starting_height_is_refused(capsys):
+    lab = ROOT / "profiles" / "lab.yaml"  # with the shipped model: step 1 learns where flights pass the flick point
+    code, out, err = run(capsys, "plan", "--profile", str(lab), "--object", "disc24", "--height", "3cm",
+                         "--range", "20cm")
+    assert code == 2 and "--height" in err and "Traceback" not in err and out == ""

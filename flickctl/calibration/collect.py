@@ -53,7 +53,7 @@ def _flick(job: dict) -> dict:
     plant = _worker_state.get("plant")
     if plant is None:
         noise = NoiseModel.default() if _worker_state.get("noise", True) else NoiseModel.none()
-        plant = BulletPlant(lp.profile, settings=PlantSettings(obstacles=False), noise=noise)
+        plant = BulletPlant(lp.world, settings=PlantSettings(obstacles=False), noise=noise)
         plant.connect()
         _worker_state["plant"] = plant
     r = throw_once(plant, lp, job["object"], ThrowParams(job["alpha_i"], job["alpha_f"], 0.0), job["seed"])

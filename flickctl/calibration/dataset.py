@@ -38,8 +38,18 @@ def append_row(path: str | Path, row: dict) -> None:
     """Append one row (writing the header first for a new file), flushed to disk at once."""
     p = Path(path)
     new = not p.exists() or p.stat().st_size == 0
+    fields = COLUMNS
+    if not new:  # a file started with another column set (an older flickctl): keep its header, so rows line up
+        with open(p, newline="") as fh:
+            header = next(csv.reader(fh), None)
+        if header:
+            missing = [c for c in REQUIRED if c not in header]
+            if missing:
+                raise DatasetError(f"cannot append: the file lacks column(s) {', '.join(missing)}", file=str(p),
+                                   field="header")
+            fields = header
     with open(p, "a", newline="") as fh:
-        w = csv.DictWriter(fh, fieldnames=COLUMNS, extrasaction="ignore")
+        w = csv.DictWriter(fh, fieldnames=fields, extrasaction="ignore")
         if new:
             w.writeheader()
         w.writerow(row)

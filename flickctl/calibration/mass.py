@@ -183,14 +183,20 @@ def run_weigh(backend, profile, object_name: str, alpha_i: float, *, seed: int =
 
 
 def _block_sem(x: np.ndarray, blocks: int) -> float:
+    if len(x) < 4:
+        raise WeighingFailed(f"only {len(x)} torque samples in the averaging window; lengthen measure_time")
     parts = np.array_split(x, max(2, min(blocks, len(x) // 2)))
     means = np.array([p.mean() for p in parts])
     return float(means.std(ddof=1) / math.sqrt(len(means)))
 
 
+_CATALOG = object()
+
+
 def weigh(backend, lp, object_name: str, *, alpha_i: float | None = None, seed: int = 0,
-          settings: WeighSettings | None = None) -> Weighing:
-    """Weigh ``object_name`` on a backend (sim or hardware): a tare run, then the loaded run."""
+          settings: WeighSettings | None = None, catalog_mass=_CATALOG) -> Weighing:
+    """Weigh ``object_name`` on a backend (sim or hardware): a tare run, then the loaded run. ``catalog_mass`` is
+    reported beside the result (default: the profile's mass of the object; None for an object it lacks)."""
     from ..provenance import provenance
 
     profile = lp.profile
@@ -217,7 +223,8 @@ def weigh(backend, lp, object_name: str, *, alpha_i: float | None = None, seed: 
     if not min(elbow_x, edge_x) - 0.01 <= elbow_x + lever <= max(elbow_x, edge_x) + 0.01:
         raise WeighingFailed(f"the load of {object_name!r} acts {lever * 1e3:.0f} mm from the elbow, outside the "
                              "fingertip: it did not rest on the finger", field="--object")
-    return Weighing(object_name, mass, sem / abs(scale), spec.mass, lever, len(loaded),
+    cat = spec.mass if catalog_mass is _CATALOG else catalog_mass
+    return Weighing(object_name, mass, sem / abs(scale), cat, lever, len(loaded),
                     (float(tare[:, 0].mean()), float(tare[:, 1].mean())),
                     (float(loaded[:, 0].mean()), float(loaded[:, 1].mean())), (float(th1), float(th2)),
                     math.degrees(ai), seed, provenance(profile_hash=lp.hash, seed=seed, backend=backend.name))
@@ -261,7 +268,9 @@ def write_mass(lp, weighing: Weighing, shape=None) -> Path:
         data = CommentedMap()
         data.yaml_set_start_comment("Object masses weighed by the finger (flickctl calibrate mass --write); the "
                                     "profile loader\nreads them over the catalog's masses.")
-    masses = data.setdefault("masses", {})
+    if data.get("masses") is None:
+        data["masses"] = {}
+    masses = data["masses"]
     entry = {}
     if shape is not None:  # an object the catalog lacks: the loader adds it with this shape
         entry.update(shape_entry(shape))

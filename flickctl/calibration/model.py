@@ -475,8 +475,12 @@ class LearnedFingerModel:
         self.created = payload.get("created")
         meta = payload.get("meta") if isinstance(payload.get("meta"), dict) else {}
         fl = meta.get("flights")
-        self._flights = (CalibrationFlights(np.array([[math.nan if v is None else v for v in row] for row in fl],
-                                                     dtype=float)) if isinstance(fl, list) and fl else None)
+        try:
+            self._flights = (CalibrationFlights(np.array([[math.nan if v is None else v for v in row] for row in fl],
+                                                         dtype=float)) if isinstance(fl, list) and fl else None)
+        except (TypeError, ValueError) as e:
+            raise ModelUnavailable(f"the stored calibration flights are malformed ({e}); {RETRAIN}", file=file,
+                                   field="meta.flights") from None
         self.losses = payload.get("losses", {})
         self.domain = payload.get("domain", {})
         self.val_mae_deg = payload.get("val_mae_deg")

@@ -2,7 +2,7 @@
 
 For each of the seven rows (target apex = stationary range, arm speed), ``trials`` seeded throws of disc24 on the
 open table with the planned finger parameters; the errors are the mean absolute error of the apex against the
-target and of the landing point against the planned R + v·T.
+target and of the landing point against the planned one (R + v·T with step 2's drag allowance).
 """
 
 from __future__ import annotations
