@@ -282,7 +282,10 @@ def plan_throw(
     notes.append(f"the model asks for alpha_i {math.degrees(ai):.1f} deg, alpha_f {math.degrees(af):.1f} deg, outside "
                  "the commandable ranges: the target is outside the calibrated flicks; commanding the nearest "
                  "commandable flick")
-    if fwd is None or b is None:
+    if fwd is None:
+        return plan
+    if b is None:
+        notes.append(f"its calibrated flight: apex {fwd[0]:.3f} m, stationary range {fwd[1]:.3f} m")
         return plan
     if drag:
         k = _drag_for(model, obj, profile, ai_c, af_c)
