@@ -103,6 +103,10 @@ class ThrowController:
         self._last_seen: float | None = None
         self._t_state = 0.0
         self._flick_t: float | None = None
+        #: the arm's measured speed when the flick was commanded (below v_arm after a slow scoop left too little
+        #: room to speed up)
+        self.flick_arm_speed: float | None = None
+        self._carry_v: float | None = None  # the carry's last speed command
         self._stopped_since: float | None = None
         self.abort_reason: str | None = None
 
@@ -112,14 +116,20 @@ class ThrowController:
         return s.tcp_x + float(ex)
 
     def _arm_profile_to_flick(self, s: CellState, tip_x: float) -> float:
-        """Speed command that brings the fingertip to the flick point (x = 0) at v_arm under the acceleration limit."""
+        """Speed command that brings the fingertip to the flick point (x = 0) at v_arm under the acceleration limit.
+
+        The profile is a function of the previous *command*, not of the measured speed: commanding what was measured
+        would let any tracking shortfall compound period after period (a 0.5 % slow arm then crawls to a stop)."""
         a = self.p.carry_acceleration_ratio * self.profile.arm.max_acceleration
         v_arm = self.p.arm_speed
-        if v_arm >= s.tcp_v:
+        v_prev = self._carry_v if self._carry_v is not None else s.tcp_v
+        if v_arm >= v_prev:
             # speed up at the arm's full acceleration so that v_arm is reached (and held) before the flick point
-            return min(s.tcp_v + self.profile.arm.max_acceleration * CONTROL_PERIOD, v_arm)
-        v_brake = math.sqrt(v_arm * v_arm + 2 * a * max(0.0, -tip_x - v_arm * self.p.settle_time))
-        v = max(v_arm, min(s.tcp_v, v_brake))
+            v = min(v_prev + self.profile.arm.max_acceleration * CONTROL_PERIOD, v_arm)
+        else:
+            v_brake = math.sqrt(v_arm * v_arm + 2 * a * max(0.0, -tip_x - v_arm * self.p.settle_time))
+            v = max(v_arm, min(v_prev, v_brake))
+        self._carry_v = v
         # a (near) zero flick speed: creep so that the fingertip still arrives at the flick point
         return max(v, 0.02) if -tip_x > 0.002 else v
 
@@ -168,6 +178,7 @@ class ThrowController:
                     self._stopped_since = s.t if self._stopped_since is None else self._stopped_since
                 if tip >= 0.0 or (self._stopped_since is not None and s.t - self._stopped_since >= self.p.settle_time):
                     self._flick_t = s.t
+                    self.flick_arm_speed = s.tcp_v
                     self._switch(State.FLICK, s.t)
         elif st == State.FLICK:
             if s.t - self._flick_t >= arm.follow_through:

@@ -14,6 +14,8 @@ import math
 from dataclasses import asdict, dataclass, field
 from typing import Protocol
 
+import numpy as np
+
 from . import ballistics
 from .errors import PlanningError
 from .profile import Profile
@@ -113,30 +115,37 @@ def _arm_speed_for(target: float, h: float, r: float, c: float, t: float, k: flo
     return v
 
 
-def _nearest_commandable(model, profile: Profile, mass: float, ai: float, af: float, h: float, r: float,
-                         steps: int = 31) -> tuple[float, float]:
-    """For a model answer outside the commandable box: clip the coordinate(s) that left it and, along the one that
-    stayed free, pick the command whose calibrated flight (``model.forward``) comes nearest the target (h, r).
-    Clipping both independently is not the nearest flight: the map from (α_i, α_f) to (apex, range) is not
-    separable. Without stored flights: plain clipping."""
+def _verified_command(model, profile: Profile, mass: float, ai: float, af: float, h: float, r: float,
+                      tol: float = 0.01) -> tuple[float, float, float, float]:
+    """Check the model's answer against the calibration flicks it was trained on: clip it into the commandable box
+    and, when the flicks nearest that command land more than ``tol`` from the target (h, r), search the box round
+    it (coarse, then fine) for the command whose calibrated flight comes nearest. Returns (α_i, α_f, miss of the
+    clipped answer, miss of the returned command) [rad, rad, m, m]. Without stored flicks: plain clipping."""
     lo, hi = profile.finger.alpha_i_range
     lo_f, hi_f = profile.finger.alpha_f_range
     ai_c, af_c = min(max(ai, lo), hi), min(max(af, lo_f), hi_f)
-    forward = getattr(model, "forward", None)
-    if forward is None or forward(mass, ai_c, af_c) is None:
-        return ai_c, af_c
-    if ai_c != ai and af_c != af:
-        candidates = [(ai_c, af_c)]
-    elif ai_c != ai:
-        candidates = [(ai_c, lo_f + (hi_f - lo_f) * j / (steps - 1)) for j in range(steps)]
-    else:
-        candidates = [(lo + (hi - lo) * j / (steps - 1), af_c) for j in range(steps)]
+    flights = getattr(model, "flights", None)
+    if flights is None:
+        return ai_c, af_c, math.nan, math.nan
 
-    def miss(cmd):
-        fh, fr = forward(mass, *cmd)
-        return (fh - h) ** 2 + (fr - r) ** 2
+    def misses(a_i, a_f):
+        f = flights.forward_batch(mass, a_i, a_f, cols=(3, 4))
+        return None if f is None else np.hypot(f[:, 0] - h, f[:, 1] - r)
 
-    return min(candidates, key=miss)
+    m0 = misses(np.array([ai_c]), np.array([af_c]))
+    if m0 is None:
+        return ai_c, af_c, math.nan, math.nan
+    best = (ai_c, af_c, float(m0[0]))
+    if best[2] <= tol:
+        return ai_c, af_c, best[2], best[2]
+    for span, n in ((math.radians(4.0), 9), (math.radians(1.0), 9)):
+        gi, gf = np.meshgrid(np.clip(best[0] + np.linspace(-span, span, n), lo, hi),
+                             np.clip(best[1] + np.linspace(-span, span, n), lo_f, hi_f))
+        m = misses(gi.ravel(), gf.ravel())
+        j = int(np.argmin(m))
+        if m[j] < best[2] - 1e-4:
+            best = (float(gi.ravel()[j]), float(gf.ravel()[j]), float(m[j]))
+    return best[0], best[1], float(m0[0]), best[2]
 
 
 def _check_apex(h: float, c: float) -> None:
@@ -146,30 +155,31 @@ def _check_apex(h: float, c: float) -> None:
 
 
 def _consistent_step1(profile: Profile, model: FingerModel, mass: float, h: float, r: float, c: float,
-                      iterations: int = 12, tol: float = 2e-4):
-    """Step 1 with a self-consistent c: query the model for the target (h, r) with a guess of c, look up the c that
-    the calibration flicks of that command really have, and repeat (damped) until c settles. A fixed c would ask
-    the model for a parabola (h, r, c) no flick of this cell makes, and it answers for the flicks it has seen with
-    that c instead. Models without stored flicks keep their ``query_c``."""
+                      candidates: int = 24):
+    """Step 1 with a consistent c. The target parabola's c (its height at the flick point) depends on the command,
+    and the model answers very differently for different c: a c that no flick to (h, r) has gives an answer for
+    the flicks it has seen with that c instead. So the planner asks for (h, r) with each c over the stored flights'
+    range and keeps the answer whose calibration flicks (the k nearest commands) best reproduce the query: apex,
+    range and the c itself. Models without stored flicks keep their ``query_c``."""
+    _check_apex(h, c)
+    flights = getattr(model, "flights", None)
+    cr = flights.c_range() if flights is not None else None
+    batch = getattr(model, "predict_batch", None)
+    if cr is None or batch is None:
+        parabola = ballistics.parabola_from_height_range(h, r, c)
+        return (parabola, *model.predict(mass, parabola))
     lo, hi = profile.finger.alpha_i_range
     lo_f, hi_f = profile.finger.alpha_f_range
-    forward_c = getattr(model, "forward_c", None)
-    _check_apex(h, c)
-    parabola = ballistics.parabola_from_height_range(h, r, c)
-    ai, af = model.predict(mass, parabola)
-    step = None
-    for i in range(iterations if forward_c is not None else 0):
-        c_cmd = forward_c(mass, min(max(ai, lo), hi), min(max(af, lo_f), hi_f))
-        if c_cmd is None or abs(c_cmd - c) < tol:
-            break
-        # plain fixed-point steps while they shrink (c depends only weakly on the query), damped once they do not
-        damp = 1.0 if i < 4 and (step is None or abs(c_cmd - c) < 0.7 * step) else 0.5
-        step = abs(c_cmd - c)
-        c = c + damp * (c_cmd - c)
-        _check_apex(h, c)
+    cs = [cc for cc in np.linspace(cr[0], cr[1], candidates) if cc < h - 0.01] or [c]
+    pars = [ballistics.parabola_from_height_range(h, r, float(cc)) for cc in cs]
+    ans = np.asarray(batch(np.array([[mass, p.a, p.b, p.c] for p in pars])))
+    fwd = flights.forward_batch(mass, np.clip(ans[:, 0], lo, hi), np.clip(ans[:, 1], lo_f, hi_f))
+    if fwd is None:
         parabola = ballistics.parabola_from_height_range(h, r, c)
-        ai, af = model.predict(mass, parabola)
-    return parabola, ai, af
+        return (parabola, *model.predict(mass, parabola))
+    miss = (fwd[:, 0] - h) ** 2 + (fwd[:, 1] - r) ** 2 + (fwd[:, 2] - np.array(cs)) ** 2
+    j = int(np.argmin(miss))
+    return pars[j], float(ans[j, 0]), float(ans[j, 1])
 
 
 def plan_throw(
@@ -271,17 +281,23 @@ def plan_throw(
     lo, hi = profile.finger.alpha_i_range
     lo_f, hi_f = profile.finger.alpha_f_range
     plan.finger_model = model.hash
-    if lo <= ai <= hi and lo_f <= af <= hi_f:
-        plan.alpha_i_deg, plan.alpha_f_deg = math.degrees(ai), math.degrees(af)
-        return plan
-    # the target lies outside the calibrated flicks: command the nearest commandable flick and plan step 2 on the
-    # flight it really makes (the calibration flicks near that command), so the arm speed still aims at the target
-    ai_c, af_c = _nearest_commandable(model, profile, obj.mass, ai, af, h, r)
+    inside = lo <= ai <= hi and lo_f <= af <= hi_f
+    ai_c, af_c, miss0, miss = _verified_command(model, profile, obj.mass, ai, af, h, r)
+    moved = (ai_c, af_c) != (min(max(ai, lo), hi), min(max(af, lo_f), hi_f))
     plan.alpha_i_deg, plan.alpha_f_deg = math.degrees(ai_c), math.degrees(af_c)
+    if inside and not moved:
+        return plan
+    # the model's answer is not commandable, or its calibration flicks land off the target: command the calibrated
+    # flick nearest the target and plan step 2 on the flight it really makes, so the arm speed still aims at it
+    if not inside:
+        notes.append(f"the model asks for alpha_i {math.degrees(ai):.1f} deg, alpha_f {math.degrees(af):.1f} deg, "
+                     "outside the commandable ranges: the target is outside the calibrated flicks; commanding the "
+                     "nearest commandable flick")
+    else:
+        notes.append(f"the model's answer (alpha_i {math.degrees(ai):.1f} deg, alpha_f {math.degrees(af):.1f} deg) "
+                     f"has calibration flicks {100 * miss0:.1f} cm from the target; commanding the calibrated flick "
+                     f"nearest it ({100 * miss:.1f} cm)")
     fwd = model.forward(obj.mass, ai_c, af_c) if hasattr(model, "forward") else None
-    notes.append(f"the model asks for alpha_i {math.degrees(ai):.1f} deg, alpha_f {math.degrees(af):.1f} deg, outside "
-                 "the commandable ranges: the target is outside the calibrated flicks; commanding the nearest "
-                 "commandable flick")
     if fwd is None:
         return plan
     if b is None:

@@ -73,6 +73,7 @@ class ThrowResult:
             "arm_speed_mps": self.params.arm_speed,
             **self.outcome.to_dict(with_path=with_path),
             "events": dict(self.controller.log.events),
+            "arm_speed_at_flick_mps": self.controller.flick_arm_speed,
             "seed": self.seed,
             "sim_time_s": self.sim_time_s,
             "wall_time_s": self.wall_time_s,

@@ -24,7 +24,8 @@ arm:
   max_acceleration: 4 m/s^2
   follow_through: 0.2 s        # paper, Sec. IV-A
   approach_speed: 0.3 m/s      # assumption: the fingertip's speed when it slides under the object
-  object_offset: 20 cm         # object's near edge to the flick point: room to reach 1 m/s and settle before the flick
+  object_offset: 25 cm         # object's near edge to the flick point: room to reach 1 m/s after a slow scoop (at
+                               # 20 cm one scoop in ~5 left too little room and flicked at 0.75 of 1 m/s)
   start_gap: 3 cm              # fingertip edge to the object's near edge at the start (arm already at approach speed)
 
 finger:

@@ -96,6 +96,13 @@ class _InMemoryModel:
         out = self._r.predict_batch(np.array([[mass, parabola.a, parabola.b, parabola.c]]))[0]
         return float(out[0]), float(out[1])
 
+    @property
+    def flights(self):
+        return self._flights
+
+    def predict_batch(self, inputs):
+        return self._r.predict_batch(np.asarray(inputs, dtype=float))
+
     def forward(self, mass, alpha_i, alpha_f, k: int = 6):
         return self._flights.forward(mass, alpha_i, alpha_f, k)
 

@@ -423,6 +423,29 @@ class CalibrationFlights:
         w = 1.0 / (d[idx] + 1e-3)
         return float((values[idx] * w).sum() / w.sum())
 
+    def forward_batch(self, mass: float, alpha_i, alpha_f, cols=(3, 4, 5), k: int = 6) -> np.ndarray | None:
+        """Columns ``cols`` (default apex, range, c) for many commands at once: an (N, len(cols)) array, or None
+        when a column is missing or fewer than k flicks have all of them."""
+        f = self.rows
+        if f.shape[1] <= max(cols):
+            return None
+        ok = np.all(np.isfinite(f[:, list(cols)]), axis=1)
+        x, values = self._scaled[ok], f[ok][:, list(cols)]
+        if len(values) < k:
+            return None
+        q = np.column_stack([np.full(len(alpha_i), mass), alpha_i, alpha_f]) / self._SCALE
+        d = np.sqrt(((q[:, None, :] - x[None, :, :]) ** 2).sum(axis=2))
+        idx = np.argpartition(d, k - 1, axis=1)[:, :k]
+        w = 1.0 / (np.take_along_axis(d, idx, axis=1) + 1e-3)
+        return (values[idx] * w[:, :, None]).sum(axis=1) / w.sum(axis=1)[:, None]
+
+    def c_range(self) -> tuple[float, float] | None:
+        """The 5th and 95th percentile of the stored flights' c; None without a c column."""
+        if self.rows.shape[1] < 6:
+            return None
+        c = self.rows[:, 5][np.isfinite(self.rows[:, 5])]
+        return None if len(c) == 0 else (float(np.percentile(c, 5)), float(np.percentile(c, 95)))
+
     def forward(self, mass: float, alpha_i: float, alpha_f: float, k: int = 6) -> tuple[float, float] | None:
         """(apex, stationary range) of a command; None with fewer than k flicks."""
         h = self._mean(3, mass, alpha_i, alpha_f, k)
@@ -540,6 +563,11 @@ class LearnedFingerModel:
     def forward_drag(self, mass: float, alpha_i: float, alpha_f: float, k: int = 6) -> float | None:
         """The drag area factor of a command's flights from the calibration flicks (``CalibrationFlights``)."""
         return None if self._flights is None else self._flights.forward_drag(mass, alpha_i, alpha_f, k)
+
+    @property
+    def flights(self) -> CalibrationFlights | None:
+        """The calibration flicks stored with the model (None for a model without them)."""
+        return self._flights
 
     def predict(self, mass: float, parabola: Parabola) -> tuple[float, float]:
         """(α_i, α_f) [rad] for an object of ``mass`` [kg] and the target ``parabola`` (pure numpy)."""
