@@ -106,7 +106,7 @@ def _arm_speed_for(target: float, h: float, r: float, c: float, t: float, k: flo
         return v
     v_prev, miss_prev = None, None
     for _ in range(iterations):  # secant on the landing point, which is nearly linear in v
-        miss = target - float(ballistics.planned_flight(h, r, c, v, k)[-1, 1])
+        miss = target - float(ballistics.planned_flight(h, r, c, v, k, samples=80)[-1, 1])
         if abs(miss) < 1e-4:
             break
         slope = t if v_prev is None or miss_prev == miss else (miss_prev - miss) / (v - v_prev)
@@ -116,36 +116,32 @@ def _arm_speed_for(target: float, h: float, r: float, c: float, t: float, k: flo
 
 
 def _verified_command(model, profile: Profile, mass: float, ai: float, af: float, h: float, r: float,
-                      tol: float = 0.01) -> tuple[float, float, float, float]:
+                      tol: float = 0.01, span_deg: float = 4.0) -> tuple[float, float, float, float]:
     """Check the model's answer against the calibration flicks it was trained on: clip it into the commandable box
-    and, when the flicks nearest that command land more than ``tol`` from the target (h, r), search the box round
-    it (coarse, then fine) for the command whose calibrated flight comes nearest. Returns (α_i, α_f, miss of the
-    clipped answer, miss of the returned command) [rad, rad, m, m]. Without stored flicks: plain clipping."""
+    and, when the flicks nearest that command land more than ``tol`` from the target (h, r), search the box within
+    ``span_deg`` of it (the 0.5° grid of ``CalibrationFlights.forward_grid``) for the command whose calibrated
+    flight comes nearest. Returns (α_i, α_f, miss of the clipped answer, miss of the returned command)
+    [rad, rad, m, m]. Without stored flicks: plain clipping."""
     lo, hi = profile.finger.alpha_i_range
     lo_f, hi_f = profile.finger.alpha_f_range
     ai_c, af_c = min(max(ai, lo), hi), min(max(af, lo_f), hi_f)
     flights = getattr(model, "flights", None)
-    if flights is None:
+    f0 = None if flights is None else flights.forward_batch(mass, np.array([ai_c]), np.array([af_c]), cols=(3, 4))
+    if f0 is None:
         return ai_c, af_c, math.nan, math.nan
-
-    def misses(a_i, a_f):
-        f = flights.forward_batch(mass, a_i, a_f, cols=(3, 4))
-        return None if f is None else np.hypot(f[:, 0] - h, f[:, 1] - r)
-
-    m0 = misses(np.array([ai_c]), np.array([af_c]))
-    if m0 is None:
-        return ai_c, af_c, math.nan, math.nan
-    best = (ai_c, af_c, float(m0[0]))
-    if best[2] <= tol:
-        return ai_c, af_c, best[2], best[2]
-    for span, n in ((math.radians(4.0), 9), (math.radians(1.0), 9)):
-        gi, gf = np.meshgrid(np.clip(best[0] + np.linspace(-span, span, n), lo, hi),
-                             np.clip(best[1] + np.linspace(-span, span, n), lo_f, hi_f))
-        m = misses(gi.ravel(), gf.ravel())
-        j = int(np.argmin(m))
-        if m[j] < best[2] - 1e-4:
-            best = (float(gi.ravel()[j]), float(gf.ravel()[j]), float(m[j]))
-    return best[0], best[1], float(m0[0]), best[2]
+    m0 = float(math.hypot(f0[0, 0] - h, f0[0, 1] - r))
+    if m0 <= tol:
+        return ai_c, af_c, m0, m0
+    gi, gf, table = flights.forward_grid(mass, (lo, hi), (lo_f, hi_f))
+    span = math.radians(span_deg)
+    si = (gi >= ai_c - span - 1e-9) & (gi <= ai_c + span + 1e-9)
+    sf = (gf >= af_c - span - 1e-9) & (gf <= af_c + span + 1e-9)
+    sub = table[np.ix_(si, sf)]
+    m = np.hypot(sub[..., 0] - h, sub[..., 1] - r)
+    i, j = np.unravel_index(int(np.argmin(m)), m.shape)
+    if m[i, j] < m0 - 1e-4:
+        return float(gi[si][i]), float(gf[sf][j]), m0, float(m[i, j])
+    return ai_c, af_c, m0, m0
 
 
 def _check_apex(h: float, c: float) -> None:
@@ -155,7 +151,7 @@ def _check_apex(h: float, c: float) -> None:
 
 
 def _consistent_step1(profile: Profile, model: FingerModel, mass: float, h: float, r: float, c: float,
-                      candidates: int = 24):
+                      candidates: int = 16):
     """Step 1 with a consistent c. The target parabola's c (its height at the flick point) depends on the command,
     and the model answers very differently for different c: a c that no flick to (h, r) has gives an answer for
     the flicks it has seen with that c instead. So the planner asks for (h, r) with each c over the stored flights'
@@ -218,15 +214,51 @@ def plan_throw(
     # the flight's height at the flick point, depends on where and how the finger releases, i.e. on the command
     # itself, and step 2's flight time is that of this parabola. Without a model: the paper's symmetric target.
     c0 = float(getattr(model, "query_c", 0.0) or 0.0)
-    parabola = ballistics.parabola_from_height_range(h, r, c0) if model is None else None
-    ai = af = None
-    if model is not None:
+    h_e, r_e = h, r  # the flight step 2 plans on: the target, or the calibrated flight of the command given
+    replanned = False
+    alpha = None
+    if model is None:
+        parabola = ballistics.parabola_from_height_range(h, r, c0)
+        c = 0.0
+        notes.append("finger parameters not available: no learned finger model (planner step 1) is loaded")
+        k = object_drag(obj) if drag else 0.0
+    else:
         parabola, ai, af = _consistent_step1(profile, model, obj.mass, h, r, c0)
-    c = parabola.c if model is not None else 0.0
-    t = ballistics.flight_time(h, c=c)
-    k = _drag_for(model, obj, profile, ai, af) if drag else 0.0
+        c = parabola.c
+        lo, hi = profile.finger.alpha_i_range
+        lo_f, hi_f = profile.finger.alpha_f_range
+        inside = lo <= ai <= hi and lo_f <= af <= hi_f
+        ai_c, af_c, miss0, miss = _verified_command(model, profile, obj.mass, ai, af, h, r)
+        moved = (ai_c, af_c) != (min(max(ai, lo), hi), min(max(af, lo_f), hi_f))
+        alpha = (ai_c, af_c)
+        k = _drag_for(model, obj, profile, ai_c, af_c) if drag else 0.0
+        if not inside or moved:
+            # the model's answer is not commandable, or its calibration flicks land off the target: command the
+            # calibrated flick nearest the target and plan step 2 on the flight it really makes
+            if not inside:
+                notes.append(f"the model asks for alpha_i {math.degrees(ai):.1f} deg, alpha_f {math.degrees(af):.1f} "
+                             "deg, outside the commandable ranges: the target is outside the calibrated flicks; "
+                             "commanding the nearest commandable flick")
+            else:
+                notes.append(f"the model's answer (alpha_i {math.degrees(ai):.1f} deg, alpha_f {math.degrees(af):.1f} "
+                             f"deg) has calibration flicks {100 * miss0:.1f} cm from the target; commanding the "
+                             f"calibrated flick nearest it ({100 * miss:.1f} cm)")
+            fwd = model.forward(obj.mass, ai_c, af_c) if hasattr(model, "forward") else None
+            if fwd is not None and b is None:
+                notes.append(f"its calibrated flight: apex {fwd[0]:.3f} m, stationary range {fwd[1]:.3f} m")
+            elif fwd is not None:
+                h_e, r_e = fwd
+                c2 = model.forward_c(obj.mass, ai_c, af_c) if hasattr(model, "forward_c") else None
+                c = c if c2 is None or not c2 < h_e - 0.01 else c2
+                replanned = True
+                notes.append(f"its calibrated flight: apex {h_e:.3f} m, stationary range {r_e:.3f} m; arm speed "
+                             "re-planned for it")
+    t = ballistics.flight_time(h_e, c=c)
     if b is not None:
-        v = _arm_speed_for(b.range, h, r, c, t, k)
+        v = _arm_speed_for(b.range, h_e, r_e, c, t, k)
+        if replanned and not 0 <= v <= arm.max_speed:
+            raise PlanningError(f"bucket {bucket!r}: the nearest commandable flick (apex {h_e:.3f} m, range "
+                                f"{r_e:.3f} m) would need an arm speed of {v:.3f} m/s (limit 0..{arm.max_speed:.3f} m/s)")
         if v < 0:
             raise PlanningError(
                 f"bucket {bucket!r} at {b.range:.3f} m is nearer than the stationary range {r:.3f} m; "
@@ -242,89 +274,40 @@ def plan_throw(
         v = 0.0 if arm_speed is None else arm_speed
         if abs(v) > arm.max_speed:
             raise PlanningError(f"arm speed {v:.3f} m/s exceeds the arm's limit {arm.max_speed:.3f} m/s (arm.max_speed)")
-    path = ballistics.planned_flight(h, r, c, v, k)
+    path = ballistics.planned_flight(h_e, r_e, c, v, k)
     bar = profile.cell.bar
     # the object near its apex flies roughly flat (the plant's flights tumble slowly), so the planner keeps its
     # centre half a thickness plus the margin above the bar; the bounding radius would rule out every box
     half = obj.thickness / 2
     clearance = ballistics.bar_clearance(path, bar.x, bar.height, bar.thickness, half)
     if b is not None and clearance < 0:
-        raise PlanningError(
-            f"the planned flight (apex {h:.3f} m) passes {-clearance:.3f} m too low over the bar for "
-            f"{object_name!r} (half thickness {half:.3f} m); raise planner.bar_clearance_margin or --height"
-        )
-    enters = (
-        ballistics.enters_bucket(path, b.range, b.opening_diameter, b.rim_height) if b is not None else None
-    )
+        if not replanned:
+            raise PlanningError(
+                f"the planned flight (apex {h:.3f} m) passes {-clearance:.3f} m too low over the bar for "
+                f"{object_name!r} (half thickness {half:.3f} m); raise planner.bar_clearance_margin or --height"
+            )
+        notes.append(f"that flight passes {-clearance:.3f} m too low over the bar: this object cannot clear it")
+    elif b is None and clearance < 0 and not math.isinf(clearance):
+        notes.append(f"this flight passes {-clearance:.3f} m too low over the bar at x = {bar.x:.3f} m")
     plan = Plan(
         object=object_name,
         mass_kg=obj.mass,
         bucket=bucket,
         target_height_m=h,
-        stationary_range_m=r,
+        stationary_range_m=r_e,
         flight_time_s=t,
         arm_speed_mps=v,
-        predicted_height_m=h,
+        predicted_height_m=h_e,
         predicted_range_m=float(path[-1, 1]),
         bar_clearance_m=None if math.isinf(clearance) else clearance,
-        enters_bucket=enters,
+        enters_bucket=(ballistics.enters_bucket(path, b.range, b.opening_diameter, b.rim_height)
+                       if b is not None else None),
         parabola=parabola.as_dict(),
         notes=notes,
         drag_k_per_m=k,
         launch_c_m=c,
     )
-    if b is None and clearance < 0 and not math.isinf(clearance):
-        notes.append(f"this flight passes {-clearance:.3f} m too low over the bar at x = {bar.x:.3f} m")
-    if model is None:
-        notes.append("finger parameters not available: no learned finger model (planner step 1) is loaded")
-        return plan
-    lo, hi = profile.finger.alpha_i_range
-    lo_f, hi_f = profile.finger.alpha_f_range
-    plan.finger_model = model.hash
-    inside = lo <= ai <= hi and lo_f <= af <= hi_f
-    ai_c, af_c, miss0, miss = _verified_command(model, profile, obj.mass, ai, af, h, r)
-    moved = (ai_c, af_c) != (min(max(ai, lo), hi), min(max(af, lo_f), hi_f))
-    plan.alpha_i_deg, plan.alpha_f_deg = math.degrees(ai_c), math.degrees(af_c)
-    if inside and not moved:
-        return plan
-    # the model's answer is not commandable, or its calibration flicks land off the target: command the calibrated
-    # flick nearest the target and plan step 2 on the flight it really makes, so the arm speed still aims at it
-    if not inside:
-        notes.append(f"the model asks for alpha_i {math.degrees(ai):.1f} deg, alpha_f {math.degrees(af):.1f} deg, "
-                     "outside the commandable ranges: the target is outside the calibrated flicks; commanding the "
-                     "nearest commandable flick")
-    else:
-        notes.append(f"the model's answer (alpha_i {math.degrees(ai):.1f} deg, alpha_f {math.degrees(af):.1f} deg) "
-                     f"has calibration flicks {100 * miss0:.1f} cm from the target; commanding the calibrated flick "
-                     f"nearest it ({100 * miss:.1f} cm)")
-    fwd = model.forward(obj.mass, ai_c, af_c) if hasattr(model, "forward") else None
-    if fwd is None:
-        return plan
-    if b is None:
-        notes.append(f"its calibrated flight: apex {fwd[0]:.3f} m, stationary range {fwd[1]:.3f} m")
-        return plan
-    if drag:
-        k = _drag_for(model, obj, profile, ai_c, af_c)
-    h2, r2 = fwd
-    c2 = model.forward_c(obj.mass, ai_c, af_c) if hasattr(model, "forward_c") else None
-    c2 = c if c2 is None or not c2 < h2 else c2
-    t2 = ballistics.flight_time(h2, c=c2)
-    v2 = _arm_speed_for(b.range, h2, r2, c2, t2, k)
-    if not 0 <= v2 <= arm.max_speed:
-        raise PlanningError(f"bucket {bucket!r}: the nearest commandable flick (apex {h2:.3f} m, range {r2:.3f} m) "
-                            f"would need an arm speed of {v2:.3f} m/s (limit 0..{arm.max_speed:.3f} m/s)")
-    path2 = ballistics.planned_flight(h2, r2, c2, v2, k)
-    clear2 = ballistics.bar_clearance(path2, bar.x, bar.height, bar.thickness, half)
-    notes.append(f"its calibrated flight: apex {h2:.3f} m, stationary range {r2:.3f} m; arm speed re-planned for it")
-    plan.drag_k_per_m = k
-    plan.launch_c_m = c2
-    plan.predicted_height_m = h2
-    plan.stationary_range_m = r2
-    plan.flight_time_s = t2
-    plan.arm_speed_mps = v2
-    plan.predicted_range_m = float(path2[-1, 1])
-    plan.bar_clearance_m = None if math.isinf(clear2) else clear2
-    plan.enters_bucket = ballistics.enters_bucket(path2, b.range, b.opening_diameter, b.rim_height)
-    if clear2 < 0:
-        notes.append(f"that flight passes {-clear2:.3f} m too low over the bar: this object cannot clear it")
+    if alpha is not None:
+        plan.finger_model = model.hash
+        plan.alpha_i_deg, plan.alpha_f_deg = math.degrees(alpha[0]), math.degrees(alpha[1])
     return plan

@@ -21,9 +21,9 @@ LAB = ROOT / "profiles" / "lab.yaml"
 OUTSIDE = ("measured: H = R = {h} m needs alpha_i below the commandable 20 deg in this plant (its calibration "
            "flicks at apex {h} m have range/apex >= {ratio}); the nearest commandable flick misses by {err}")
 XFAIL = {
-    1: OUTSIDE.format(h=0.3, ratio=1.24, err="~8 cm in range"),
+    1: OUTSIDE.format(h=0.3, ratio=1.24, err="~10 cm in range"),
     2: OUTSIDE.format(h=0.4, ratio=1.07, err="~4 cm in apex"),
-    7: "measured: at 1.0 m/s the landings scatter ~4.5 cm about the planned point (arm-speed tracking noise over "
+    7: "measured: at 1.0 m/s the landings scatter ~3.1 cm about the planned point (arm-speed tracking noise over "
        "the 0.6 s flight, drag on the faster flight); the paper measured 5.2 cm",
 }
 

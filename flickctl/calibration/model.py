@@ -402,6 +402,7 @@ class CalibrationFlights:
         self.rows = rows
         self._scaled = rows[:, :3] / self._SCALE
         self._by_col: dict[int, tuple[np.ndarray, np.ndarray]] = {}
+        self._batch_cache: dict = {}
 
     def _column(self, col: int) -> tuple[np.ndarray, np.ndarray]:
         """(scaled inputs, values) of the flights that have column ``col``."""
@@ -426,25 +427,55 @@ class CalibrationFlights:
     def forward_batch(self, mass: float, alpha_i, alpha_f, cols=(3, 4, 5), k: int = 6) -> np.ndarray | None:
         """Columns ``cols`` (default apex, range, c) for many commands at once: an (N, len(cols)) array, or None
         when a column is missing or fewer than k flicks have all of them."""
-        f = self.rows
-        if f.shape[1] <= max(cols):
+        cols = tuple(cols)
+        if self.rows.shape[1] <= max(cols):
             return None
-        ok = np.all(np.isfinite(f[:, list(cols)]), axis=1)
-        x, values = self._scaled[ok], f[ok][:, list(cols)]
+        if cols not in self._batch_cache:
+            ok = np.all(np.isfinite(self.rows[:, list(cols)]), axis=1)
+            x = self._scaled[ok]
+            self._batch_cache[cols] = (x, (x * x).sum(axis=1), self.rows[ok][:, list(cols)])
+        x, xx, values = self._batch_cache[cols]
         if len(values) < k:
             return None
         q = np.column_stack([np.full(len(alpha_i), mass), alpha_i, alpha_f]) / self._SCALE
-        d = np.sqrt(((q[:, None, :] - x[None, :, :]) ** 2).sum(axis=2))
-        idx = np.argpartition(d, k - 1, axis=1)[:, :k]
-        w = 1.0 / (np.take_along_axis(d, idx, axis=1) + 1e-3)
+        if len(q) > 4:
+            # only flights that can be among a query's k nearest: within 2·r_q + d_k(centre) of the queries' centre,
+            # r_q the queries' spread round it and d_k the centre's own k-th neighbour distance (exact pruning)
+            centre = q.mean(axis=0)
+            dc = np.sqrt(np.maximum(xx - 2.0 * (x @ centre) + centre @ centre, 0.0))
+            r_q = float(np.sqrt(((q - centre) ** 2).sum(axis=1)).max())
+            keep = dc <= 2.0 * r_q + float(np.partition(dc, k - 1)[k - 1]) + 1e-9
+            x, xx, values = x[keep], xx[keep], values[keep]
+        d2 = np.maximum((q * q).sum(axis=1)[:, None] + xx[None, :] - 2.0 * (q @ x.T), 0.0)
+        idx = np.argpartition(d2, k - 1, axis=1)[:, :k]
+        w = 1.0 / (np.sqrt(np.take_along_axis(d2, idx, axis=1)) + 1e-3)
         return (values[idx] * w[:, :, None]).sum(axis=1) / w.sum(axis=1)[:, None]
+
+    def forward_grid(self, mass: float, ai_range: tuple[float, float], af_range: tuple[float, float],
+                     step: float = math.radians(0.5)) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """(α_i grid, α_f grid, table) with table[i, j] = (apex, range) of ``forward`` at (α_i[i], α_f[j]) over the
+        commandable box on a ``step`` grid, for one mass; computed once per mass and kept (the planner's search of
+        the calibrated flicks)."""
+        key = ("grid", round(mass, 5), ai_range, af_range, step)
+        if key not in self._batch_cache:
+            gi = np.arange(ai_range[0], ai_range[1] + 1e-9, step)
+            gf = np.arange(af_range[0], af_range[1] + 1e-9, step)
+            ii, ff = np.meshgrid(gi, gf, indexing="ij")
+            out = np.full(ii.shape + (2,), np.nan)
+            for rows in np.array_split(np.arange(ii.size), max(1, ii.size // 256)):  # bounded memory
+                res = self.forward_batch(mass, ii.ravel()[rows], ff.ravel()[rows], cols=(3, 4))
+                if res is not None:
+                    out.reshape(-1, 2)[rows] = res
+            self._batch_cache[key] = (gi, gf, out)
+        return self._batch_cache[key]
 
     def c_range(self) -> tuple[float, float] | None:
         """The 5th and 95th percentile of the stored flights' c; None without a c column."""
-        if self.rows.shape[1] < 6:
-            return None
-        c = self.rows[:, 5][np.isfinite(self.rows[:, 5])]
-        return None if len(c) == 0 else (float(np.percentile(c, 5)), float(np.percentile(c, 95)))
+        if "c_range" not in self._batch_cache:
+            c = self.rows[:, 5][np.isfinite(self.rows[:, 5])] if self.rows.shape[1] >= 6 else np.array([])
+            self._batch_cache["c_range"] = (None if len(c) == 0 else
+                                            (float(np.percentile(c, 5)), float(np.percentile(c, 95))))
+        return self._batch_cache["c_range"]
 
     def forward(self, mass: float, alpha_i: float, alpha_f: float, k: int = 6) -> tuple[float, float] | None:
         """(apex, stationary range) of a command; None with fewer than k flicks."""
