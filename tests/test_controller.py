@@ -23,8 +23,10 @@ class ScriptedCell(Backend):
 
     name = "scripted"
 
-    def __init__(self, profile, seen_from: float | None, seen_until: float = math.inf, contact_at: float | None = None):
+    def __init__(self, profile, seen_from: float | None, seen_until: float = math.inf, contact_at: float | None = None,
+                 tracking: float = 1.0):
         self.profile = profile
+        self.tracking = tracking  # the arm reaches this share of its speed command (a slow drive's tracking error)
         self.kin = FiveBarKinematics.from_finger(profile.finger)
         self.seen_from, self.seen_until, self.contact_at = seen_from, seen_until, contact_at
         self._connected = False
@@ -62,7 +64,7 @@ class ScriptedCell(Backend):
 
     def step(self) -> CellState:
         a = self.profile.arm.max_acceleration * CONTROL_PERIOD
-        self.v += max(-a, min(a, self.cmd.arm_velocity - self.v))
+        self.v += max(-a, min(a, self.tracking * self.cmd.arm_velocity - self.v))
         self.x += self.v * CONTROL_PERIOD
         self.th = self.cmd.setpoint
         self.t += CONTROL_PERIOD
@@ -93,6 +95,17 @@ def test_zero_arm_speed_still_reaches_the_flick_point(profile):
         ctl, _ = run_throw(cell, profile, "disc24", ThrowParams(math.radians(30), 0.0, arm_speed=0.0))
     flick_row = next(r for r in ctl.log.rows if r.state == "flick")
     assert abs(flick_row.tip_x) < 0.003 and abs(flick_row.tcp_v) < 0.03
+
+
+@pytest.mark.parametrize("tracking", [0.99, 1.01])
+def test_a_tracking_error_does_not_compound_in_the_carry(profile, tracking):
+    """The carry's speed profile follows its own last command: an arm 1 % slow (or fast) still arrives at the flick
+    point in time (commanding the measured speed let the shortfall compound until the arm crawled)."""
+    near = -profile.arm.object_offset
+    cell = ScriptedCell(profile, seen_from=near + 0.02, contact_at=near, tracking=tracking)
+    with cell:
+        ctl, _ = run_throw(cell, profile, "disc24", ThrowParams(math.radians(30), 0.0, arm_speed=0.0))
+    assert "flick" in ctl.log.events and ctl.log.events["flick"] - ctl.log.events["carry"] < 1.5
 
 
 def test_no_scoop_is_a_scoop_failure(profile):
