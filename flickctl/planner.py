@@ -52,6 +52,8 @@ class Plan:
     notes: list[str] = field(default_factory=list)
     drag_k_per_m: float = 0.0  # the air drag the planned flight includes (k = F / (m·|v|²))
     launch_c_m: float = 0.0  # height of the planned flight at the flick point (x = 0), where it is drawn from
+    target_range_m: float | None = None  # the requested stationary range (stationary_range_m is the flight's)
+    target_landing_m: float | None = None  # where the requested flight would land at this arm speed (R + v·T, drag)
 
     def to_dict(self) -> dict:
         return asdict(self)
@@ -214,60 +216,78 @@ def plan_throw(
     # the flight's height at the flick point, depends on where and how the finger releases, i.e. on the command
     # itself, and step 2's flight time is that of this parabola. Without a model: the paper's symmetric target.
     c0 = float(getattr(model, "query_c", 0.0) or 0.0)
-    h_e, r_e = h, r  # the flight step 2 plans on: the target, or the calibrated flight of the command given
-    replanned = False
-    alpha = None
     if model is None:
         parabola = ballistics.parabola_from_height_range(h, r, c0)
-        c = 0.0
         notes.append("finger parameters not available: no learned finger model (planner step 1) is loaded")
-        k = object_drag(obj) if drag else 0.0
-    else:
-        parabola, ai, af = _consistent_step1(profile, model, obj.mass, h, r, c0)
-        c = parabola.c
-        lo, hi = profile.finger.alpha_i_range
-        lo_f, hi_f = profile.finger.alpha_f_range
-        inside = lo <= ai <= hi and lo_f <= af <= hi_f
-        ai_c, af_c, miss0, miss = _verified_command(model, profile, obj.mass, ai, af, h, r)
-        moved = (ai_c, af_c) != (min(max(ai, lo), hi), min(max(af, lo_f), hi_f))
-        alpha = (ai_c, af_c)
-        k = _drag_for(model, obj, profile, ai_c, af_c) if drag else 0.0
-        if not inside or moved:
-            # the model's answer is not commandable, or its calibration flicks land off the target: command the
-            # calibrated flick nearest the target and plan step 2 on the flight it really makes
-            if not inside:
-                notes.append(f"the model asks for alpha_i {math.degrees(ai):.1f} deg, alpha_f {math.degrees(af):.1f} "
-                             "deg, outside the commandable ranges: the target is outside the calibrated flicks; "
-                             "commanding the nearest commandable flick")
-            else:
-                notes.append(f"the model's answer (alpha_i {math.degrees(ai):.1f} deg, alpha_f {math.degrees(af):.1f} "
-                             f"deg) has calibration flicks {100 * miss0:.1f} cm from the target; commanding the "
-                             f"calibrated flick nearest it ({100 * miss:.1f} cm)")
-            fwd = model.forward(obj.mass, ai_c, af_c) if hasattr(model, "forward") else None
-            if fwd is not None and b is None:
-                notes.append(f"its calibrated flight: apex {fwd[0]:.3f} m, stationary range {fwd[1]:.3f} m")
-            elif fwd is not None:
-                h_e, r_e = fwd
-                c2 = model.forward_c(obj.mass, ai_c, af_c) if hasattr(model, "forward_c") else None
-                c = c if c2 is None or not c2 < h_e - 0.01 else c2
-                replanned = True
-                notes.append(f"its calibrated flight: apex {h_e:.3f} m, stationary range {r_e:.3f} m; arm speed "
-                             "re-planned for it")
+        plan = _step2(profile, object_name, obj, b, arm_speed, h, r, (h, r, 0.0), object_drag(obj) if drag else 0.0, notes,
+                      strict=True)
+        plan.parabola = parabola.as_dict()
+        return plan
+    parabola, ai, af = _consistent_step1(profile, model, obj.mass, h, r, c0)
+    lo, hi = profile.finger.alpha_i_range
+    lo_f, hi_f = profile.finger.alpha_f_range
+    inside = lo <= ai <= hi and lo_f <= af <= hi_f
+    clipped = (min(max(ai, lo), hi), min(max(af, lo_f), hi_f))
+    ai_c, af_c, miss0, miss = _verified_command(model, profile, obj.mass, ai, af, h, r)
+    moved = (ai_c, af_c) != clipped
+    if not inside:
+        notes.append(f"the model asks for alpha_i {math.degrees(ai):.1f} deg, alpha_f {math.degrees(af):.1f} deg, "
+                     "outside the commandable ranges: the target is outside the calibrated flicks; commanding the "
+                     "nearest commandable flick")
+    elif moved:
+        notes.append(f"the model's answer (alpha_i {math.degrees(ai):.1f} deg, alpha_f {math.degrees(af):.1f} deg) "
+                     f"has calibration flicks {100 * miss0:.1f} cm from the target; commanding the calibrated flick "
+                     f"nearest it ({100 * miss:.1f} cm)")
+    elif math.isfinite(miss0) and miss0 > 0.01:
+        notes.append(f"the calibration flicks of this command land {100 * miss0:.1f} cm from the target")
+    attempts = [(ai_c, af_c, not inside or moved)]
+    if inside and moved:  # if the calibrated flick nearest the target fails the bar or the arm, the model's own answer
+        attempts.append((clipped[0], clipped[1], False))
+    for n, (a_i, a_f, on_flight) in enumerate(attempts):
+        last = n == len(attempts) - 1
+        flight = (h, r, parabola.c)
+        fwd = model.forward(obj.mass, a_i, a_f) if on_flight and hasattr(model, "forward") else None
+        if fwd is not None:
+            c2 = model.forward_c(obj.mass, a_i, a_f) if hasattr(model, "forward_c") else None
+            flight = (fwd[0], fwd[1], parabola.c if c2 is None or not c2 < fwd[0] - 0.01 else c2)
+            notes.append(f"its calibrated flight: apex {fwd[0]:.3f} m, stationary range {fwd[1]:.3f} m"
+                         + ("; arm speed planned for it" if b is not None else ""))
+        k = _drag_for(model, obj, profile, a_i, a_f) if drag else 0.0
+        try:
+            # a flight the model answers for must clear the bar; a target outside the calibrated flicks gets
+            # its nearest flick planned, and a bar it cannot clear is reported, not refused
+            plan = _step2(profile, object_name, obj, b, arm_speed, h, r, flight, k, notes, strict=inside or not last)
+        except PlanningError:
+            if last:
+                raise
+            notes.append("that flick fails the bar or the arm's speed; commanding the model's own answer")
+            continue
+        break
+    plan.parabola = parabola.as_dict()
+    plan.finger_model = model.hash
+    plan.alpha_i_deg, plan.alpha_f_deg = math.degrees(a_i), math.degrees(a_f)
+    return plan
+
+
+def _step2(profile: Profile, name: str, obj, b, arm_speed: float | None, h: float, r: float, flight: tuple[float, float, float],
+           k: float, notes: list[str], *, strict: bool) -> Plan:
+    """Step 2 on the flight (apex, stationary range, c) the command makes: arm speed (for a bucket), the planned
+    path, bar clearance and bucket entry. ``strict``: a bucket flight that hits the bar is a PlanningError (else a
+    note). (h, r) is the target, for the messages and the target landing."""
+    arm = profile.arm
+    h_e, r_e, c = flight
     t = ballistics.flight_time(h_e, c=c)
     if b is not None:
         v = _arm_speed_for(b.range, h_e, r_e, c, t, k)
-        if replanned and not 0 <= v <= arm.max_speed:
-            raise PlanningError(f"bucket {bucket!r}: the nearest commandable flick (apex {h_e:.3f} m, range "
-                                f"{r_e:.3f} m) would need an arm speed of {v:.3f} m/s (limit 0..{arm.max_speed:.3f} m/s)")
         if v < 0:
             raise PlanningError(
-                f"bucket {bucket!r} at {b.range:.3f} m is nearer than the stationary range {r:.3f} m; "
+                f"bucket {b.name!r} at {b.range:.3f} m is nearer than the stationary range {r_e:.3f} m; "
                 f"it would need the arm to move backwards at {-v:.3f} m/s"
             )
         if v > arm.max_speed:
             raise PlanningError(
-                f"bucket {bucket!r} at {b.range:.3f} m needs an arm speed of {v:.3f} m/s "
-                f"(apex {h:.3f} m, stationary range {r:.3f} m, flight {t:.3f} s); the arm's limit is "
+                f"bucket {b.name!r} at {b.range:.3f} m needs an arm speed of {v:.3f} m/s "
+                f"(apex {h_e:.3f} m, stationary range {r_e:.3f} m, flight {t:.3f} s); the arm's limit is "
                 f"{arm.max_speed:.3f} m/s (arm.max_speed)"
             )
     else:
@@ -281,18 +301,19 @@ def plan_throw(
     half = obj.thickness / 2
     clearance = ballistics.bar_clearance(path, bar.x, bar.height, bar.thickness, half)
     if b is not None and clearance < 0:
-        if not replanned:
+        if strict:
             raise PlanningError(
-                f"the planned flight (apex {h:.3f} m) passes {-clearance:.3f} m too low over the bar for "
-                f"{object_name!r} (half thickness {half:.3f} m); raise planner.bar_clearance_margin or --height"
+                f"the planned flight (apex {h_e:.3f} m) passes {-clearance:.3f} m too low over the bar for "
+                f"{name!r} (half thickness {half:.3f} m); raise planner.bar_clearance_margin or --height"
             )
         notes.append(f"that flight passes {-clearance:.3f} m too low over the bar: this object cannot clear it")
     elif b is None and clearance < 0 and not math.isinf(clearance):
         notes.append(f"this flight passes {-clearance:.3f} m too low over the bar at x = {bar.x:.3f} m")
-    plan = Plan(
-        object=object_name,
+    target_path = path if (h_e, r_e) == (h, r) else ballistics.planned_flight(h, r, c, v, k)
+    return Plan(
+        object=name,
         mass_kg=obj.mass,
-        bucket=bucket,
+        bucket=None if b is None else b.name,
         target_height_m=h,
         stationary_range_m=r_e,
         flight_time_s=t,
@@ -302,12 +323,10 @@ def plan_throw(
         bar_clearance_m=None if math.isinf(clearance) else clearance,
         enters_bucket=(ballistics.enters_bucket(path, b.range, b.opening_diameter, b.rim_height)
                        if b is not None else None),
-        parabola=parabola.as_dict(),
+        parabola={},
         notes=notes,
         drag_k_per_m=k,
         launch_c_m=c,
+        target_range_m=r,
+        target_landing_m=float(target_path[-1, 1]),
     )
-    if alpha is not None:
-        plan.finger_model = model.hash
-        plan.alpha_i_deg, plan.alpha_f_deg = math.degrees(alpha[0]), math.degrees(alpha[1])
-    return plan

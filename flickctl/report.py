@@ -85,9 +85,12 @@ def _target_height(result: dict, target: dict) -> float | None:
 
 
 def _target_range(result: dict, target: dict) -> float | None:
-    """The landing point the plan predicted (R + v·T, with step 2's drag allowance), the paper's 'predicted range'."""
+    """The landing point of the requested flight at the planned arm speed (R + v·T with step 2's drag allowance),
+    the paper's 'predicted range'; plans from before ``target_landing_m`` existed give their predicted landing."""
     plan = result.get("plan")
-    return plan["predicted_range_m"] if plan else None
+    if not plan:
+        return None
+    return plan.get("target_landing_m", plan["predicted_range_m"])
 
 
 def table2_rows(report: dict) -> list[dict]:

@@ -458,8 +458,8 @@ class CalibrationFlights:
         the calibrated flicks)."""
         key = ("grid", round(mass, 5), ai_range, af_range, step)
         if key not in self._batch_cache:
-            gi = np.arange(ai_range[0], ai_range[1] + 1e-9, step)
-            gf = np.arange(af_range[0], af_range[1] + 1e-9, step)
+            gi = np.linspace(ai_range[0], ai_range[1], max(2, round((ai_range[1] - ai_range[0]) / step) + 1))
+            gf = np.linspace(af_range[0], af_range[1], max(2, round((af_range[1] - af_range[0]) / step) + 1))
             ii, ff = np.meshgrid(gi, gf, indexing="ij")
             out = np.full(ii.shape + (2,), np.nan)
             for rows in np.array_split(np.arange(ii.size), max(1, ii.size // 256)):  # bounded memory

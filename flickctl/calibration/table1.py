@@ -32,7 +32,7 @@ def table1_rows(lp, model, *, trials: int = 5, object_name: str = "disc24", on_r
                 kinds.append(o.outcome)
                 if o.max_height_m is not None and o.landing_x_m is not None:
                     herr.append(abs(o.max_height_m - h))
-                    rerr.append(abs(o.landing_x_m - plan["predicted_range_m"]))
+                    rerr.append(abs(o.landing_x_m - plan["target_landing_m"]))
             row = {"row": i + 1, "arm_speed_mps": v, "target_m": h, "alpha_i_deg": math.degrees(ai),
                    "alpha_f_deg": math.degrees(af), "clipped": bool(plan["notes"]) and any(
                        "outside the commandable" in n for n in plan["notes"]),
