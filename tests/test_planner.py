@@ -308,3 +308,25 @@ def test_an_apex_below_the_flights_starting_height_is_refused(capsys):
     code, out, err = run(capsys, "plan", "--profile", str(lab), "--object", "disc24", "--height", "3cm",
                          "--range", "20cm")
     assert code == 2 and "--height" in err and "Traceback" not in err and out == ""
+
+
+def test_with_the_model_a_bucket_flight_that_hits_the_bar_is_refused(capsys):
+    lab = ROOT / "profiles" / "lab.yaml"
+    code, out, err = run(capsys, "plan", "--profile", str(lab), "--object", "disc14", "--bucket", "bucket1",
+                         "--height", "0.5", "--json")
+    assert code == 2 and "too low over the bar" in err and out == ""
+
+
+def test_an_unreachable_explicit_target_predicts_the_flight_its_command_makes(capsys):
+    lab = ROOT / "profiles" / "lab.yaml"
+    code, out, err = run(capsys, "plan", "--profile", str(lab), "--object", "disc14", "--height", "0.9",
+                         "--range", "0.5", "--json")
+    assert code == 0, err
+    d = json.loads(out)
+    assert d["target_height_m"] == pytest.approx(0.9) and d["target_range_m"] == pytest.approx(0.5)
+    assert d["target_landing_m"] == pytest.approx(0.5, abs=1e-3)  # arm still: the requested flight lands at R
+    assert d["predicted_height_m"] < 0.8  # the calibrated flicks do not reach 0.9 m: the plan says what they do
+    assert any("calibrated flight" in n for n in d["notes"])
+    f = load_profile(lab).profile.finger
+    assert math.radians(d["alpha_i_deg"]) <= f.alpha_i_range[1] + 1e-12
+    assert f.alpha_f_range[0] - 1e-12 <= math.radians(d["alpha_f_deg"]) <= f.alpha_f_range[1] + 1e-12
