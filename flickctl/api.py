@@ -436,7 +436,7 @@ def calibration_mass(profile, object_name: str, *, alpha_i: float | None = None,
     thickness, chamfer); in the simulator (or the emulated cell) ``sim_mass`` is the world object's true mass."""
     from pydantic import ValidationError
 
-    from .calibration.mass import masses_path, weigh, write_mass
+    from .calibration.mass import weigh, write_mass
     from .profile import ObjectSpec, format_validation_error
     from .throw import load_noise, make_backend
 
@@ -444,7 +444,7 @@ def calibration_mass(profile, object_name: str, *, alpha_i: float | None = None,
     # the world is the catalog's object; the calibration file is what the planner believes about it
     current = load_profile(given)
     lp = LoadedProfile(profile=current.world, path=current.path, base_hash=current.model_key)
-    added_before = object_name in lp.profile.objects and object_name not in load_profile(given, masses=False).profile.objects
+    added_before = object_name in current.added_objects
     simulated = backend == "sim" or emulate
     spec = None
     if shape is not None:
@@ -484,7 +484,7 @@ def calibration_mass(profile, object_name: str, *, alpha_i: float | None = None,
     if added_before and spec is None:  # weighed again: keep the shape the calibration file gave it
         spec = lp.profile.object(object_name)
     out["written_to"] = str(write_mass(lp, w, shape=spec)) if write else None
-    out["masses_file"] = str(masses_path(lp))
+    out["masses_file"] = str(lp.masses_path)
     return out
 
 

@@ -315,6 +315,16 @@ class LoadedProfile(BaseModel):
     #: the simulated world: the catalog's own masses (plus any object the mass calibration added), whatever the
     #: planner believes they weigh
     world_profile: Profile | None = None
+    #: objects the mass calibration file added to the catalog (weighed with their shape given)
+    added_objects: tuple[str, ...] = ()
+
+    @property
+    def masses_path(self) -> Path:
+        """Where calibrated masses of this profile's objects live: ``masses.yaml`` beside the finger model (else in
+        ``calibration/<profile name>/`` next to the profiles folder). ``load_profile`` reads it."""
+        m = self.profile.planner.model
+        base = (self.path.parent / m).parent if m else self.path.parent.parent / "calibration" / self.profile.name
+        return base / MASSES_FILE
 
     @property
     def world(self) -> Profile:
@@ -420,9 +430,7 @@ def load_profile(path: str | os.PathLike | None = None, *, masses: bool = True) 
     lp = LoadedProfile(profile=profile, path=p)
     if not masses:
         return lp
-    from .calibration.mass import masses_path
-
-    mp = masses_path(lp)
+    mp = lp.masses_path
     if not mp.is_file():
         return lp
     calibrated, added = read_masses(mp, profile)
@@ -431,9 +439,11 @@ def load_profile(path: str | os.PathLike | None = None, *, masses: bool = True) 
     objects.update(added)
     world = profile.model_copy(update={"objects": {**profile.objects, **added}})
     return LoadedProfile(profile=profile.model_copy(update={"objects": objects}), path=p, masses_file=mp,
-                         calibrated_masses=calibrated, base_hash=lp.hash, world_profile=world)
+                         calibrated_masses=calibrated, base_hash=lp.hash, world_profile=world,
+                         added_objects=tuple(added))
 
 
+MASSES_FILE = "masses.yaml"
 SHAPE_KEYS = ("shape", "diameter", "length", "width", "thickness", "chamfer")
 RECORD_KEYS = ("mass", "uncertainty", "catalog_mass", "seed", "backend", "profile_hash")
 

@@ -230,18 +230,7 @@ def weigh(backend, lp, object_name: str, *, alpha_i: float | None = None, seed: 
                     math.degrees(ai), seed, provenance(profile_hash=lp.hash, seed=seed, backend=backend.name))
 
 
-# --- the mass calibration file ---------------------------------------------------------------------------------
-MASSES_FILE = "masses.yaml"
-
-
-def masses_path(lp) -> Path:
-    """Where calibrated masses of this profile's objects live: ``masses.yaml`` beside the finger model (else in
-    ``calibration/<profile name>/`` next to the profiles folder). The profile loader reads it."""
-    m = lp.profile.planner.model
-    base = (Path(lp.path).parent / m).parent if m else Path(lp.path).parent.parent / "calibration" / lp.profile.name
-    return base / MASSES_FILE
-
-
+# --- the mass calibration file (where it lives: flickctl.profile.masses_path) ------------------------------------
 def shape_entry(spec) -> dict:
     """The shape fields of an object spec as unit strings, for the mass calibration file."""
     out = {"shape": spec.shape}
@@ -257,7 +246,7 @@ def write_mass(lp, weighing: Weighing, shape=None) -> Path:
     (an ObjectSpec) for an object the catalog lacks."""
     from ruamel.yaml import YAML
 
-    path = masses_path(lp)
+    path = lp.masses_path
     if not path.parent.is_dir():
         raise FlickctlError("folder does not exist", file=str(path.parent))
     yaml = YAML(typ="rt")
