@@ -244,12 +244,9 @@ def _predicted_path(plan: dict) -> list[tuple[float, float]]:
 
 def flight_rows(profile, flights) -> list[list[float | None]]:
     """The calibration flicks as a model file stores them: (m, α_i, α_f, apex, range, c, drag area factor or None)."""
-    from .calibration.dataset import drag_area_factors
+    from .calibration.dataset import flight_table
 
-    drag = drag_area_factors(profile, flights)
-    return [[float(v) for v in row] + [float(k) if math.isfinite(k) else None]
-            for row, k in zip(zip(flights.mass, flights.alpha_i, flights.alpha_f, flights.height, flights.range,
-                                  flights.c), drag)]
+    return [[float(v) if math.isfinite(v) else None for v in row] for row in flight_table(profile, flights)]
 
 
 def calibration_train(profile, data=None, out=None, *, epochs: int = 3000, density_weighting: bool = True,

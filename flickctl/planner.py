@@ -163,21 +163,19 @@ def _consistent_step1(profile: Profile, model: FingerModel, mass: float, h: floa
     flights = getattr(model, "flights", None)
     cr = flights.c_range() if flights is not None else None
     batch = getattr(model, "predict_batch", None)
-    if cr is None or batch is None:
-        parabola = ballistics.parabola_from_height_range(h, r, c)
-        return (parabola, *model.predict(mass, parabola))
-    lo, hi = profile.finger.alpha_i_range
-    lo_f, hi_f = profile.finger.alpha_f_range
-    cs = [cc for cc in np.linspace(cr[0], cr[1], candidates) if cc < h - 0.01] or [c]
-    pars = [ballistics.parabola_from_height_range(h, r, float(cc)) for cc in cs]
-    ans = np.asarray(batch(np.array([[mass, p.a, p.b, p.c] for p in pars])))
-    fwd = flights.forward_batch(mass, np.clip(ans[:, 0], lo, hi), np.clip(ans[:, 1], lo_f, hi_f))
-    if fwd is None:
-        parabola = ballistics.parabola_from_height_range(h, r, c)
-        return (parabola, *model.predict(mass, parabola))
-    miss = (fwd[:, 0] - h) ** 2 + (fwd[:, 1] - r) ** 2 + (fwd[:, 2] - np.array(cs)) ** 2
-    j = int(np.argmin(miss))
-    return pars[j], float(ans[j, 0]), float(ans[j, 1])
+    if cr is not None and batch is not None:
+        lo, hi = profile.finger.alpha_i_range
+        lo_f, hi_f = profile.finger.alpha_f_range
+        cs = [cc for cc in np.linspace(cr[0], cr[1], candidates) if cc < h - 0.01] or [c]
+        pars = [ballistics.parabola_from_height_range(h, r, float(cc)) for cc in cs]
+        ans = np.asarray(batch(np.array([[mass, p.a, p.b, p.c] for p in pars])))
+        fwd = flights.forward_batch(mass, np.clip(ans[:, 0], lo, hi), np.clip(ans[:, 1], lo_f, hi_f))
+        if fwd is not None:
+            miss = (fwd[:, 0] - h) ** 2 + (fwd[:, 1] - r) ** 2 + (fwd[:, 2] - np.array(cs)) ** 2
+            j = int(np.argmin(miss))
+            return pars[j], float(ans[j, 0]), float(ans[j, 1])
+    parabola = ballistics.parabola_from_height_range(h, r, c)
+    return (parabola, *model.predict(mass, parabola))
 
 
 def plan_throw(

@@ -12,7 +12,8 @@ import math
 
 import numpy as np
 
-from .dataset import FlightData
+from .dataset import FlightData, flight_table
+from .model import CalibrationFlights, FlightLookup, train
 
 
 def pick_queries(data: FlightData, bins: int = 8) -> dict[str, tuple[float, float]]:
@@ -58,11 +59,7 @@ def learning_curve(lp, data: FlightData, sizes, *, object_name: str = "disc35", 
                    on_row=None) -> list[dict]:
     from ..sim.noise import NoiseModel
     from ..sim.plant import BulletPlant, PlantSettings
-    from .dataset import drag_area_factors
-    from .model import train
-
     queries = pick_queries(data)
-    factors = drag_area_factors(lp.profile, data)
     rng = np.random.default_rng(seed)
     order = rng.permutation(len(data))
     rows = []
@@ -70,7 +67,8 @@ def learning_curve(lp, data: FlightData, sizes, *, object_name: str = "disc35", 
         for n in sizes:
             n = min(int(n), len(data))
             idx = np.sort(order[:n])
-            model = _InMemoryModel(train(data.subset(idx), seed=seed), data.subset(idx), factors[idx])
+            sub = data.subset(idx)
+            model = _InMemoryModel(train(sub, seed=seed), CalibrationFlights(flight_table(lp.profile, sub)))
             for row in query_errors(lp, plant, model, queries, object_name=object_name, trials=trials,
                                     seed_base=seed * 1000 + 10 * n):
                 row = {"n_samples": n, **row}
@@ -80,34 +78,18 @@ def learning_curve(lp, data: FlightData, sizes, *, object_name: str = "disc35", 
     return rows
 
 
-class _InMemoryModel:
+class _InMemoryModel(FlightLookup):
     """A freshly trained model used without writing it to disk (same interface as LearnedFingerModel)."""
 
-    def __init__(self, result, data: FlightData, drag_factors: np.ndarray):
-        from .model import CalibrationFlights
-
+    def __init__(self, result, flights: CalibrationFlights):
         self._r = result
         self.hash = "in-memory"
         self.query_c = float(result.query_c)
-        self._flights = CalibrationFlights(np.column_stack([data.mass, data.alpha_i, data.alpha_f, data.height,
-                                                            data.range, data.c, drag_factors]))
+        self._flights = flights
 
     def predict(self, mass, parabola):
         out = self._r.predict_batch(np.array([[mass, parabola.a, parabola.b, parabola.c]]))[0]
         return float(out[0]), float(out[1])
 
-    @property
-    def flights(self):
-        return self._flights
-
     def predict_batch(self, inputs):
         return self._r.predict_batch(np.asarray(inputs, dtype=float))
-
-    def forward(self, mass, alpha_i, alpha_f, k: int = 6):
-        return self._flights.forward(mass, alpha_i, alpha_f, k)
-
-    def forward_c(self, mass, alpha_i, alpha_f, k: int = 6):
-        return self._flights.forward_c(mass, alpha_i, alpha_f, k)
-
-    def forward_drag(self, mass, alpha_i, alpha_f, k: int = 6):
-        return self._flights.forward_drag(mass, alpha_i, alpha_f, k)

@@ -129,6 +129,13 @@ def load_flights(path: str | Path) -> FlightData:
     )
 
 
+def flight_table(profile, flights: FlightData) -> np.ndarray:
+    """The flights as the planner's look-up table: rows of (m, α_i, α_f, apex, range, c, drag area factor), NaN
+    where the factor is unknown (``flickctl.calibration.model.CalibrationFlights``)."""
+    return np.column_stack([flights.mass, flights.alpha_i, flights.alpha_f, flights.height, flights.range,
+                            flights.c, drag_area_factors(profile, flights)])
+
+
 def drag_area_factors(profile, flights: FlightData) -> np.ndarray:
     """Each flight's measured drag as a share of its object's face + side area: φ = k·m / (½·ρ·Cd·(face + side)),
     the attitude it flew in (2/π for an object tumbling evenly in the flight plane). NaN where unknown."""

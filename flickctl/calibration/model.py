@@ -401,28 +401,12 @@ class CalibrationFlights:
             raise ValueError(f"calibration flights must be rows of at least 5 values, got shape {rows.shape}")
         self.rows = rows
         self._scaled = rows[:, :3] / self._SCALE
-        self._by_col: dict[int, tuple[np.ndarray, np.ndarray]] = {}
         self._batch_cache: dict = {}
 
-    def _column(self, col: int) -> tuple[np.ndarray, np.ndarray]:
-        """(scaled inputs, values) of the flights that have column ``col``."""
-        if col not in self._by_col:
-            ok = np.isfinite(self.rows[:, col])
-            self._by_col[col] = (self._scaled[ok], self.rows[ok, col])
-        return self._by_col[col]
-
-    def _mean(self, col: int, mass: float, alpha_i: float, alpha_f: float, k: int) -> float | None:
-        if self.rows.shape[1] <= col:
-            return None
-        x, values = self._column(col)
-        if len(values) < k:
-            return None
-        q = np.array([mass, alpha_i, alpha_f]) / self._SCALE
-        d = np.sqrt(((x - q) ** 2).sum(axis=1))
-        idx = np.argpartition(d, k - 1)[:k]
-        idx = idx[np.argsort(d[idx], kind="stable")]
-        w = 1.0 / (d[idx] + 1e-3)
-        return float((values[idx] * w).sum() / w.sum())
+    def _one(self, cols: tuple[int, ...], mass: float, alpha_i: float, alpha_f: float, k: int) -> np.ndarray | None:
+        """``forward_batch`` for a single command: its row of ``cols``, or None."""
+        r = self.forward_batch(mass, np.array([alpha_i]), np.array([alpha_f]), cols=cols, k=k)
+        return None if r is None else r[0]
 
     def forward_batch(self, mass: float, alpha_i, alpha_f, cols=(3, 4, 5), k: int = 6) -> np.ndarray | None:
         """Columns ``cols`` (default apex, range, c) for many commands at once: an (N, len(cols)) array, or None
@@ -479,21 +463,47 @@ class CalibrationFlights:
 
     def forward(self, mass: float, alpha_i: float, alpha_f: float, k: int = 6) -> tuple[float, float] | None:
         """(apex, stationary range) of a command; None with fewer than k flicks."""
-        h = self._mean(3, mass, alpha_i, alpha_f, k)
-        return None if h is None else (h, self._mean(4, mass, alpha_i, alpha_f, k))
+        r = self._one((3, 4), mass, alpha_i, alpha_f, k)
+        return None if r is None else (float(r[0]), float(r[1]))
 
     def forward_c(self, mass: float, alpha_i: float, alpha_f: float, k: int = 6) -> float | None:
         """The parabola's c (its height at the flick point, x = 0) of a command's flights; None for flights stored
         without c (models trained before it was kept)."""
-        return self._mean(5, mass, alpha_i, alpha_f, k)
+        r = self._one((5,), mass, alpha_i, alpha_f, k)
+        return None if r is None else float(r[0])
 
     def forward_drag(self, mass: float, alpha_i: float, alpha_f: float, k: int = 6) -> float | None:
         """The drag area factor φ (share of face + side area) a command's flights showed; None for flights stored
         without it."""
-        return self._mean(6, mass, alpha_i, alpha_f, k)
+        r = self._one((6,), mass, alpha_i, alpha_f, k)
+        return None if r is None else float(r[0])
 
 
-class LearnedFingerModel:
+class FlightLookup:
+    """The forward look-ups a finger model offers from the calibration flicks it carries (``_flights``, a
+    ``CalibrationFlights`` or None): shared by the model loaded from a file and one trained in memory."""
+
+    _flights: CalibrationFlights | None = None
+
+    @property
+    def flights(self) -> CalibrationFlights | None:
+        """The calibration flicks stored with the model (None for a model without them)."""
+        return self._flights
+
+    def forward(self, mass: float, alpha_i: float, alpha_f: float, k: int = 6) -> tuple[float, float] | None:
+        """The flight (apex, stationary range) of a command from the calibration flicks (``CalibrationFlights``)."""
+        return None if self._flights is None else self._flights.forward(mass, alpha_i, alpha_f, k)
+
+    def forward_c(self, mass: float, alpha_i: float, alpha_f: float, k: int = 6) -> float | None:
+        """The c of a command's flights from the calibration flicks (``CalibrationFlights``)."""
+        return None if self._flights is None else self._flights.forward_c(mass, alpha_i, alpha_f, k)
+
+    def forward_drag(self, mass: float, alpha_i: float, alpha_f: float, k: int = 6) -> float | None:
+        """The drag area factor of a command's flights from the calibration flicks (``CalibrationFlights``)."""
+        return None if self._flights is None else self._flights.forward_drag(mass, alpha_i, alpha_f, k)
+
+
+class LearnedFingerModel(FlightLookup):
     """A trained finger model loaded from its file; implements the planner's ``FingerModel`` protocol."""
 
     def __init__(self, payload: dict, *, file_hash: str, path: str = "<memory>"):
@@ -582,23 +592,6 @@ class LearnedFingerModel:
                 f"the model was trained for profile {model.profile_hash[:12] or '(none)'} but the loaded profile is "
                 f"{profile_hash[:12]}; {RETRAIN}", file=file, field="profile_hash")
         return model
-
-    def forward(self, mass: float, alpha_i: float, alpha_f: float, k: int = 6) -> tuple[float, float] | None:
-        """The flight (apex, stationary range) of a command from the calibration flicks (``CalibrationFlights``)."""
-        return None if self._flights is None else self._flights.forward(mass, alpha_i, alpha_f, k)
-
-    def forward_c(self, mass: float, alpha_i: float, alpha_f: float, k: int = 6) -> float | None:
-        """The c of a command's flights from the calibration flicks (``CalibrationFlights``)."""
-        return None if self._flights is None else self._flights.forward_c(mass, alpha_i, alpha_f, k)
-
-    def forward_drag(self, mass: float, alpha_i: float, alpha_f: float, k: int = 6) -> float | None:
-        """The drag area factor of a command's flights from the calibration flicks (``CalibrationFlights``)."""
-        return None if self._flights is None else self._flights.forward_drag(mass, alpha_i, alpha_f, k)
-
-    @property
-    def flights(self) -> CalibrationFlights | None:
-        """The calibration flicks stored with the model (None for a model without them)."""
-        return self._flights
 
     def predict(self, mass: float, parabola: Parabola) -> tuple[float, float]:
         """(α_i, α_f) [rad] for an object of ``mass`` [kg] and the target ``parabola`` (pure numpy)."""
