@@ -57,7 +57,8 @@ def main() -> None:
     print("\nqueries inside the calibrated flicks (disc35, not in the training set, arm still):")
     print(f"{'query':>9} {'R m':>5} {'H m':>5} {'alpha_i':>7} {'alpha_f':>7}  {'H MAE cm':>8}  {'R MAE cm':>8}")
     with BulletPlant(lp.profile, settings=PlantSettings(obstacles=False), noise=NoiseModel.default()) as plant:
-        for q in query_errors(lp, plant, model, pick_queries(data), trials=args.trials, seed_base=2000):
+        for q in query_errors(lp, plant, model, pick_queries(data, mass=lp.profile.object("disc35").mass),
+                              trials=args.trials, seed_base=2000):
             hm = float("nan") if q["height_mae_m"] is None else 100 * q["height_mae_m"]
             rm = float("nan") if q["range_mae_m"] is None else 100 * q["range_mae_m"]
             print(f"{q['query']:>9} {q['query_range_m']:>5.2f} {q['query_height_m']:>5.2f} {q['alpha_i_deg']:>7.1f} "

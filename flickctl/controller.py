@@ -53,7 +53,8 @@ class ThrowParams:
     # default: the blade's length (the object may still be riding up a long blade)
     carry_acceleration_ratio: float = 0.5  # share of the arm's acceleration limit used to brake while carrying
     settle_time: float = 0.06  # the arm holds v_arm this long before the flick, so the object settles on the blade
-    extend_after: float = 0.005  # fingertip travel past the object's known near edge that starts the extension [m]
+    extend_after: float = 0.005  # fingertip travel past the object's near edge (known, or where the blade touched
+    # it) that starts the extension [m]: extending at the first touch pushes the object along instead of scooping it
 
 
 @dataclass
@@ -100,6 +101,7 @@ class ThrowController:
                         else profile.finger.geometry.blade_length)
         self.object_near_x = object_near_x
         self._baseline: list[float] | None = None
+        self._touch_x: float | None = None  # fingertip x where the motor torques showed the blade touching the object
         self._last_seen: float | None = None
         self._t_state = 0.0
         self._flick_t: float | None = None
@@ -158,10 +160,14 @@ class ThrowController:
                     0.9 * b + 0.1 * m for b, m in zip(self._baseline, s.motor_torque)
                 ]
             dev = max(abs(m - b) for m, b in zip(s.motor_torque, self._baseline))
-            # contact: a torque estimate departing from its baseline, the sensor, or the fingertip reaching the
-            # object's known near edge (a light object barely loads the motors)
+            # contact: a torque estimate departing from its baseline, or the fingertip reaching the object's known
+            # near edge (a light object barely loads the motors); the blade then slides extend_after further under
+            # the object before the extension starts. The sensor seeing the object starts it at once.
+            if self._touch_x is None and s.t >= 0.02 and dev > self.p.contact_torque:
+                self._touch_x = tip
             reached = self.object_near_x is not None and tip >= self.object_near_x + self.p.extend_after
-            if (s.t >= 0.02 and dev > self.p.contact_torque) or seen or reached:
+            slid = self._touch_x is not None and tip >= self._touch_x + self.p.extend_after
+            if seen or reached or slid:
                 self._switch(State.EXTEND, s.t)
             elif tip > self.object_far_x + self._margin:
                 self._switch(State.SCOOP_FAILED, s.t)

@@ -67,6 +67,11 @@ class Plan:
         return None if self.alpha_f_deg is None else math.radians(self.alpha_f_deg)
 
 
+#: for a bucket, an apex error counts this many times a range error when the planner picks among calibrated flicks
+#: (the apex clears the bar; the arm speed makes up the range)
+BUCKET_APEX_WEIGHT = 4.0
+
+
 def target_for_bucket(profile: Profile, height: float | None = None) -> tuple[float, float]:
     """Target apex height (bar + margin unless given) and stationary range (from the profile's range rule)."""
     h = height if height is not None else profile.cell.bar.height + profile.planner.bar_clearance_margin
@@ -118,12 +123,14 @@ def _arm_speed_for(target: float, h: float, r: float, c: float, t: float, k: flo
 
 
 def _verified_command(model, profile: Profile, mass: float, ai: float, af: float, h: float, r: float,
-                      tol: float = 0.01, span_deg: float = 4.0) -> tuple[float, float, float, float]:
+                      tol: float = 0.01, span_deg: float = 4.0, apex_weight: float = 1.0
+                      ) -> tuple[float, float, float, float]:
     """Check the model's answer against the calibration flicks it was trained on: clip it into the commandable box
     and, when the flicks nearest that command land more than ``tol`` from the target (h, r), search the box within
     ``span_deg`` of it (the 0.5° grid of ``CalibrationFlights.forward_grid``) for the command whose calibrated
-    flight comes nearest. Returns (α_i, α_f, miss of the clipped answer, miss of the returned command)
-    [rad, rad, m, m]. Without stored flicks: plain clipping."""
+    flight comes nearest. "Nearest" counts an apex error ``apex_weight`` times a range error: for a bucket the apex is
+    what clears the bar while step 2's arm speed makes up the range. Returns (α_i, α_f, miss of the clipped answer,
+    miss of the returned command) [rad, rad, m, m], misses in that metric. Without stored flicks: plain clipping."""
     lo, hi = profile.finger.alpha_i_range
     lo_f, hi_f = profile.finger.alpha_f_range
     ai_c, af_c = min(max(ai, lo), hi), min(max(af, lo_f), hi_f)
@@ -131,7 +138,7 @@ def _verified_command(model, profile: Profile, mass: float, ai: float, af: float
     f0 = None if flights is None else flights.forward_batch(mass, np.array([ai_c]), np.array([af_c]), cols=(3, 4))
     if f0 is None:
         return ai_c, af_c, math.nan, math.nan
-    m0 = float(math.hypot(f0[0, 0] - h, f0[0, 1] - r))
+    m0 = float(math.hypot(apex_weight * (f0[0, 0] - h), f0[0, 1] - r))
     if m0 <= tol:
         return ai_c, af_c, m0, m0
     gi, gf, table = flights.forward_grid(mass, (lo, hi), (lo_f, hi_f))
@@ -139,7 +146,7 @@ def _verified_command(model, profile: Profile, mass: float, ai: float, af: float
     si = (gi >= ai_c - span - 1e-9) & (gi <= ai_c + span + 1e-9)
     sf = (gf >= af_c - span - 1e-9) & (gf <= af_c + span + 1e-9)
     sub = table[np.ix_(si, sf)]
-    m = np.hypot(sub[..., 0] - h, sub[..., 1] - r)
+    m = np.hypot(apex_weight * (sub[..., 0] - h), sub[..., 1] - r)
     i, j = np.unravel_index(int(np.argmin(m)), m.shape)
     if m[i, j] < m0 - 1e-4:
         return float(gi[si][i]), float(gf[sf][j]), m0, float(m[i, j])
@@ -226,7 +233,8 @@ def plan_throw(
     lo_f, hi_f = profile.finger.alpha_f_range
     inside = lo <= ai <= hi and lo_f <= af <= hi_f
     clipped = (min(max(ai, lo), hi), min(max(af, lo_f), hi_f))
-    ai_c, af_c, miss0, miss = _verified_command(model, profile, obj.mass, ai, af, h, r)
+    ai_c, af_c, miss0, miss = _verified_command(model, profile, obj.mass, ai, af, h, r,
+                                                apex_weight=BUCKET_APEX_WEIGHT if b is not None else 1.0)
     moved = (ai_c, af_c) != clipped
     if not inside:
         notes.append(f"the model asks for alpha_i {math.degrees(ai):.1f} deg, alpha_f {math.degrees(af):.1f} deg, "

@@ -27,7 +27,7 @@ sensor:
   stale_after: 5 ms
 limits:
   motor_velocity: 60 rad/s     # |omega| sent as the ODrive velocity limit
-  torque: 0.6 Nm               # motor torque limit (<= the profile's finger.torque_limit)
+  torque: 0.475 Nm             # motor torque limit (<= the profile's finger.torque_limit)
   kp_max: 48 Nm/rad            # largest P gain the port sends
   kd_max: 0.6 Nm s/rad         # largest D gain the port sends
   tcp_x: [-0.6, 0.6]           # TCP workspace along x in the flick frame [m]

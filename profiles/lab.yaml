@@ -24,8 +24,8 @@ arm:
   max_acceleration: 4 m/s^2
   follow_through: 0.2 s        # paper, Sec. IV-A
   approach_speed: 0.3 m/s      # assumption: the fingertip's speed when it slides under the object
-  object_offset: 25 cm         # object's near edge to the flick point: room to reach 1 m/s after a slow scoop (at
-                               # 20 cm one scoop in ~5 left too little room and flicked at 0.75 of 1 m/s)
+  object_offset: 35 cm         # object's near edge to the flick point: room to reach bucket 2's ~1.3 m/s after a slow
+                               # scoop (at 25 cm the arm reached only 1.05-1.2 m/s of 1.3 by the flick point)
   start_gap: 3 cm              # fingertip edge to the object's near edge at the start (arm already at approach speed)
 
 finger:
@@ -34,7 +34,8 @@ finger:
     crank: 35 mm
     distal: 40 mm              # elbow to the L's inner corner; with the blade a 110 mm tip
     blade_length: 70 mm        # as long as the 70 mm discs: a scooped disc lies on the blade, not on its edge
-    blade_angle: -10 deg       # chosen so that alpha_s(alpha_i) = 28.6-42.5 deg, near the paper's 29.7-43.3 deg
+    blade_angle: -17 deg       # alpha_s(alpha_i) = 30.5-45.2 deg (paper 29.7-43.3 deg); at -10 deg (28.6-42.5 deg) the
+                               # flicks came out too flat: none reached the paper's H = R = 30-50 cm (Table I rows 1-3)
     wall_angle: 90 deg
     blade_thickness: 3.5 mm    # a 1.5 mm blade plus pybullet's 1 mm link collision margin on each side
     width: 50 mm
@@ -50,7 +51,7 @@ finger:
     p_low: 12 Nm/rad           # paper: 12, raised to 48 past (alpha_s, delta_s)
     p_high: 48 Nm/rad
     d: 0.6 Nm s/rad
-  torque_limit: 0.6 Nm         # T-Motor GB54-2, Kt ~0.04 Nm/A: a 15 A peak for the ~0.1 s flick (ODrive current_lim)
+  torque_limit: 0.475 Nm       # T-Motor GB54-2, Kt ~0.04 Nm/A: a ~12 A peak for the ~0.1 s flick (ODrive current_lim)
   rotor_inertia: 1.6e-4        # kg m^2, assumption: GB54-2 outrunner rotor with hub and crank; keeps the explicit 4 kHz PD stable
   sensor:
     window_min: 4 mm           # paper, Sec. II-B
@@ -150,10 +151,8 @@ objects:
     description: carton box 118x10 mm, 23 g (Table II column 7)
 
 planner:
-  bar_clearance_margin: 7 cm   # target apex 0.57 m for the 0.50 m bar
-  # The paper sets the target range equal to the target height (range_rule: equal_height). This plant's flicks come
-  # down 0.96-2.2 times as far out as they rise (median 1.47, calibration/lab/flicks.csv), so H = R lies on the edge
-  # of the calibrated flicks; the planner targets range = 1.4 x height, inside them.
-  range_rule: ratio
-  range_ratio: 1.4
+  bar_clearance_margin: 9 cm   # target apex 0.59 m for the 0.50 m bar
+  # The paper's rule: the target range equals the target height (Sec. IV-C); step 2's arm speed takes the flight
+  # from there to the bucket.
+  range_rule: equal_height
   model: ../calibration/lab/model.json # planner step 1, relative to this file (flickctl calibrate train)

@@ -215,8 +215,8 @@ def test_a_campaign_on_the_emulated_hardware_stores_the_same_records(tmp_path):
     from flickctl.api import run_batch
 
     # two cells whose landings lie well inside bucket 1 (a landing on a rim could go either way by a few mm)
-    cells = {"  - {object: disc14, bucket: bucket1}\n": "  - {object: disc24, alpha_i: 30 deg, alpha_f: -5 deg, arm_speed: 0.55 m/s}\n",
-             "alpha_i: 20 deg, alpha_f: -10 deg, arm_speed: 0.5 m/s": "alpha_i: 25 deg, alpha_f: -10 deg, arm_speed: 0.6 m/s"}
+    cells = {"  - {object: disc14, bucket: bucket1}\n": "  - {object: disc24, alpha_i: 30 deg, alpha_f: -5 deg, arm_speed: 0.75 m/s}\n",
+             "alpha_i: 20 deg, alpha_f: -10 deg, arm_speed: 0.5 m/s": "alpha_i: 25 deg, alpha_f: -10 deg, arm_speed: 0.85 m/s"}
     sim = write_campaign(tmp_path, trials=1, name="sim.yaml", **cells)
     hw = write_campaign(tmp_path, trials=1, name="hw.yaml", **cells, **{
         "backend: sim": f"backend: hardware\nemulate: true\nhardware: {ROOT / 'hardware' / 'cell.yaml'}"})

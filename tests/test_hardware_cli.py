@@ -41,7 +41,7 @@ def test_preflight_on_the_emulated_cell_passes(capsys):
 @needs_extra
 def test_emulated_throw_from_the_command_line(capsys):
     args = ["throw", "--profile", LAB, "--object", "disc24", "--alpha-i", "25", "--alpha-f", "-10", "--arm-speed",
-            "0.6", "--seed", "0", "--json"]
+            "0.85", "--seed", "0", "--json"]
     code, out, err = run(capsys, *args, "--backend", "hardware", "--emulate", "--hardware", HW)
     assert code == 0, err
     hw = json.loads(out.splitlines()[0])

@@ -20,7 +20,7 @@ from flickctl.sim.noise import NoiseModel  # noqa: E402
 from flickctl.sim.plant import BulletPlant  # noqa: E402
 from flickctl.throw import throw_once  # noqa: E402
 
-PARAMS = ThrowParams(math.radians(25), math.radians(-10), 0.6)
+PARAMS = ThrowParams(math.radians(25), math.radians(-10), 0.85)
 
 
 @pytest.fixture(scope="module")

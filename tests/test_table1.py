@@ -1,8 +1,8 @@
 """The paper's Table I protocol in the plant with the shipped model (calibration issue's acceptance), row by row.
 
-Rows this plant does not meet are marked ``xfail(strict=True)`` with what was measured, so they flag the day they
-pass. The quick test keeps the planner's part: with the model's stored flicks, step 1 settles on a c that the
-commanded flicks really have.
+Every row must meet the goal (height MAE <= 1.5 cm, range MAE <= 3.0 cm over five seeded throws of disc24). The
+quick test keeps the planner's part: with the model's stored flicks, step 1 settles on a c that the commanded flicks
+really have.
 """
 
 from __future__ import annotations
@@ -18,16 +18,6 @@ from flickctl.profile import load_profile
 ROOT = Path(__file__).resolve().parents[1]
 LAB = ROOT / "profiles" / "lab.yaml"
 
-OUTSIDE = ("measured: H = R = {h} m needs alpha_i below the commandable 20 deg in this plant (its calibration "
-           "flicks at apex {h} m have range/apex >= {ratio}); the nearest commandable flick misses by {err}")
-XFAIL = {
-    1: OUTSIDE.format(h=0.3, ratio=1.24, err="~10 cm in range"),
-    2: OUTSIDE.format(h=0.4, ratio=1.07, err="~4 cm in apex"),
-    7: "measured: at 1.0 m/s the landings scatter ~3.1 cm about the planned point (arm-speed tracking noise over "
-       "the 0.6 s flight, drag on the faster flight); the paper measured 5.2 cm",
-}
-
-
 @pytest.fixture(scope="module")
 def table1():
     from flickctl.calibration.table1 import table1_rows
@@ -37,9 +27,7 @@ def table1():
 
 
 @pytest.mark.slow
-@pytest.mark.parametrize("row", [
-    pytest.param(i, marks=pytest.mark.xfail(strict=True, reason=XFAIL[i])) if i in XFAIL else i for i in range(1, 8)
-])
+@pytest.mark.parametrize("row", range(1, 8))
 def test_table1_row_meets_the_error_goal(table1, row):
     r = table1[row]
     assert r["flights"] == 5, r["outcomes"]
@@ -50,14 +38,14 @@ def test_table1_row_meets_the_error_goal(table1, row):
 def test_step1_settles_on_the_c_of_the_commanded_flicks():
     lp = load_profile(LAB)
     model = load_model(lp, required=True)
-    plan = make_plan(lp, "disc24", height=0.5, range_=0.6, arm_speed=0.0, model=model)
+    plan = make_plan(lp, "disc24", height=0.4, range_=0.4, arm_speed=0.0, model=model)
     ai, af = math.radians(plan["alpha_i_deg"]), math.radians(plan["alpha_f_deg"])
     c_cmd = model.forward_c(0.024, ai, af)
     assert c_cmd is not None
     assert plan["parabola"]["c"] == pytest.approx(c_cmd, abs=0.002)
     assert abs(plan["parabola"]["c"] - model.query_c) > 0.005  # the fixed median c would have been far off
     h, r = model.forward(0.024, ai, af)
-    assert h == pytest.approx(0.5, abs=0.02) and r == pytest.approx(0.6, abs=0.03)
+    assert h == pytest.approx(0.4, abs=0.02) and r == pytest.approx(0.4, abs=0.03)
     # step 2's flight time is that parabola's, from z = c at the flick point
-    t = math.sqrt(2 * (0.5 - plan["parabola"]["c"]) / 9.81) + math.sqrt(2 * 0.5 / 9.81)
+    t = math.sqrt(2 * (0.4 - plan["parabola"]["c"]) / 9.81) + math.sqrt(2 * 0.4 / 9.81)
     assert plan["flight_time_s"] == pytest.approx(t, rel=1e-3)

@@ -43,8 +43,12 @@ def test_recorder_writes_an_animated_gif(profile, tmp_path):
         assert im.format == "GIF"
         assert im.n_frames > 5
         assert im.size == (480, 270)
-        assert im.info.get("duration") == 20
-        frames = [np.asarray(f.convert("RGB"), dtype=np.int16) for f in ImageSequence.Iterator(im)]
+        frames, durations = [], []
+        for f in ImageSequence.Iterator(im):
+            frames.append(np.asarray(f.convert("RGB"), dtype=np.int16))
+            durations.append(f.info.get("duration"))
+    # 10 periods of 2 ms a frame; the GIF writer merges identical consecutive frames and adds up their delays
+    assert all(d % 20 == 0 for d in durations) and sum(durations) == 20 * rec.frames
     # something moves: every pair of consecutive frames differs
     assert all(np.abs(a - b).max() > 0 for a, b in zip(frames, frames[1:]))
     # the object (drawn by its orange twin) is in the picture

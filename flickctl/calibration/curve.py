@@ -16,11 +16,23 @@ from .dataset import FlightData, flight_table
 from .model import CalibrationFlights, FlightLookup, train
 
 
-def pick_queries(data: FlightData, bins: int = 8) -> dict[str, tuple[float, float]]:
-    """(range, height) of a high-, a moderate- and a low-density bin centre of the data."""
+def pick_queries(data: FlightData, bins: int = 8, mass: float | None = None) -> dict[str, tuple[float, float]]:
+    """(range, height) of a high-, a moderate- and a low-density bin centre of the data (densities over all flights,
+    as in Fig. 5). With ``mass`` (the test object's), only bins that flights of both training masses either side of
+    it reach are candidates: a bin only lighter discs reach is not a target an object of that mass can fly."""
     counts, r_edges, h_edges = np.histogram2d(data.range, data.height, bins=bins)
+    ok = counts > 0
+    if mass is not None:
+        masses = np.unique(data.mass)
+        lighter, heavier = masses[masses <= mass], masses[masses >= mass]
+        for side in ([lighter.max()] if len(lighter) else []) + ([heavier.min()] if len(heavier) else []):
+            sel = np.isclose(data.mass, side)
+            reach, _, _ = np.histogram2d(data.range[sel], data.height[sel], bins=[r_edges, h_edges])
+            ok &= reach > 0
+        if not ok.any():
+            ok = counts > 0
     centres = [((r_edges[i] + r_edges[i + 1]) / 2, (h_edges[j] + h_edges[j + 1]) / 2, counts[i, j])
-               for i in range(bins) for j in range(bins) if counts[i, j] > 0]
+               for i in range(bins) for j in range(bins) if ok[i, j]]
     centres.sort(key=lambda c: c[2])
     low = next(c for c in centres if c[2] >= 2) if any(c[2] >= 2 for c in centres) else centres[0]
     moderate = centres[len(centres) // 2]
@@ -59,7 +71,7 @@ def learning_curve(lp, data: FlightData, sizes, *, object_name: str = "disc35", 
                    on_row=None) -> list[dict]:
     from ..sim.noise import NoiseModel
     from ..sim.plant import BulletPlant, PlantSettings
-    queries = pick_queries(data)
+    queries = pick_queries(data, mass=lp.profile.object(object_name).mass)
     rng = np.random.default_rng(seed)
     order = rng.permutation(len(data))
     rows = []

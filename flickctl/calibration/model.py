@@ -390,8 +390,12 @@ def _array(raw, shape: tuple[int, ...], name: str, file: str) -> np.ndarray:
 
 class CalibrationFlights:
     """The calibration flicks a model was trained on, rows of (m, α_i, α_f, apex, stationary range[, c[, φ]]): the
-    planner's forward look-up of what a command really does. Each answer is an inverse-distance mean over the k
-    flicks nearest the command in (mass / 10 g, α_i / 5°, α_f / 5°)."""
+    planner's forward look-up of what a command really does. Each answer is a locally weighted linear fit (tricube
+    weights, a light ridge on the slopes) over the k flicks nearest the command in (mass / 10 g, α_i / 5°, α_f / 5°),
+    evaluated at the command: unlike a mean of the neighbours it is not pulled toward the interior at the edges of the
+    commanded box, nor toward the neighbouring training masses for a mass between them. Leave-one-out on the shipped
+    flicks: apex 0.16 cm and range 1.0 cm mean error, against 0.9 and 2.0 cm for an inverse-distance mean of 6; a
+    training mass left out entirely, 0.6 / 1.1 cm against 3.3 / 3.8 cm."""
 
     _SCALE = np.array([0.01, math.radians(5.0), math.radians(5.0)])
 
@@ -403,12 +407,17 @@ class CalibrationFlights:
         self._scaled = rows[:, :3] / self._SCALE
         self._batch_cache: dict = {}
 
-    def _one(self, cols: tuple[int, ...], mass: float, alpha_i: float, alpha_f: float, k: int) -> np.ndarray | None:
+    def _one(self, cols: tuple[int, ...], mass: float, alpha_i: float, alpha_f: float, k: int = 24
+             ) -> np.ndarray | None:
         """``forward_batch`` for a single command: its row of ``cols``, or None."""
         r = self.forward_batch(mass, np.array([alpha_i]), np.array([alpha_f]), cols=cols, k=k)
         return None if r is None else r[0]
 
-    def forward_batch(self, mass: float, alpha_i, alpha_f, cols=(3, 4, 5), k: int = 6) -> np.ndarray | None:
+    #: ridge on the fitted slopes (per scaled unit): keeps a slope the neighbourhood cannot determine (one mass only)
+    #: at zero instead of letting it swing
+    _RIDGE = 1e-2
+
+    def forward_batch(self, mass: float, alpha_i, alpha_f, cols=(3, 4, 5), k: int = 24) -> np.ndarray | None:
         """Columns ``cols`` (default apex, range, c) for many commands at once: an (N, len(cols)) array, or None
         when a column is missing or fewer than k flicks have all of them."""
         cols = tuple(cols)
@@ -432,8 +441,14 @@ class CalibrationFlights:
             x, xx, values = x[keep], xx[keep], values[keep]
         d2 = np.maximum((q * q).sum(axis=1)[:, None] + xx[None, :] - 2.0 * (q @ x.T), 0.0)
         idx = np.argpartition(d2, k - 1, axis=1)[:, :k]
-        w = 1.0 / (np.sqrt(np.take_along_axis(d2, idx, axis=1)) + 1e-3)
-        return (values[idx] * w[:, :, None]).sum(axis=1) / w.sum(axis=1)[:, None]
+        d = np.sqrt(np.take_along_axis(d2, idx, axis=1))
+        w = (1.0 - (d / (d.max(axis=1, keepdims=True) * 1.0001 + 1e-12)) ** 3) ** 3  # tricube over the k nearest
+        dx = x[idx] - q[:, None, :]  # (N, k, 3) neighbours relative to the query
+        design = np.concatenate([np.ones(dx.shape[:2] + (1,)), dx], axis=2)  # (N, k, 4)
+        wd = design * w[:, :, None]
+        normal = np.einsum("nki,nkj->nij", wd, design) + self._RIDGE * np.diag([0.0, 1.0, 1.0, 1.0])
+        rhs = np.einsum("nki,nkc->nic", wd, values[idx])
+        return np.linalg.solve(normal, rhs)[:, 0, :]  # the fit's intercept: its value at the query
 
     def forward_grid(self, mass: float, ai_range: tuple[float, float], af_range: tuple[float, float],
                      step: float = math.radians(0.5)) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
@@ -461,18 +476,18 @@ class CalibrationFlights:
                                             (float(np.percentile(c, 5)), float(np.percentile(c, 95))))
         return self._batch_cache["c_range"]
 
-    def forward(self, mass: float, alpha_i: float, alpha_f: float, k: int = 6) -> tuple[float, float] | None:
+    def forward(self, mass: float, alpha_i: float, alpha_f: float, k: int = 24) -> tuple[float, float] | None:
         """(apex, stationary range) of a command; None with fewer than k flicks."""
         r = self._one((3, 4), mass, alpha_i, alpha_f, k)
         return None if r is None else (float(r[0]), float(r[1]))
 
-    def forward_c(self, mass: float, alpha_i: float, alpha_f: float, k: int = 6) -> float | None:
+    def forward_c(self, mass: float, alpha_i: float, alpha_f: float, k: int = 24) -> float | None:
         """The parabola's c (its height at the flick point, x = 0) of a command's flights; None for flights stored
         without c (models trained before it was kept)."""
         r = self._one((5,), mass, alpha_i, alpha_f, k)
         return None if r is None else float(r[0])
 
-    def forward_drag(self, mass: float, alpha_i: float, alpha_f: float, k: int = 6) -> float | None:
+    def forward_drag(self, mass: float, alpha_i: float, alpha_f: float, k: int = 24) -> float | None:
         """The drag area factor φ (share of face + side area) a command's flights showed; None for flights stored
         without it."""
         r = self._one((6,), mass, alpha_i, alpha_f, k)
@@ -490,15 +505,15 @@ class FlightLookup:
         """The calibration flicks stored with the model (None for a model without them)."""
         return self._flights
 
-    def forward(self, mass: float, alpha_i: float, alpha_f: float, k: int = 6) -> tuple[float, float] | None:
+    def forward(self, mass: float, alpha_i: float, alpha_f: float, k: int = 24) -> tuple[float, float] | None:
         """The flight (apex, stationary range) of a command from the calibration flicks (``CalibrationFlights``)."""
         return None if self._flights is None else self._flights.forward(mass, alpha_i, alpha_f, k)
 
-    def forward_c(self, mass: float, alpha_i: float, alpha_f: float, k: int = 6) -> float | None:
+    def forward_c(self, mass: float, alpha_i: float, alpha_f: float, k: int = 24) -> float | None:
         """The c of a command's flights from the calibration flicks (``CalibrationFlights``)."""
         return None if self._flights is None else self._flights.forward_c(mass, alpha_i, alpha_f, k)
 
-    def forward_drag(self, mass: float, alpha_i: float, alpha_f: float, k: int = 6) -> float | None:
+    def forward_drag(self, mass: float, alpha_i: float, alpha_f: float, k: int = 24) -> float | None:
         """The drag area factor of a command's flights from the calibration flicks (``CalibrationFlights``)."""
         return None if self._flights is None else self._flights.forward_drag(mass, alpha_i, alpha_f, k)
 
