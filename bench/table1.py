@@ -50,9 +50,9 @@ def main() -> None:
     met = all(r["height_mae_m"] is not None and r["height_mae_m"] <= 0.015 and r["range_mae_m"] <= 0.030
               for r in rows)
     print(f"goal (every row: height MAE <= 1.5 cm, range MAE <= 3.0 cm): {'met' if met else 'NOT met'}")
-    # the Table I targets lie outside this plant's commandable flicks, where the command comes from the stored
-    # flicks rather than the model: the model itself shows on targets inside, here the learning curve's low-,
-    # moderate- and high-density queries thrown with disc35 (a mass the model was not trained on), arm still
+    # beside Table I's disc24 (a training mass), the learning curve's low-, moderate- and high-density queries thrown
+    # with disc35 (a mass the model was not trained on), arm still, each in a bin that the training masses either
+    # side of 35 g (33 and 43 g) reach
     data = load_flights(Path("calibration") / lp.profile.name / "flicks.csv")
     print("\nqueries inside the calibrated flicks (disc35, not in the training set, arm still):")
     print(f"{'query':>9} {'R m':>5} {'H m':>5} {'alpha_i':>7} {'alpha_f':>7}  {'H MAE cm':>8}  {'R MAE cm':>8}")

@@ -137,8 +137,8 @@ objects:
     thickness: 16 mm
     chamfer: 3 mm
     mass: 27 g
-    com_offset: [-2 mm, 5 mm]  # assumption: the nut toward the wall side and to one side (measured in the plant: a
-                               # centre of mass 3 mm or more toward the wall never scoops; on the far side it flies higher)
+    com_offset: [-2 mm, 5 mm]  # assumption: the nut toward the wall side and to one side (measured in the plant: toward
+                               # the wall the scoop fails from lower alpha_i, at -3 mm above 20 deg; it flies ~0.5 cm lower)
     description: 3D-printed 70x16 mm, 27 g, nut off-centre (Table II column 6)
   carton:                      # Table II column 7: carton box 118 x 10 mm, 23 g (assumption: 118 x 80 mm face)
     shape: box

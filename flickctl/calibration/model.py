@@ -395,7 +395,7 @@ class CalibrationFlights:
     evaluated at the command: unlike a mean of the neighbours it is not pulled toward the interior at the edges of the
     commanded box, nor toward the neighbouring training masses for a mass between them. Leave-one-out on the shipped
     flicks: apex 0.16 cm and range 1.0 cm mean error, against 0.9 and 2.0 cm for an inverse-distance mean of 6; a
-    training mass left out entirely, 0.6 / 1.1 cm against 3.3 / 3.8 cm."""
+    training mass left out entirely, 0.6 / 1.0–1.2 cm against 3.3 / 3.7–3.8 cm."""
 
     _SCALE = np.array([0.01, math.radians(5.0), math.radians(5.0)])
 
