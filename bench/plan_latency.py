@@ -121,7 +121,7 @@ def main() -> None:
     t_flight = timed(lambda: ballistics.planned_flight(h, r, c, plan.arm_speed_mps, plan.drag_k_per_m),
                      max(200, args.calls // 10))
     t_look = timed(lambda: model.forward_c(mass, plan.alpha_i, plan.alpha_f), max(200, args.calls // 10))
-    for name, ts in (("ballistics.planned_flight", t_flight), ("model.forward_c (k-NN)", t_look)):
+    for name, ts in (("ballistics.planned_flight", t_flight), ("model.forward_c (flick look-up)", t_look)):
         p50, p99 = percentiles(ts)
         print(f"  of which {name}: p50 {p50:.3f} ms  p99 {p99:.3f} ms")
     assert math.isfinite(plan.alpha_i_deg)
