@@ -176,6 +176,10 @@ def _angle_option(value: str, option: str) -> float:
 
 StoreOpt = typer.Option(None, "--store", help="Trial store (default runs/flickctl.sqlite, or $FLICKCTL_STORE).",
                         show_default=False)
+# the Tracker frame of a measured flight (import-landing, calibrate import-tracker)
+TrackOpt = typer.Option(None, "--track", help="Point-mass track name (default: the first).")
+X0Opt = typer.Option("0", "--x0", help="Tracker x of the flick point (moves the track into the flick frame).")
+Z0Opt = typer.Option("0", "--z0", help="Tracker y of the table surface.")
 
 
 @app.command()
@@ -299,9 +303,9 @@ def import_landing_cmd(
     campaign_id: str = typer.Argument(..., help="Campaign id."),
     trial: int = typer.Argument(..., help="Trial index within the campaign."),
     tracker_file: Path = typer.Argument(..., help="Tracker project (.trk) or exported table of the flight."),
-    track: Optional[str] = typer.Option(None, "--track", help="Point-mass track name (default: the first)."),
-    x0: str = typer.Option("0", "--x0", help="Tracker x of the flick point."),
-    z0: str = typer.Option("0", "--z0", help="Tracker y of the table surface."),
+    track: Optional[str] = TrackOpt,
+    x0: str = X0Opt,
+    z0: str = Z0Opt,
     store: Optional[Path] = StoreOpt,
     as_json: bool = typer.Option(False, "--json", help="Print the updated trial result as JSON."),
 ) -> None:
@@ -366,9 +370,9 @@ def calibrate_import_tracker(
     alpha_i: str = typer.Option(..., "--alpha-i", help="α_i of the flick (degrees)."),
     alpha_f: str = typer.Option(..., "--alpha-f", help="α_f of the flick (degrees)."),
     append: Optional[Path] = typer.Option(None, "--append", help="Dataset CSV to append the row to."),
-    track: Optional[str] = typer.Option(None, "--track", help="Point-mass track name (default: the first)."),
-    x0: str = typer.Option("0", "--x0", help="Tracker x of the flick point (moves the track into the flick frame)."),
-    z0: str = typer.Option("0", "--z0", help="Tracker y of the table surface."),
+    track: Optional[str] = TrackOpt,
+    x0: str = X0Opt,
+    z0: str = Z0Opt,
     profile: Optional[Path] = ProfileOpt,
     as_json: bool = typer.Option(False, "--json", help="Print the row as JSON."),
 ) -> None:
