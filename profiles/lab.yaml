@@ -142,8 +142,8 @@ objects:
     description: 3D-printed 70x16 mm, 27 g, nut off-centre (Table II column 6)
   carton:                      # Table II column 7: carton box 118 x 10 mm, 23 g (assumption: 118 x 80 mm face)
     shape: box
-    length: 118 mm
-    width: 80 mm
+    length: 80 mm              # placed with its 118 mm side across the finger: lengthwise its centre of mass lies at
+    width: 118 mm              # the 70 mm blade's edge and it slides off (measured: 2 of 6 scoops, against 6 of 6)
     thickness: 10 mm
     chamfer: 2 mm
     mass: 23 g

@@ -16,8 +16,8 @@ from flickctl.throw import load_noise
 
 ROOT = Path(__file__).resolve().parents[1]
 LAB = ROOT / "profiles" / "lab.yaml"
-# every catalog object of 14-43 g this finger can scoop and hold (the 118 mm carton slides off a 70 mm blade)
-WEIGHABLE = ["disc14", "disc24", "disc33", "disc43", "disc35", "thin19", "nut27", "pcb1", "pcb2"]
+# every catalog object of 14-43 g (the carton lies with its 118 mm side across the finger)
+WEIGHABLE = ["disc14", "disc24", "disc33", "disc43", "disc35", "thin19", "nut27", "pcb1", "pcb2", "carton"]
 
 
 def run(capsys, *args):
@@ -77,9 +77,12 @@ def test_same_seed_same_weighing(cell, capsys):
 
 
 def test_an_object_that_cannot_be_scooped_is_a_clear_error(capsys):
-    code, out, err = run(capsys, "calibrate", "mass", "--profile", LAB, "--object", "carton")
+    # the carton lengthwise: its centre of mass lies at the 70 mm blade's edge and it slides off
+    code, out, err = run(capsys, "calibrate", "mass", "--profile", LAB, "--object", "longbox", "--shape", "box",
+                         "--length", "118 mm", "--width", "80 mm", "--thickness", "10 mm", "--chamfer", "2 mm",
+                         "--sim-mass", "23 g")
     assert code == 2
-    assert "carton" in err and "scoop_failed" in err and "Traceback" not in err
+    assert "longbox" in err and "scoop_failed" in err and "Traceback" not in err
 
 
 def test_unknown_object_and_bad_alpha(capsys):
