@@ -133,3 +133,19 @@ def test_setup_puts_the_blade_edge_on_the_table_behind_the_object(profile):
     assert far == pytest.approx(-profile.arm.object_offset + profile.object("disc24").diameter)
     ctl = ThrowController(profile, ThrowParams(math.radians(25), 0.0, 0.0), setup, far)
     assert math.radians(25) < ctl.alpha_s < math.radians(40)
+
+
+def test_the_extension_starts_after_the_blade_slid_under_the_touched_object(profile):
+    """A torque departure marks where the blade touched the object; the extension waits until the blade is
+    ``extend_after`` further under it (extending at the first touch pushed the object along instead)."""
+    near = -profile.arm.object_offset
+    touch = near - 0.02  # the object lies 2 cm nearer than its known place: the torques find it first
+    cell = ScriptedCell(profile, seen_from=near + 0.02, contact_at=touch)
+    params = ThrowParams(math.radians(30), 0.0, 0.5)
+    with cell:
+        ctl, _ = run_throw(cell, profile, "disc24", params)
+    rows = ctl.log.rows
+    first = next(i for i, r in enumerate(rows) if r.state == "extend")
+    travel = profile.arm.approach_speed * CONTROL_PERIOD
+    assert touch + params.extend_after <= rows[first].tip_x <= touch + params.extend_after + 2 * travel
+    assert rows[first - 1].tip_x >= touch  # the approach went on past the touch

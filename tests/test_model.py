@@ -295,3 +295,56 @@ def test_appending_to_a_dataset_with_an_older_header_keeps_the_columns_aligned(t
     append_row(p, row)
     got = read_rows(p)[0]
     assert got["outcome"] == "short" and got["source"] == "sim:x" and None not in got
+
+
+# -------------------------------------------------------------------------------------------- the flick look-up
+def _flight_rows(data: FlightData) -> np.ndarray:
+    return np.column_stack([data.mass, data.alpha_i, data.alpha_f, data.height, data.range])
+
+
+def test_flick_look_up_reproduces_a_linear_map_at_the_edges_and_between_masses():
+    """A locally linear fit returns a linear map exactly, also at the corner of the commanded box and for a mass
+    between the training masses, where a mean of the nearest flicks is pulled toward the interior."""
+    from flickctl.calibration.model import CalibrationFlights
+
+    rng = np.random.default_rng(4)
+    n = 300
+    m = np.array(MASSES)[rng.integers(0, len(MASSES), n)]
+    ai, af = np.radians(rng.uniform(20, 40, n)), np.radians(rng.uniform(-10, 5, n))
+    h = 0.2 + 0.9 * ai - 0.6 * af - 3.0 * m
+    r = 0.3 + 1.4 * ai + 0.5 * af - 2.0 * m
+    flights = CalibrationFlights(np.column_stack([m, ai, af, h, r]))
+    q_m, q_ai, q_af = 0.019, np.radians([20.0, 40.0, 30.0]), np.radians([5.0, -10.0, -2.0])
+    got = flights.forward_batch(q_m, q_ai, q_af, cols=(3, 4))
+    want = np.column_stack([0.2 + 0.9 * q_ai - 0.6 * q_af - 3.0 * q_m, 0.3 + 1.4 * q_ai + 0.5 * q_af - 2.0 * q_m])
+    assert np.allclose(got, want, atol=1e-3)
+    # single queries agree with the batch
+    assert flights.forward(q_m, float(q_ai[0]), float(q_af[0])) == pytest.approx(tuple(got[0]), abs=1e-9)
+
+
+def test_flick_look_up_predicts_a_curved_map_it_did_not_store(data):
+    from flickctl.calibration.model import CalibrationFlights
+
+    flights = CalibrationFlights(_flight_rows(data))
+    rng = np.random.default_rng(9)
+    ai, af = np.radians(rng.uniform(21, 39, 50)), np.radians(rng.uniform(-9, 4, 50))
+    got = flights.forward_batch(0.024, ai, af, cols=(3, 4))
+    h, r = forward_map(0.024, ai, af)
+    assert np.abs(got[:, 0] - h).mean() < 0.003 and np.abs(got[:, 1] - r).mean() < 0.003
+
+
+def test_queries_for_a_test_mass_lie_where_its_neighbouring_masses_fly(data):
+    from flickctl.calibration.curve import pick_queries
+
+    # make the lightest flights reach far higher than any other: bins only they reach must not be picked for 35 g
+    tall = data.subset(np.nonzero(np.isclose(data.mass, 0.014))[0])
+    both = FlightData(
+        mass=np.concatenate([data.mass, tall.mass]), a=np.concatenate([data.a, tall.a]),
+        b=np.concatenate([data.b, tall.b]), c=np.concatenate([data.c, tall.c]),
+        alpha_i=np.concatenate([data.alpha_i, tall.alpha_i]), alpha_f=np.concatenate([data.alpha_f, tall.alpha_f]),
+        height=np.concatenate([data.height, tall.height + 1.0]), range=np.concatenate([data.range, tall.range]),
+    )
+    top = float(data.height[np.isclose(data.mass, 0.043) | np.isclose(data.mass, 0.033)].max())
+    for kind, (r, h) in pick_queries(both, mass=0.035).items():
+        assert h < top + 0.2, kind
+    assert any(h > top + 0.2 for _, h in pick_queries(both).values())  # without the mass they may lie up there

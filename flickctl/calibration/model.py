@@ -394,8 +394,8 @@ class CalibrationFlights:
     weights, a light ridge on the slopes) over the k flicks nearest the command in (mass / 10 g, α_i / 5°, α_f / 5°),
     evaluated at the command: unlike a mean of the neighbours it is not pulled toward the interior at the edges of the
     commanded box, nor toward the neighbouring training masses for a mass between them. Leave-one-out on the shipped
-    flicks: apex 0.16 cm and range 1.0 cm mean error, against 0.9 and 2.0 cm for an inverse-distance mean of 6; a
-    training mass left out entirely, 0.6 / 1.0–1.2 cm against 3.3 / 3.7–3.8 cm."""
+    flicks: apex 0.15 cm and range 1.0 cm mean error, against 0.9 and 2.0 cm for an inverse-distance mean of 6; a
+    training mass left out entirely, 0.6 / 1.0–1.1 cm against 3.3 / 3.7–3.8 cm."""
 
     _SCALE = np.array([0.01, math.radians(5.0), math.radians(5.0)])
 
@@ -415,7 +415,7 @@ class CalibrationFlights:
 
     #: ridge on the fitted slopes (per scaled unit): keeps a slope the neighbourhood cannot determine (one mass only)
     #: at zero instead of letting it swing
-    _RIDGE = 1e-2
+    _RIDGE = 1e-3
 
     def forward_batch(self, mass: float, alpha_i, alpha_f, cols=(3, 4, 5), k: int = 24) -> np.ndarray | None:
         """Columns ``cols`` (default apex, range, c) for many commands at once: an (N, len(cols)) array, or None
