@@ -233,8 +233,9 @@ def plan_throw(
     lo_f, hi_f = profile.finger.alpha_f_range
     inside = lo <= ai <= hi and lo_f <= af <= hi_f
     clipped = (min(max(ai, lo), hi), min(max(af, lo_f), hi_f))
-    ai_c, af_c, miss0, miss = _verified_command(model, profile, obj.mass, ai, af, h, r,
-                                                apex_weight=BUCKET_APEX_WEIGHT if b is not None else 1.0)
+    weight = BUCKET_APEX_WEIGHT if b is not None else 1.0
+    ai_c, af_c, miss0, miss = _verified_command(model, profile, obj.mass, ai, af, h, r, apex_weight=weight)
+    metric = f" (apex error counted {weight:g}x)" if weight != 1.0 else ""
     moved = (ai_c, af_c) != clipped
     if not inside:
         notes.append(f"the model asks for alpha_i {math.degrees(ai):.1f} deg, alpha_f {math.degrees(af):.1f} deg, "
@@ -242,10 +243,10 @@ def plan_throw(
                      "nearest commandable flick")
     elif moved:
         notes.append(f"the model's answer (alpha_i {math.degrees(ai):.1f} deg, alpha_f {math.degrees(af):.1f} deg) "
-                     f"has calibration flicks {100 * miss0:.1f} cm from the target; commanding the calibrated flick "
-                     f"nearest it ({100 * miss:.1f} cm)")
+                     f"has calibration flicks {100 * miss0:.1f} cm from the target{metric}; commanding the calibrated "
+                     f"flick nearest it ({100 * miss:.1f} cm)")
     elif math.isfinite(miss0) and miss0 > 0.01:
-        notes.append(f"the calibration flicks of this command land {100 * miss0:.1f} cm from the target")
+        notes.append(f"the calibration flicks of this command land {100 * miss0:.1f} cm from the target{metric}")
     attempts = [(ai_c, af_c, not inside or moved)]
     if inside and moved:  # if the calibrated flick nearest the target fails the bar or the arm, the model's own answer
         attempts.append((clipped[0], clipped[1], False))
