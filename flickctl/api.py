@@ -60,6 +60,11 @@ def make_plan(profile: str | os.PathLike | LoadedProfile | None, object_name: st
     return out
 
 
+def planned_angles(profile: LoadedProfile, plan: dict) -> tuple[float, float]:
+    """The (α_i, α_f) [rad] a plan from :func:`make_plan` commands, inside the commandable box."""
+    return profile.profile.finger.commandable(math.radians(plan["alpha_i_deg"]), math.radians(plan["alpha_f_deg"]))
+
+
 def describe_profile(profile: str | os.PathLike | LoadedProfile | None) -> dict:
     """The validated profile in SI units plus derived quantities (α_s range, TCP heights)."""
     lp = profile if isinstance(profile, LoadedProfile) else load_profile(profile)
@@ -105,11 +110,7 @@ def run_throws(profile, object_name: str, alpha_i: float | None, alpha_f: float 
                          require_model=True)
         if plan["alpha_i_deg"] is None:
             raise PlanningError("the planner gave no finger parameters")
-        alpha_i, alpha_f = math.radians(plan["alpha_i_deg"]), math.radians(plan["alpha_f_deg"])
-        lo, hi = lp.profile.finger.alpha_i_range
-        lo_f, hi_f = lp.profile.finger.alpha_f_range
-        alpha_i = min(max(alpha_i, lo), hi)
-        alpha_f = min(max(alpha_f, lo_f), hi_f)
+        alpha_i, alpha_f = planned_angles(lp, plan)
         arm_speed = plan["arm_speed_mps"]
         predicted = _predicted_path(plan)
     elif alpha_i is None or alpha_f is None:
@@ -193,10 +194,15 @@ def calibration_collect(profile, out=None, *, samples: int = 440, seed: int = 0,
     from .calibration.collect import collect
 
     lp = profile if isinstance(profile, LoadedProfile) else load_profile(profile)
-    out = Path(out) if out is not None else Path("calibration") / lp.profile.name / "flicks.csv"
+    out = _dataset(lp, out)
     if samples <= 0:
         raise PlanningError("--samples must be positive")
     return collect(lp, out, samples=samples, seed=seed, workers=workers, noise=noise, on_row=on_row)
+
+
+def _dataset(lp: LoadedProfile, path=None) -> Path:
+    """A flick dataset: ``path``, else the cell's default calibration/<profile name>/flicks.csv."""
+    return Path(path) if path is not None else Path("calibration") / lp.profile.name / "flicks.csv"
 
 
 def _or_blank(v):
@@ -256,7 +262,7 @@ def calibration_train(profile, data=None, out=None, *, epochs: int = 3000, densi
     from .calibration.model import save_model, train
 
     lp = profile if isinstance(profile, LoadedProfile) else load_profile(profile)
-    data = Path(data) if data is not None else Path("calibration") / lp.profile.name / "flicks.csv"
+    data = _dataset(lp, data)
     out = Path(out) if out is not None else (model_path(lp) or Path("calibration") / lp.profile.name / "model.json")
     flights = load_flights(data)
     result = train(flights, epochs=epochs, density_weighting=density_weighting, seed=seed, on_epoch=on_epoch)
@@ -276,7 +282,7 @@ def calibration_density(profile, data=None, out="density.png") -> str:
     from .calibration.figures import density_figure
 
     lp = profile if isinstance(profile, LoadedProfile) else load_profile(profile)
-    data = Path(data) if data is not None else Path("calibration") / lp.profile.name / "flicks.csv"
+    data = _dataset(lp, data)
     return str(density_figure(load_flights(data), out))
 
 
@@ -294,7 +300,7 @@ def run_batch(campaign_file=None, *, resume: str | None = None, store=None, tria
         raise CampaignError(f"unknown engine {engine!r}; use local or ray", field="--engine")
     if resume is None and campaign_file is None:
         raise CampaignError("give a campaign file, or --resume ID")
-    prepared = None
+    prepared, plans = None, None
     if resume is None:
         # validate and plan everything before the store is touched: a bad campaign writes nothing
         from .campaign import cell_plans
@@ -302,7 +308,7 @@ def run_batch(campaign_file=None, *, resume: str | None = None, store=None, tria
         camp, lp, text = load_campaign(campaign_file, trials)
         needs_model = any(c.alpha_i is None for c in camp.cells)
         model = load_model(lp, required=True) if needs_model else None
-        cell_plans(camp, lp)
+        plans = cell_plans(camp, lp, model)
         prepared = (camp, lp, text, model)
     with open_store(store) as st:
         if resume is not None:
@@ -326,7 +332,8 @@ def run_batch(campaign_file=None, *, resume: str | None = None, store=None, tria
                                      backend=camp.backend, base_seed=camp.base_seed, planned=planned_trials(camp))
         if on_start:
             on_start(cid, st.campaign(cid))
-        run_campaign(st, cid, camp, lp, workers=workers, engine=engine, address=address, on_trial=on_trial, stop=stop)
+        run_campaign(st, cid, camp, lp, workers=workers, engine=engine, address=address, on_trial=on_trial, stop=stop,
+                     plans=plans)
         report = summarise(st.campaign(cid), st.trials(cid), st.planned_trials(cid))
         report["paper_table"] = camp.paper_table
         return report
@@ -340,8 +347,8 @@ def campaign_report(campaign_id: str, store=None) -> dict:
 
     with open_store(store, create=False) as st:
         info = st.campaign(campaign_id)
-        report = summarise(info, st.trials(campaign_id), st.planned_trials(campaign_id))
         trials = st.trials(campaign_id)
+        report = summarise(info, trials, st.planned_trials(campaign_id))
     try:
         import io
 
@@ -367,13 +374,12 @@ def import_landing(campaign_id: str, trial_index: int, tracker_file, *, store=No
                    x0: float = 0.0, z0: float = 0.0) -> dict:
     """A real cell's trial measured afterwards with Tracker: fit its flight and merge apex, range, landing and the
     outcome (from where the fitted flight comes down) into the stored trial."""
-    from .ballistics import fit_parabola
     from .outcome import classify_landing
     from .store import open_store
-    from .tracker import read_tracker
+    from .tracker import flight_parabola, read_tracker
 
     tr = read_tracker(tracker_file, track=track)
-    par, rmse = fit_parabola(tr.x - x0, tr.y - z0)
+    par, rmse = flight_parabola(tr, x0=x0, z0=z0)
     with open_store(store, create=False) as st:
         info = st.campaign(campaign_id)
         lp = load_profile(info["profile_path"])
@@ -407,7 +413,7 @@ def calibration_curve(profile, data=None, *, out="curve.png", csv_out=None, size
 
     lp = profile if isinstance(profile, LoadedProfile) else load_profile(profile)
     lp.profile.object(object_name)
-    data = Path(data) if data is not None else Path("calibration") / lp.profile.name / "flicks.csv"
+    data = _dataset(lp, data)
     flights = load_flights(data)
     out = Path(out)
     csv_out = Path(csv_out) if csv_out is not None else out.with_suffix(".csv")
@@ -434,13 +440,13 @@ def calibration_mass(profile, object_name: str, *, alpha_i: float | None = None,
     from pydantic import ValidationError
 
     from .calibration.mass import weigh, write_mass
-    from .profile import ObjectSpec, format_validation_error
+    from .profile import SHAPE_KEYS, ObjectSpec, format_validation_error
     from .throw import load_noise, make_backend
 
     given = profile.path if isinstance(profile, LoadedProfile) else profile
     # the world is the catalog's object; the calibration file is what the planner believes about it
     current = load_profile(given)
-    lp = LoadedProfile(profile=current.world, path=current.path, base_hash=current.model_key)
+    lp = LoadedProfile(profile=current.world, path=current.path)
     added_before = object_name in current.added_objects
     simulated = backend == "sim" or emulate
     spec = None
@@ -460,7 +466,7 @@ def calibration_mass(profile, object_name: str, *, alpha_i: float | None = None,
             err = format_validation_error(e, "<command line>")
             raise ProfileError(err.reason, field="--shape" if err.field == "(top level)" else f"--{err.field}") from None
         lp = LoadedProfile(profile=lp.profile.model_copy(update={"objects": {**lp.profile.objects, object_name: spec}}),
-                           path=lp.path, base_hash=lp.hash)
+                           path=lp.path)
     elif sim_mass is not None:
         raise PlanningError("--sim-mass goes with --shape (an object the catalog lacks)", field="--sim-mass")
     if alpha_i is not None:
@@ -476,7 +482,7 @@ def calibration_mass(profile, object_name: str, *, alpha_i: float | None = None,
                   catalog_mass=None if spec is not None or added_before else lp.profile.object(object_name).mass)
     out = w.to_dict()
     if spec is not None:
-        out["shape"] = spec.model_dump(include={"shape", "diameter", "length", "width", "thickness", "chamfer"})
+        out["shape"] = spec.model_dump(include=set(SHAPE_KEYS))
     out["calibrated_mass_kg"] = current.calibrated_masses.get(object_name)
     if added_before and spec is None:  # weighed again: keep the shape the calibration file gave it
         spec = lp.profile.object(object_name)

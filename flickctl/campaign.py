@@ -128,13 +128,12 @@ def planned_trials(camp: Campaign) -> list[dict]:
     return out
 
 
-def cell_plans(camp: Campaign, lp: LoadedProfile) -> list[dict]:
-    """Finger parameters and arm speed per cell (planned once; the same for every trial of a cell)."""
-    from .api import load_model, make_plan
+def cell_plans(camp: Campaign, lp: LoadedProfile, model=None) -> list[dict]:
+    """Finger parameters and arm speed per cell (planned once; the same for every trial of a cell). ``model``: the
+    profile's finger model if already loaded (else loaded when a cell needs it)."""
+    from .api import load_model, make_plan, planned_angles
 
-    model = None
     plans = []
-    f = lp.profile.finger
     for c in camp.cells:
         if c.alpha_i is not None:
             plans.append({"alpha_i": c.alpha_i, "alpha_f": c.alpha_f, "arm_speed": c.arm_speed or 0.0, "plan": None})
@@ -143,8 +142,7 @@ def cell_plans(camp: Campaign, lp: LoadedProfile) -> list[dict]:
             model = load_model(lp, required=True)
         plan = make_plan(lp, c.object, bucket=c.bucket, height=c.height, range_=c.range, arm_speed=c.arm_speed,
                          model=model)
-        ai = min(max(math.radians(plan["alpha_i_deg"]), f.alpha_i_range[0]), f.alpha_i_range[1])
-        af = min(max(math.radians(plan["alpha_f_deg"]), f.alpha_f_range[0]), f.alpha_f_range[1])
+        ai, af = planned_angles(lp, plan)
         plans.append({"alpha_i": ai, "alpha_f": af, "arm_speed": plan["arm_speed_mps"], "plan": plan})
     return plans
 
@@ -197,16 +195,17 @@ def _run_trial(job: dict) -> dict:
 
 def run_campaign(store, campaign_id: str, camp: Campaign, lp: LoadedProfile, *, workers: int = 1,
                  engine: str = "local", address: str | None = None, on_trial: Callable[[dict], None] | None = None,
-                 stop: Callable[[], bool] = lambda: False) -> int:
+                 stop: Callable[[], bool] = lambda: False, plans: list[dict] | None = None) -> int:
     """Run the missing trials of a campaign; every finished trial is committed before the next result is taken.
 
     Returns the number of trials run. ``stop()`` is polled between results (Ctrl-C): trials in flight finish and
-    are recorded, no new ones start.
+    are recorded, no new ones start. ``plans``: the campaign's ``cell_plans`` if already made.
     """
     missing = store.missing_trials(campaign_id)
     if not missing:
         return 0
-    plans = cell_plans(camp, lp)
+    if plans is None:
+        plans = cell_plans(camp, lp)
     jobs = []
     for t in missing:
         p = plans[t["cell_index"]]

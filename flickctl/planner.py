@@ -98,9 +98,7 @@ def _drag_for(model, obj, profile: Profile, ai: float | None, af: float | None) 
     fwd = getattr(model, "forward_drag", None)
     phi = None
     if fwd is not None and ai is not None and af is not None:
-        lo, hi = profile.finger.alpha_i_range
-        lo_f, hi_f = profile.finger.alpha_f_range
-        phi = fwd(obj.mass, min(max(ai, lo), hi), min(max(af, lo_f), hi_f))
+        phi = fwd(obj.mass, *profile.finger.commandable(ai, af))
     return object_drag(obj, phi)
 
 
@@ -131,9 +129,7 @@ def _verified_command(model, profile: Profile, mass: float, ai: float, af: float
     flight comes nearest. "Nearest" counts an apex error ``apex_weight`` times a range error: for a bucket the apex is
     what clears the bar while step 2's arm speed makes up the range. Returns (α_i, α_f, miss of the clipped answer,
     miss of the returned command) [rad, rad, m, m], misses in that metric. Without stored flicks: plain clipping."""
-    lo, hi = profile.finger.alpha_i_range
-    lo_f, hi_f = profile.finger.alpha_f_range
-    ai_c, af_c = min(max(ai, lo), hi), min(max(af, lo_f), hi_f)
+    ai_c, af_c = profile.finger.commandable(ai, af)
     flights = getattr(model, "flights", None)
     f0 = None if flights is None else flights.forward_batch(mass, np.array([ai_c]), np.array([af_c]), cols=(3, 4))
     if f0 is None:
@@ -141,7 +137,7 @@ def _verified_command(model, profile: Profile, mass: float, ai: float, af: float
     m0 = float(math.hypot(apex_weight * (f0[0, 0] - h), f0[0, 1] - r))
     if m0 <= tol:
         return ai_c, af_c, m0, m0
-    gi, gf, table = flights.forward_grid(mass, (lo, hi), (lo_f, hi_f))
+    gi, gf, table = flights.forward_grid(mass, profile.finger.alpha_i_range, profile.finger.alpha_f_range)
     span = math.radians(span_deg)
     si = (gi >= ai_c - span - 1e-9) & (gi <= ai_c + span + 1e-9)
     sf = (gf >= af_c - span - 1e-9) & (gf <= af_c + span + 1e-9)
@@ -201,7 +197,6 @@ def plan_throw(
     With ``drag`` (the default) step 2 accounts for the extra air drag of the faster launch a moving arm gives;
     without it, the paper's drag-free v·T."""
     obj = profile.object(object_name)
-    arm = profile.arm
     notes: list[str] = []
     if bucket is not None:
         if arm_speed is not None:
@@ -232,7 +227,7 @@ def plan_throw(
     lo, hi = profile.finger.alpha_i_range
     lo_f, hi_f = profile.finger.alpha_f_range
     inside = lo <= ai <= hi and lo_f <= af <= hi_f
-    clipped = (min(max(ai, lo), hi), min(max(af, lo_f), hi_f))
+    clipped = profile.finger.commandable(ai, af)
     weight = BUCKET_APEX_WEIGHT if b is not None else 1.0
     ai_c, af_c, miss0, miss = _verified_command(model, profile, obj.mass, ai, af, h, r, apex_weight=weight)
     metric = f" (apex error counted {weight:g}x)" if weight != 1.0 else ""

@@ -177,6 +177,11 @@ class Finger(_Model):
             raise ValueError(f"(min, max) must be ordered, got ({math.degrees(v[0]):.1f}°, {math.degrees(v[1]):.1f}°)")
         return v
 
+    def commandable(self, alpha_i: float, alpha_f: float) -> tuple[float, float]:
+        """(α_i, α_f) clipped into the commandable box ``alpha_i_range`` × ``alpha_f_range`` [rad]."""
+        (lo, hi), (lo_f, hi_f) = self.alpha_i_range, self.alpha_f_range
+        return min(max(alpha_i, lo), hi), min(max(alpha_f, lo_f), hi_f)
+
 
 class Contact(_Model):
     table_friction: Annotated[float, Field(gt=0)] = Field(0.35, description="Object–table Coulomb friction.")

@@ -44,16 +44,14 @@ def query_errors(lp, plant, model, queries: dict[str, tuple[float, float]], *, o
                  trials: int = 5, seed_base: int = 0) -> list[dict]:
     """Throw each (range, height) query ``trials`` times, arm still, with the planned finger parameters; the mean
     absolute error of apex and range of each."""
-    from ..api import make_plan
+    from ..api import make_plan, planned_angles
     from ..controller import ThrowParams
     from ..throw import throw_once
 
-    f = lp.profile.finger
     rows = []
     for kind, (r, h) in queries.items():
         plan = make_plan(lp, object_name, height=h, range_=r, arm_speed=0.0, model=model)
-        ai = min(max(math.radians(plan["alpha_i_deg"]), f.alpha_i_range[0]), f.alpha_i_range[1])
-        af = min(max(math.radians(plan["alpha_f_deg"]), f.alpha_f_range[0]), f.alpha_f_range[1])
+        ai, af = planned_angles(lp, plan)
         herr, rerr = [], []
         for k in range(trials):
             o = throw_once(plant, lp, object_name, ThrowParams(ai, af, 0.0), seed_base + k).outcome

@@ -32,6 +32,7 @@ from ..backend import CONTROL_PERIOD, Command
 from ..ballistics import G
 from ..controller import State as ThrowState
 from ..controller import ThrowController, ThrowParams, drive, throw_setup
+from ..profile import SHAPE_KEYS
 from ..errors import FlickctlError
 from ..kinematics import FiveBarKinematics
 
@@ -234,7 +235,7 @@ def weigh(backend, lp, object_name: str, *, alpha_i: float | None = None, seed: 
 def shape_entry(spec) -> dict:
     """The shape fields of an object spec as unit strings, for the mass calibration file."""
     out = {"shape": spec.shape}
-    for key in ("diameter", "length", "width", "thickness", "chamfer"):
+    for key in SHAPE_KEYS[1:]:  # the dimensions after the shape
         v = getattr(spec, key)
         if v is not None:
             out[key] = f"{v * 1e3:.2f} mm"

@@ -388,6 +388,10 @@ def _array(raw, shape: tuple[int, ...], name: str, file: str) -> np.ndarray:
     return a
 
 
+#: flicks in each local fit of the planner's forward look-up (``CalibrationFlights``)
+NEAREST = 24
+
+
 class CalibrationFlights:
     """The calibration flicks a model was trained on, rows of (m, α_i, α_f, apex, stationary range[, c[, φ]]): the
     planner's forward look-up of what a command really does. Each answer is a locally weighted linear fit (tricube
@@ -407,7 +411,7 @@ class CalibrationFlights:
         self._scaled = rows[:, :3] / self._SCALE
         self._batch_cache: dict = {}
 
-    def _one(self, cols: tuple[int, ...], mass: float, alpha_i: float, alpha_f: float, k: int = 24
+    def _one(self, cols: tuple[int, ...], mass: float, alpha_i: float, alpha_f: float, k: int = NEAREST
              ) -> np.ndarray | None:
         """``forward_batch`` for a single command: its row of ``cols``, or None."""
         r = self.forward_batch(mass, np.array([alpha_i]), np.array([alpha_f]), cols=cols, k=k)
@@ -417,7 +421,7 @@ class CalibrationFlights:
     #: at zero instead of letting it swing
     _RIDGE = 1e-3
 
-    def forward_batch(self, mass: float, alpha_i, alpha_f, cols=(3, 4, 5), k: int = 24) -> np.ndarray | None:
+    def forward_batch(self, mass: float, alpha_i, alpha_f, cols=(3, 4, 5), k: int = NEAREST) -> np.ndarray | None:
         """Columns ``cols`` (default apex, range, c) for many commands at once: an (N, len(cols)) array, or None
         when a column is missing or fewer than k flicks have all of them."""
         cols = tuple(cols)
@@ -476,18 +480,18 @@ class CalibrationFlights:
                                             (float(np.percentile(c, 5)), float(np.percentile(c, 95))))
         return self._batch_cache["c_range"]
 
-    def forward(self, mass: float, alpha_i: float, alpha_f: float, k: int = 24) -> tuple[float, float] | None:
+    def forward(self, mass: float, alpha_i: float, alpha_f: float, k: int = NEAREST) -> tuple[float, float] | None:
         """(apex, stationary range) of a command; None with fewer than k flicks."""
         r = self._one((3, 4), mass, alpha_i, alpha_f, k)
         return None if r is None else (float(r[0]), float(r[1]))
 
-    def forward_c(self, mass: float, alpha_i: float, alpha_f: float, k: int = 24) -> float | None:
+    def forward_c(self, mass: float, alpha_i: float, alpha_f: float, k: int = NEAREST) -> float | None:
         """The parabola's c (its height at the flick point, x = 0) of a command's flights; None for flights stored
         without c (models trained before it was kept)."""
         r = self._one((5,), mass, alpha_i, alpha_f, k)
         return None if r is None else float(r[0])
 
-    def forward_drag(self, mass: float, alpha_i: float, alpha_f: float, k: int = 24) -> float | None:
+    def forward_drag(self, mass: float, alpha_i: float, alpha_f: float, k: int = NEAREST) -> float | None:
         """The drag area factor φ (share of face + side area) a command's flights showed; None for flights stored
         without it."""
         r = self._one((6,), mass, alpha_i, alpha_f, k)
@@ -505,15 +509,15 @@ class FlightLookup:
         """The calibration flicks stored with the model (None for a model without them)."""
         return self._flights
 
-    def forward(self, mass: float, alpha_i: float, alpha_f: float, k: int = 24) -> tuple[float, float] | None:
+    def forward(self, mass: float, alpha_i: float, alpha_f: float, k: int = NEAREST) -> tuple[float, float] | None:
         """The flight (apex, stationary range) of a command from the calibration flicks (``CalibrationFlights``)."""
         return None if self._flights is None else self._flights.forward(mass, alpha_i, alpha_f, k)
 
-    def forward_c(self, mass: float, alpha_i: float, alpha_f: float, k: int = 24) -> float | None:
+    def forward_c(self, mass: float, alpha_i: float, alpha_f: float, k: int = NEAREST) -> float | None:
         """The c of a command's flights from the calibration flicks (``CalibrationFlights``)."""
         return None if self._flights is None else self._flights.forward_c(mass, alpha_i, alpha_f, k)
 
-    def forward_drag(self, mass: float, alpha_i: float, alpha_f: float, k: int = 24) -> float | None:
+    def forward_drag(self, mass: float, alpha_i: float, alpha_f: float, k: int = NEAREST) -> float | None:
         """The drag area factor of a command's flights from the calibration flicks (``CalibrationFlights``)."""
         return None if self._flights is None else self._flights.forward_drag(mass, alpha_i, alpha_f, k)
 

@@ -13,19 +13,17 @@ from ..report import PAPER_TABLE1
 
 
 def table1_rows(lp, model, *, trials: int = 5, object_name: str = "disc24", on_row=None) -> list[dict]:
-    from ..api import make_plan
+    from ..api import make_plan, planned_angles
     from ..controller import ThrowParams
     from ..sim.noise import NoiseModel
     from ..sim.plant import BulletPlant, PlantSettings
     from ..throw import throw_once
 
-    f = lp.profile.finger
     rows = []
     with BulletPlant(lp.profile, settings=PlantSettings(obstacles=False), noise=NoiseModel.default()) as plant:
         for i, (v, h, h_paper, r_paper) in enumerate(PAPER_TABLE1):
             plan = make_plan(lp, object_name, height=h, range_=h, arm_speed=v, model=model)
-            ai = min(max(math.radians(plan["alpha_i_deg"]), f.alpha_i_range[0]), f.alpha_i_range[1])
-            af = min(max(math.radians(plan["alpha_f_deg"]), f.alpha_f_range[0]), f.alpha_f_range[1])
+            ai, af = planned_angles(lp, plan)
             herr, rerr, kinds = [], [], []
             for k in range(trials):
                 o = throw_once(plant, lp, object_name, ThrowParams(ai, af, v), 1000 + 10 * i + k).outcome
