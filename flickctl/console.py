@@ -128,17 +128,16 @@ def print_checks(rows: list[dict]) -> None:
 
 
 def print_report(report: dict, paper_table: str | None) -> None:
-    from .report import rows_for
+    from .report import rows_for, table_cells
 
-    rows = rows_for(report, paper_table)
+    cols, cells = table_cells(rows_for(report, paper_table))
     title = (f"{report.get('name') or ''} {report['campaign_id']}: {report['finished_trials']}/"
              f"{report['planned_trials']} trials")
     t = Table(title=title)
-    cols = list(dict.fromkeys(k for r in rows for k in r))
     for c in cols:
         t.add_column(c)
-    for r in rows:
-        t.add_row(*("" if r.get(c) is None else str(r.get(c)) for c in cols))
+    for row in cells:
+        t.add_row(*row)
     console.print(t)
     if paper_table == "table2":
         console.print("success n/N with its Wilson 95% interval; 'paper' is the paper's Table II (10 trials).")

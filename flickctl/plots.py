@@ -131,6 +131,7 @@ def plot_campaign(report: dict[str, Any], folder: str | Path) -> list[Path]:
     from matplotlib.figure import Figure
 
     from .profile import load_profile
+    from .report import is_hit
 
     folder = Path(folder)
     trials = report.get("_trials") or []
@@ -150,11 +151,9 @@ def plot_campaign(report: dict[str, Any], folder: str | Path) -> list[Path]:
         fig = Figure(figsize=(6, 3.2), dpi=100)
         FigureCanvasAgg(fig)
         ax = fig.add_subplot(1, 1, 1)
-        xs = [r["landing_x_m"] for r in results if r.get("landing_x_m") is not None]
-        ys = [r["max_height_m"] for r in results if r.get("landing_x_m") is not None]
-        colours = ["tab:green" if r["outcome"] == "in_bucket" and r.get("bucket") == b else "tab:red"
-                   for r in results if r.get("landing_x_m") is not None]
-        ax.scatter(xs, ys, c=colours, s=18)
+        landed = [r for r in results if r.get("landing_x_m") is not None]
+        ax.scatter([r["landing_x_m"] for r in landed], [r["max_height_m"] for r in landed], s=18,
+                   c=["tab:green" if is_hit(r, b) else "tab:red" for r in landed])
         target = next((r["plan"] for r in results if r.get("plan")), None)
         if target:
             ax.axvline(target["predicted_range_m"], color="tab:blue", lw=1, ls="--", label="planned landing")

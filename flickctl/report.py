@@ -38,6 +38,11 @@ def _target_label(target: dict) -> str:
     return f"ai {target['alpha_i_deg']:.1f} af {target['alpha_f_deg']:.1f} v {target['arm_speed_mps']:.2f}"
 
 
+def is_hit(result: dict, bucket: str | None) -> bool:
+    """A trial that came down in its target bucket (any bucket when the target names none)."""
+    return result["outcome"] == "in_bucket" and (bucket is None or result.get("bucket") == bucket)
+
+
 def summarise(campaign: dict, trials: list[dict], planned: list[dict]) -> dict:
     """The report object: per cell counts, success, intervals, MAE where a target height/range exists."""
     cells: dict[int, dict] = {}
@@ -53,9 +58,9 @@ def summarise(campaign: dict, trials: list[dict], planned: list[dict]) -> dict:
         res = c["results"]
         bucket = c["target"].get("bucket")
         # a landing in another bucket than the target is a failure of its own kind ("in_bucket2")
-        outcomes = Counter(r["outcome"] if r["outcome"] != "in_bucket" or bucket is None or r.get("bucket") == bucket
-                           else f"in_{r.get('bucket')}" for r in res)
-        successes = sum(1 for r in res if r["outcome"] == "in_bucket" and (bucket is None or r.get("bucket") == bucket))
+        outcomes = Counter(r["outcome"] if r["outcome"] != "in_bucket" or is_hit(r, bucket) else f"in_{r.get('bucket')}"
+                           for r in res)
+        successes = sum(1 for r in res if is_hit(r, bucket))
         lo, hi = wilson(successes, len(res))
         h_err = [abs(r["max_height_m"] - _target_height(r, c["target"])) for r in res
                  if r.get("max_height_m") is not None and _target_height(r, c["target"]) is not None]
@@ -138,11 +143,17 @@ def rows_for(report: dict, paper_table: str | None) -> list[dict]:
     return table1_rows(report)
 
 
+def table_cells(rows: list[dict]) -> tuple[list[str], list[list[str]]]:
+    """The report table's columns (in first-seen order) and each row's cells as text (blank for None)."""
+    cols = list(dict.fromkeys(k for r in rows for k in r))
+    return cols, [["" if r.get(c) is None else str(r.get(c)) for c in cols] for r in rows]
+
+
 def render(report: dict, fmt: str, paper_table: str | None) -> str:
     if fmt == "json":
         return json.dumps(report, indent=2)
     rows = rows_for(report, paper_table)
-    cols = list(dict.fromkeys(k for r in rows for k in r))
+    cols, cells = table_cells(rows)
     if fmt == "csv":
         buf = io.StringIO()
         w = csv.DictWriter(buf, fieldnames=cols)
@@ -151,6 +162,6 @@ def render(report: dict, fmt: str, paper_table: str | None) -> str:
         return buf.getvalue()
     if fmt == "markdown":
         lines = ["| " + " | ".join(cols) + " |", "|" + "---|" * len(cols)]
-        lines += ["| " + " | ".join("" if r.get(c) is None else str(r.get(c)) for c in cols) + " |" for r in rows]
+        lines += ["| " + " | ".join(row) + " |" for row in cells]
         return "\n".join(lines) + "\n"
     raise ValueError(fmt)

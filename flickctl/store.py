@@ -369,8 +369,8 @@ class TrialStore:
             except (TypeError, ValueError) as e:
                 raise self._err(f"planned trial {idx}: target is not JSON serialisable ({e})", field="planned") from None
             rows.append((idx, p.get("cell_index"), p.get("object"), target, p.get("seed")))
-        yaml_text = campaign_yaml if campaign_yaml is not None else None
-        campaign_hash = (hashlib.sha256(yaml_text.encode("utf-8")).hexdigest() if yaml_text is not None else None)
+        campaign_hash = (hashlib.sha256(campaign_yaml.encode("utf-8")).hexdigest() if campaign_yaml is not None
+                         else None)
         with self._guard("create a campaign"), self._write() as conn:
             created = _now()
             for _ in range(20):
@@ -383,7 +383,7 @@ class TrialStore:
                 "INSERT INTO campaigns (campaign_id, name, campaign_file, campaign_yaml, campaign_hash, profile_path,"
                 " profile_hash, model_hash, code_version, backend, base_seed, status, planned_trials, created_at)"
                 " VALUES (?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, 'running', ?, ?)",
-                (cid, name, None if campaign_file is None else str(campaign_file), yaml_text, campaign_hash,
+                (cid, name, None if campaign_file is None else str(campaign_file), campaign_yaml, campaign_hash,
                  None if profile_path is None else str(profile_path), profile_hash, model_hash, code_version,
                  backend, base_seed, len(rows), _iso(created)))
             conn.executemany(
@@ -393,23 +393,20 @@ class TrialStore:
 
     def missing_trials(self, campaign_id: str) -> list[dict]:
         """The planned trials not yet recorded, ordered by trial_index: {trial_index, cell_index, object, target, seed}."""
+        return self._plan_rows(campaign_id, only_missing=True)
+
+    def planned_trials(self, campaign_id: str) -> list[dict]:
+        """The whole plan, ordered by trial_index."""
+        return self._plan_rows(campaign_id, only_missing=False)
+
+    def _plan_rows(self, campaign_id: str, *, only_missing: bool) -> list[dict]:
+        missing = (" AND NOT EXISTS (SELECT 1 FROM trials AS t"
+                   "   WHERE t.campaign_id = p.campaign_id AND t.trial_index = p.trial_index)") if only_missing else ""
         with self._guard("read the plan"):
             self._require_campaign(campaign_id)
             rows = self._rows(
                 "SELECT p.trial_index, p.cell_index, p.object, p.target, p.seed FROM planned_trials AS p"
-                " WHERE p.campaign_id = ? AND NOT EXISTS (SELECT 1 FROM trials AS t"
-                "   WHERE t.campaign_id = p.campaign_id AND t.trial_index = p.trial_index)"
-                " ORDER BY p.trial_index", (campaign_id,))
-        for r in rows:
-            r["target"] = _loads(r["target"])
-        return rows
-
-    def planned_trials(self, campaign_id: str) -> list[dict]:
-        """The whole plan, ordered by trial_index."""
-        with self._guard("read the plan"):
-            self._require_campaign(campaign_id)
-            rows = self._rows("SELECT trial_index, cell_index, object, target, seed FROM planned_trials"
-                              " WHERE campaign_id = ? ORDER BY trial_index", (campaign_id,))
+                f" WHERE p.campaign_id = ?{missing} ORDER BY p.trial_index", (campaign_id,))
         for r in rows:
             r["target"] = _loads(r["target"])
         return rows
