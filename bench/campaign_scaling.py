@@ -13,7 +13,7 @@ import time
 from pathlib import Path
 
 from flickctl.api import run_batch
-from flickctl.store import open_store
+from flickctl.support.store import open_store
 
 
 def main() -> None:

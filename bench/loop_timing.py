@@ -19,12 +19,12 @@ import math
 
 import numpy as np
 
-from flickctl.controller import ThrowParams
+from flickctl.domain.profile import load_profile
 from flickctl.hardware.config import load_hardware
 from flickctl.hardware.emulator import EmulatedCell
-from flickctl.profile import load_profile
+from flickctl.services.controller import ThrowParams
+from flickctl.services.throwing import throw_once
 from flickctl.sim.noise import NoiseModel
-from flickctl.throw import throw_once
 
 
 def fake_ur(n: int) -> None:

@@ -19,11 +19,11 @@ from pathlib import Path
 import numpy as np
 
 from flickctl.api import flight_rows
-from flickctl.ballistics import parabola_from_height_range
-from flickctl.calibration.dataset import DatasetError, FlightData, file_hash, load_flights
-from flickctl.calibration.model import LearnedFingerModel, save_model, train
-from flickctl.planner import _consistent_step1, _verified_command, plan_throw
-from flickctl.profile import load_profile
+from flickctl.domain.ballistics import parabola_from_height_range
+from flickctl.domain.profile import load_profile
+from flickctl.services.calibration.dataset import DatasetError, FlightData, file_hash, load_flights
+from flickctl.services.calibration.model import LearnedFingerModel, save_model, train
+from flickctl.services.planning.planner import _consistent_step1, _verified_command, plan_throw
 
 LAB = Path("calibration/lab/flicks.csv")
 
@@ -115,7 +115,7 @@ def main() -> None:
         print(f"{name:50s} {len(ts)} calls: p50 {p50:.4f} ms  p99 {p99:.4f} ms{verdict}")
     # the model's share is tiny; show the other pieces of plan_throw: the planned flight (one per secant step of
     # the arm speed and one for the bar and bucket checks) and the calibration-flick look-ups
-    from flickctl import ballistics
+    from flickctl.domain import ballistics
 
     c = plan.launch_c_m
     t_flight = timed(lambda: ballistics.planned_flight(h, r, c, plan.arm_speed_mps, plan.drag_k_per_m),

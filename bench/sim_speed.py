@@ -13,8 +13,8 @@ import math
 import time
 from collections import defaultdict
 
-from flickctl.controller import ThrowParams, run_throw
-from flickctl.profile import load_profile
+from flickctl.domain.profile import load_profile
+from flickctl.services.controller import ThrowParams, run_throw
 from flickctl.sim.noise import NoiseModel
 from flickctl.sim.plant import BulletPlant
 

@@ -13,11 +13,11 @@ import tempfile
 from pathlib import Path
 
 from flickctl.api import calibration_train, load_model
-from flickctl.calibration.model import LearnedFingerModel
-from flickctl.calibration.curve import pick_queries, query_errors
-from flickctl.calibration.dataset import load_flights
-from flickctl.calibration.table1 import table1_rows
-from flickctl.profile import load_profile
+from flickctl.domain.profile import load_profile
+from flickctl.services.calibration.curve import pick_queries, query_errors
+from flickctl.services.calibration.dataset import load_flights
+from flickctl.services.calibration.model import LearnedFingerModel
+from flickctl.services.calibration.table1 import table1_rows
 from flickctl.sim.noise import NoiseModel
 from flickctl.sim.plant import BulletPlant, PlantSettings
 

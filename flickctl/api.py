@@ -6,65 +6,12 @@ import math
 import os
 from pathlib import Path
 
+from .domain.kinematics import FiveBarKinematics
+from .domain.profile import LoadedProfile, load_profile
 from .errors import FlickctlError, PlanningError, ProfileError
-from .kinematics import FiveBarKinematics
-from .planner import check_envelope, plan_throw
-from .profile import LoadedProfile, load_profile
-from .provenance import provenance
-
-
-def model_path(lp: LoadedProfile) -> Path | None:
-    """The profile's finger model file (planner.model, relative to the profile's folder), or None."""
-    m = lp.profile.planner.model
-    return None if m is None else Path(os.path.normpath(Path(lp.path).parent / m))
-
-
-def load_model(lp: LoadedProfile, *, required: bool = False):
-    """Planner step 1 for this profile: the learned model, checked against the profile's hash."""
-    from .calibration.model import LearnedFingerModel
-    from .errors import ModelUnavailable
-
-    path = model_path(lp)
-    if path is None:
-        if required:
-            raise ModelUnavailable("the profile names no finger model (planner.model); train one with "
-                                   "`flickctl calibrate train`", file=str(lp.path), field="planner.model")
-        return None
-    if not path.exists():
-        if required:
-            raise ModelUnavailable("model file not found; train it with `flickctl calibrate train`", file=str(path))
-        return None
-    return LearnedFingerModel.load(path, profile=lp.profile, profile_file=str(lp.path))
-
-
-def make_plan(profile: str | os.PathLike | LoadedProfile | None, object_name: str, *, bucket: str | None = None,
-              height: float | None = None, range_: float | None = None, arm_speed: float | None = None,
-              model=None, require_model: bool = False, drag: bool = True) -> dict:
-    """Plan a throw (see :func:`flickctl.planner.plan_throw`) and return it as a JSON-ready dict."""
-    lp = profile if isinstance(profile, LoadedProfile) else load_profile(profile)
-    if bucket is not None and (range_ is not None and height is None):
-        raise PlanningError("with --bucket, --range needs --height too")
-    if model is None:
-        model = load_model(lp, required=require_model)
-    try:
-        plan = plan_throw(lp.profile, object_name, bucket=bucket, height=height, range_=range_, arm_speed=arm_speed,
-                          model=model, drag=drag)
-    except ProfileError as e:  # an unknown object or bucket: name the profile it is not in
-        if e.file is not None:
-            raise
-        raise ProfileError(e.reason, file=str(lp.path), field=e.field) from None
-    out = plan.to_dict()
-    # predicted_range_m is where the commanded flight lands (R + v·T with the drag allowance), not its stationary
-    # range; the same value under the name that says so
-    out["predicted_landing_m"] = out["predicted_range_m"]
-    out["provenance"] = provenance(profile_hash=lp.hash, model_hash=plan.finger_model)
-    out["profile"] = str(lp.path)
-    return out
-
-
-def planned_angles(profile: LoadedProfile, plan: dict) -> tuple[float, float]:
-    """The (α_i, α_f) [rad] a plan from :func:`make_plan` commands, inside the commandable box."""
-    return profile.profile.finger.commandable(math.radians(plan["alpha_i_deg"]), math.radians(plan["alpha_f_deg"]))
+from .services.planning.planner import check_envelope
+from .services.planning.service import load_model, make_plan, model_path, planned_angles
+from .support.provenance import provenance
 
 
 def describe_profile(profile: str | os.PathLike | LoadedProfile | None) -> dict:
@@ -101,9 +48,9 @@ def run_throws(profile, object_name: str, alpha_i: float | None, alpha_f: float 
     it is true no further trial starts. ``plot`` is drawn from the trials that finished, however the run ends (a
     stop, an exception, a KeyboardInterrupt). Returns the trials as JSON-ready dicts.
     """
-    from .controller import ThrowParams
-    from .paths import check_output_file
-    from .throw import check_params, load_noise, make_backend, throw_once
+    from .services.controller import ThrowParams
+    from .services.throwing import check_params, load_noise, make_backend, throw_once
+    from .support.paths import check_output_file
 
     for path, opt in ((trace, "--trace"), (plot, "--plot"), (video, "--video")):
         check_output_file(path, opt)
@@ -161,7 +108,7 @@ def run_throws(profile, object_name: str, alpha_i: float | None, alpha_f: float 
                     recorder.save(video)
     finally:
         if plot is not None and with_paths:
-            from .plots import plot_throw
+            from .services.plots import plot_throw
 
             plot_throw(lp.profile, with_paths, plot, predicted=predicted,
                        title=f"{object_name}: alpha_i {math.degrees(alpha_i):.1f} deg, alpha_f "
@@ -174,7 +121,7 @@ def _append_trace(path, res, first: bool) -> None:
     import io
     from dataclasses import asdict, fields
 
-    from .controller import LogRow
+    from .services.controller import LogRow
 
     names = ["seed", *[f.name for f in fields(LogRow)]]
     buf = io.StringIO()  # one write per trial: an abort between trials leaves no half-written trial
@@ -211,8 +158,8 @@ def hardware_check(profile, hardware=None, *, emulate: bool = False) -> list[dic
 def calibration_collect(profile, out=None, *, samples: int = 440, seed: int = 0, workers: int = 1, noise: bool = True,
                         on_row=None, protocol: str = "placed") -> dict:
     """Collect (or resume) flick data in the plant; default file calibration/<cell>/flicks.csv."""
-    from .calibration.collect import collect
-    from .paths import check_output_file
+    from .services.calibration.collect import collect
+    from .support.paths import check_output_file
 
     lp = profile if isinstance(profile, LoadedProfile) else load_profile(profile)
     out = _dataset(lp, out)
@@ -246,10 +193,10 @@ def import_tracker(profile, file, *, object_name: str, alpha_i: float, alpha_f: 
     """A measured flight from a Tracker project or exported table, as one dataset row (appended if asked)."""
     import numpy as np
 
-    from .ballistics import estimate_drag
-    from .calibration.dataset import append_row
-    from .paths import check_output_file
-    from .tracker import flight_parabola, read_tracker
+    from .domain.ballistics import estimate_drag
+    from .services.calibration.dataset import append_row
+    from .services.tracker import flight_parabola, read_tracker
+    from .support.paths import check_output_file
 
     check_output_file(append, "--append", append=True)
     lp = profile if isinstance(profile, LoadedProfile) else load_profile(profile)
@@ -275,7 +222,7 @@ def import_tracker(profile, file, *, object_name: str, alpha_i: float, alpha_f: 
 
 
 def _predicted_path(plan: dict) -> list[tuple[float, float]]:
-    from .ballistics import planned_flight
+    from .domain.ballistics import planned_flight
 
     c = float(plan.get("launch_c_m", plan["parabola"]["c"]))
     path = planned_flight(plan["predicted_height_m"], plan["stationary_range_m"], c, plan["arm_speed_mps"],
@@ -285,7 +232,7 @@ def _predicted_path(plan: dict) -> list[tuple[float, float]]:
 
 def flight_rows(profile, flights) -> list[list[float | None]]:
     """The calibration flicks as a model file stores them: (m, α_i, α_f, apex, range, c, drag area factor or None)."""
-    from .calibration.dataset import flight_table
+    from .services.calibration.dataset import flight_table
 
     return [[float(v) if math.isfinite(v) else None for v in row] for row in flight_table(profile, flights)]
 
@@ -296,9 +243,9 @@ def calibration_train(profile, data=None, out=None, *, epochs: int = 3000, densi
 
     An existing model file is not overwritten unless ``force``: it may be the one the profile's planner uses and the
     campaigns in the store were planned with (their model hash names it)."""
-    from .calibration.dataset import file_hash, flick_basis, load_flights, read_rows
-    from .calibration.model import flick_key, save_model, train
-    from .paths import check_output_file
+    from .services.calibration.dataset import file_hash, flick_basis, load_flights, read_rows
+    from .services.calibration.model import flick_key, save_model, train
+    from .support.paths import check_output_file
 
     lp = profile if isinstance(profile, LoadedProfile) else load_profile(profile)
     data = _dataset(lp, data)
@@ -357,7 +304,7 @@ def _inside(path: Path, folder: Path) -> bool:
 def profiles_using(folder: Path, model: Path) -> list[tuple[Path, str]]:
     """The profiles (YAML files in ``folder``) whose planner.model resolves to ``model``, with the value they give.
     Read as plain YAML: a profile that does not validate still counts as a user of the file it names."""
-    from .profile import _plain, read_yaml
+    from .domain.profile import _plain, read_yaml
 
     out = []
     for f in sorted(Path(folder).glob("*.yaml")):
@@ -395,9 +342,9 @@ def _same_file(a: Path, b: Path) -> bool:
 
 
 def calibration_density(profile, data=None, out="density.png") -> str:
-    from .calibration.dataset import load_flights
-    from .calibration.figures import density_figure
-    from .paths import check_output_file
+    from .services.calibration.dataset import load_flights
+    from .services.calibration.figures import density_figure
+    from .support.paths import check_output_file
 
     check_output_file(out, "--out")
     lp = profile if isinstance(profile, LoadedProfile) else load_profile(profile)
@@ -414,9 +361,9 @@ def run_batch(campaign_file=None, *, resume: str | None = None, store=None, tria
     trials from that snapshot alone, so it needs none of the files, and reports (``on_notice``, one line) when the
     campaign file, the profile or the model on disk changed since. ``replan`` (with ``resume``) plans a new campaign
     from the current files instead and leaves the old one as it is."""
-    from .campaign import CampaignError, load_campaign, planned_trials, run_campaign
-    from .paths import check_store_writable
-    from .store import open_store
+    from .services.campaign import CampaignError, load_campaign, planned_trials, run_campaign
+    from .support.paths import check_store_writable
+    from .support.store import open_store
 
     if engine not in ("local", "ray"):
         raise CampaignError(f"unknown engine {engine!r}; use local or ray", field="--engine")
@@ -436,7 +383,7 @@ def run_batch(campaign_file=None, *, resume: str | None = None, store=None, tria
     prepared, plans = None, None
     if resume is None:
         # validate and plan everything before the store is touched: a bad campaign writes nothing
-        from .campaign import cell_plans
+        from .services.campaign import cell_plans
 
         camp, lp, text = load_campaign(campaign_file, trials, profile=profile)
         needs_model = any(c.alpha_i is None for c in camp.cells)
@@ -472,7 +419,7 @@ def run_batch(campaign_file=None, *, resume: str | None = None, store=None, tria
 
 
 def _report(st, cid: str, paper_table, trials: list[dict] | None = None) -> dict:
-    from .report import summarise
+    from .services.report import summarise
 
     info = st.campaign(cid)
     trials = st.trials(cid) if trials is None else trials
@@ -506,8 +453,8 @@ def profile_from_snapshot(snap: dict, *, campaign_id: str | None = None) -> Load
     """The LoadedProfile a :func:`profile_snapshot` was taken of (validated again: the same content and hash)."""
     from pydantic import ValidationError
 
-    from .profile import Profile, format_validation_error
-    from .store import StoreError
+    from .domain.profile import Profile, format_validation_error
+    from .support.store import StoreError
 
     where = f"the stored profile of campaign {campaign_id}" if campaign_id else "the stored profile"
     try:
@@ -550,8 +497,8 @@ def _campaign_from_text(text: str | None, label: str):
     from ruamel.yaml import YAML
     from ruamel.yaml.error import YAMLError
 
-    from .campaign import Campaign, CampaignError
-    from .profile import _plain, format_validation_error
+    from .domain.profile import _plain, format_validation_error
+    from .services.campaign import Campaign, CampaignError
 
     try:
         data = YAML(typ="safe").load(io.StringIO(text or ""))
@@ -576,7 +523,7 @@ def _file_hash(path: Path) -> str | None:
 
 def _resume_state(st, cid: str, on_notice):
     """(campaign, profile, cell plans) of a campaign to resume, from what the store holds."""
-    from .campaign import CampaignError, load_campaign
+    from .services.campaign import CampaignError, load_campaign
 
     info = st.campaign(cid)
     snap = st.snapshot(cid)
@@ -645,8 +592,8 @@ def _changes_since(info: dict, snap: dict) -> list[str]:
 def _replan_source(store, cid: str, campaign_file, trials):
     """For --replan: the current campaign file (given, else the one the campaign was started from) and its trials
     per cell (given, else the campaign's)."""
-    from .campaign import CampaignError
-    from .store import open_store
+    from .services.campaign import CampaignError
+    from .support.store import open_store
 
     with open_store(store, readonly=True) as st:
         info = st.campaign(cid)
@@ -694,7 +641,7 @@ def measured_by_hand(info: dict, snap: dict | None, trials: list[dict]) -> dict:
 
 def campaign_report(campaign_id: str, store=None) -> dict:
     """A campaign's report. It only reads, so the store is opened read-only (a store nobody may write works)."""
-    from .store import open_store
+    from .support.store import open_store
 
     with open_store(store, readonly=True) as st:
         info = st.campaign(campaign_id)
@@ -717,7 +664,7 @@ def campaign_report(campaign_id: str, store=None) -> dict:
 
 
 def list_campaigns(store=None) -> list[dict]:
-    from .store import open_store
+    from .support.store import open_store
 
     with open_store(store, readonly=True) as st:  # it only reads: works on a store nobody may write
         return st.campaigns()
@@ -731,10 +678,10 @@ def import_landing(campaign_id: str, trial_index: int, tracker_file, *, store=No
     A simulated trial (the plant or the emulated cell measured it) is refused, and so is a trial measured with
     Tracker before unless ``replace``; the store keeps every earlier version of the result
     (``TrialStore.measurements``)."""
-    from .outcome import classify_landing
-    from .paths import check_store_writable
-    from .store import open_store
-    from .tracker import flight_parabola, read_tracker
+    from .domain.outcome import classify_landing
+    from .services.tracker import flight_parabola, read_tracker
+    from .support.paths import check_store_writable
+    from .support.store import open_store
 
     check_store_writable(store, "--store", action="import-landing records the measurement in it")
     with open_store(store, create=False) as st:
@@ -775,10 +722,10 @@ def calibration_curve(profile, data=None, *, out="curve.png", csv_out=None, size
     """The paper's Fig. 6 learning curves, as PNG and CSV."""
     import csv
 
-    from .calibration.curve import learning_curve
-    from .calibration.dataset import load_flights
-    from .calibration.figures import learning_curve_figure
-    from .paths import check_output_file
+    from .services.calibration.curve import learning_curve
+    from .services.calibration.dataset import load_flights
+    from .services.calibration.figures import learning_curve_figure
+    from .support.paths import check_output_file
 
     out = Path(out)
     csv_out = Path(csv_out) if csv_out is not None else out.with_suffix(".csv")
@@ -807,9 +754,9 @@ def calibration_mass(profile, object_name: str, *, alpha_i: float | None = None,
     thickness, chamfer); in the simulator (or the emulated cell) ``sim_mass`` is the world object's true mass."""
     from pydantic import ValidationError
 
-    from .calibration.mass import weigh, write_mass
-    from .profile import SHAPE_KEYS, ObjectSpec, format_validation_error
-    from .throw import load_noise, make_backend
+    from .domain.profile import SHAPE_KEYS, ObjectSpec, format_validation_error
+    from .services.calibration.mass import weigh, write_mass
+    from .services.throwing import load_noise, make_backend
 
     given = profile.path if isinstance(profile, LoadedProfile) else profile
     # the world is the catalog's object; the calibration file is what the planner believes about it
@@ -885,8 +832,8 @@ def new_cell(name: str, source=None) -> dict:
 
     from ruamel.yaml import YAML
 
-    from .paths import check_output_file
-    from .profile import read_yaml, resolve_profile_path
+    from .domain.profile import read_yaml, resolve_profile_path
+    from .support.paths import check_output_file
 
     if not re.fullmatch(_CELL_NAME, name) or name.endswith((".yaml", ".yml")):
         raise FlickctlError(f"{name!r} is not a cell name: letters, digits, '_', '-' or '.', starting with a letter "
@@ -932,8 +879,8 @@ def profile_fit(profile) -> dict:
     """Whether the profile can plan: it validates, and its finger model (planner.model) loads and fits it (the flick
     keys agree). {profile, hash, objects, buckets, model, model_hash, fits (None without a model), differences
     [(field, model value, profile value)], box_warnings, error (the one-line reason it cannot plan, or None)}."""
-    from .calibration.model import LearnedFingerModel
     from .errors import ModelUnavailable
+    from .services.calibration.model import LearnedFingerModel
 
     lp = profile if isinstance(profile, LoadedProfile) else load_profile(profile)
     out = {"profile": str(lp.path), "hash": lp.hash, "objects": len(lp.profile.objects),
@@ -962,6 +909,6 @@ def profile_fit(profile) -> dict:
 
 
 def _jsonable(v):
-    from .calibration.model import _ABSENT
+    from .services.calibration.model import _ABSENT
 
     return None if v is _ABSENT else v

@@ -1,4 +1,4 @@
-"""Ballistics of the flicked object (flickctl.ballistics): property tests with hypothesis."""
+"""Ballistics of the flicked object (flickctl.domain.ballistics): property tests with hypothesis."""
 
 from __future__ import annotations
 
@@ -9,7 +9,7 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from flickctl import ballistics as B
+from flickctl.domain import ballistics as B
 
 heights = st.floats(min_value=0.05, max_value=2.0)
 ranges = st.floats(min_value=0.05, max_value=2.0)

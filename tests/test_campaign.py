@@ -54,7 +54,7 @@ def comparable(results: list[dict]) -> dict:
 
 
 def store_trials(path: Path, cid: str) -> list[dict]:
-    from flickctl.store import open_store
+    from flickctl.support.store import open_store
 
     with open_store(path, create=False) as st:
         return [{**t, "trial_index": t["trial_index"]} for t in st.trials(cid)]
@@ -101,7 +101,7 @@ def test_results_do_not_depend_on_the_number_of_workers(tmp_path):
 
 def test_sigkill_at_random_points_loses_and_duplicates_nothing(tmp_path):
     from flickctl.api import run_batch
-    from flickctl.store import open_store
+    from flickctl.support.store import open_store
 
     camp = write_campaign(tmp_path, trials=3)
     reference = run_batch(camp, store=tmp_path / "ref.sqlite")
@@ -170,7 +170,7 @@ def test_unreadable_newer_and_locked_stores_are_clean_errors(capsys, tmp_path_fa
     assert junk.read_bytes() == b"this is junk" * 100
     # a store from a newer flickctl
     newer = folder / "b.sqlite"
-    from flickctl.store import FORMAT_VERSION, open_store
+    from flickctl.support.store import FORMAT_VERSION, open_store
 
     with open_store(newer):
         pass
@@ -189,7 +189,7 @@ def test_unreadable_newer_and_locked_stores_are_clean_errors(capsys, tmp_path_fa
     holder.execute("BEGIN EXCLUSIVE")
     try:
         from flickctl.api import run_batch
-        from flickctl.store import StoreError
+        from flickctl.support.store import StoreError
 
         with pytest.raises(StoreError) as ei:
             run_batch(camp, store=locked)
@@ -227,7 +227,7 @@ def test_a_landing_measured_with_tracker_is_refused_for_a_simulated_trial(capsys
     # keeps the history (tests/test_results_safety.py). A simulated trial was measured by the plant: refused.
     import numpy as np
 
-    from flickctl.ballistics import parabola_from_height_range
+    from flickctl.domain.ballistics import parabola_from_height_range
 
     camp = write_campaign(tmp_path, trials=1)
     code, out, err = run(capsys, "batch", camp, "--store", tmp_path / "s.sqlite", "--json")

@@ -10,7 +10,7 @@ import pytest
 
 from flickctl.api import make_plan, model_path
 from flickctl.cli import main
-from flickctl.profile import load_profile
+from flickctl.domain.profile import load_profile
 
 ROOT = Path(__file__).resolve().parents[1]
 TABLE2 = ("disc24", "disc35", "thin19", "pcb1", "pcb2", "nut27", "carton")
@@ -156,7 +156,7 @@ def body_margin(lp, plan: dict) -> float:
     by the radius, less the radius and the bar's height."""
     import numpy as np
 
-    from flickctl.ballistics import planned_flight
+    from flickctl.domain.ballistics import planned_flight
 
     bar = lp.profile.cell.bar
     r = lp.profile.object(plan["object"]).half_size
@@ -203,7 +203,7 @@ def with_objects(ws: Path, **objects: str) -> Path:
 
 
 def test_a_60mm_disc_is_refused_up_front_with_the_reason(ws, capsys, monkeypatch):
-    import flickctl.throw as throw
+    import flickctl.services.throwing as throw
 
     def boom(*a, **k):
         raise AssertionError("a throw started")

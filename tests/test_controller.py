@@ -6,10 +6,10 @@ import math
 
 import pytest
 
-from flickctl.backend import CONTROL_PERIOD, Backend, CellState, Command, ThrowSetup
-from flickctl.controller import State, ThrowController, ThrowParams, run_throw, throw_setup
-from flickctl.kinematics import FiveBarKinematics
-from flickctl.profile import load_profile
+from flickctl.domain.kinematics import FiveBarKinematics
+from flickctl.domain.port import CONTROL_PERIOD, Backend, CellState, Command, ThrowSetup
+from flickctl.domain.profile import load_profile
+from flickctl.services.controller import State, ThrowController, ThrowParams, run_throw, throw_setup
 
 
 @pytest.fixture(scope="module")

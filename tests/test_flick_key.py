@@ -1,7 +1,7 @@
 """The flick key (issue 12): a finger model fits every profile whose calibration flicks would be the same.
 
-The key hashes exactly the fields that shape a calibration flick (flickctl.profile.flick_fields and
-flickctl.calibration.model.plant_fields). Moving the bar or the buckets, editing the catalog or the planner keeps
+The key hashes exactly the fields that shape a calibration flick (flickctl.domain.profile.flick_fields and
+flickctl.services.calibration.model.plant_fields). Moving the bar or the buckets, editing the catalog or the planner keeps
 the shipped model; changing the finger does not, and the message names each field with both values. A seeded A/B in
 the plant shows that the fields the key leaves out really do not change a calibration flick.
 """
@@ -17,10 +17,10 @@ from pathlib import Path
 import pytest
 
 from flickctl.api import calibration_train, load_model, make_plan
-from flickctl.calibration.dataset import flick_basis, read_rows
-from flickctl.calibration.model import LearnedFingerModel, content_hash, flick_key
+from flickctl.domain.profile import LoadedProfile, _plain, load_profile, parse_profile, read_yaml
 from flickctl.errors import FlickctlError, ModelUnavailable
-from flickctl.profile import LoadedProfile, _plain, load_profile, parse_profile, read_yaml
+from flickctl.services.calibration.dataset import flick_basis, read_rows
+from flickctl.services.calibration.model import LearnedFingerModel, content_hash, flick_key
 
 ROOT = Path(__file__).resolve().parents[1]
 LAB = ROOT / "profiles" / "lab.yaml"
@@ -281,7 +281,7 @@ def _flick(profile_data: dict, protocol: str, alpha_i_deg: float = 27.0, alpha_f
     noise of a collection; the row without ``source`` (which names the profile's hash)."""
     import inspect
 
-    from flickctl.calibration import collect
+    from flickctl.services.calibration import collect
 
     lp = LoadedProfile(profile=parse_profile(profile_data), path=LAB)
     args = (lp, True) + ((protocol,) if "protocol" in inspect.signature(collect._init_worker).parameters else ())
@@ -298,7 +298,7 @@ def _flick(profile_data: dict, protocol: str, alpha_i_deg: float = 27.0, alpha_f
 
 
 def _protocols() -> tuple[str, ...]:
-    from flickctl.calibration import collect
+    from flickctl.services.calibration import collect
 
     return tuple(getattr(collect, "PROTOCOLS", ("scooped",)))  # the placed protocol, once the plant has it
 

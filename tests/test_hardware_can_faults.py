@@ -9,18 +9,18 @@ import subprocess
 import pytest
 from can import CanOperationError
 
-from flickctl.backend import CONTROL_PERIOD
-from flickctl.controller import ThrowParams
+from flickctl.domain.port import CONTROL_PERIOD
+from flickctl.domain.profile import load_profile
 from flickctl.errors import BackendError
 from flickctl.hardware import odrive_can as oc
 from flickctl.hardware.cell import check_socketcan_bitrate, socketcan_bitrate
 from flickctl.hardware.config import load_hardware
 from flickctl.hardware.emulator import EmulatedCell, Fault
 from flickctl.hardware.odrive import SENT_LOG_FRAMES, FingerMotors
-from flickctl.profile import load_profile
+from flickctl.services.controller import ThrowParams
+from flickctl.services.throwing import throw_once
 from flickctl.sim.noise import NoiseModel
-from flickctl.store import open_store
-from flickctl.throw import throw_once
+from flickctl.support.store import open_store
 
 LP = load_profile("profiles/lab.yaml")
 HW = load_hardware("hardware/cell.yaml")
@@ -87,7 +87,7 @@ def test_stale_frames_are_flushed_before_a_throw_and_the_sent_log_is_bounded():
                 cell._send(*oc.Heartbeat(HW.motors[0].node_id, 0x1, oc.AxisState.IDLE, oc.ProcedureResult.SUCCESS,
                                          False).encode())
             before = backend.motors.flushed
-            from flickctl.controller import throw_setup
+            from flickctl.services.controller import throw_setup
 
             setup, _ = throw_setup(LP.profile, "disc24", math.radians(25))
             backend.reset(setup)
@@ -136,7 +136,7 @@ def test_a_trip_idles_the_motors_before_it_stops_the_arm(monkeypatch):
     order: list[str] = []
     try:
         with backend:
-            from flickctl.controller import throw_setup
+            from flickctl.services.controller import throw_setup
 
             setup, _ = throw_setup(LP.profile, "disc24", math.radians(25))
             backend.reset(setup)

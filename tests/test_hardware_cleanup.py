@@ -13,22 +13,22 @@ import math
 import pytest
 from can.interfaces import virtual
 
-from flickctl.backend import CONTROL_PERIOD
-from flickctl.controller import throw_setup
+from flickctl.domain.kinematics import FiveBarKinematics
+from flickctl.domain.port import CONTROL_PERIOD
+from flickctl.domain.profile import load_profile
 from flickctl.errors import BackendError
 from flickctl.hardware import odrive_can as oc
-from flickctl.hardware.backend import APPROACH_SPEED_MPS, REDUCED_SPEED_MPS, ConnectError
+from flickctl.hardware.adapter import APPROACH_SPEED_MPS, REDUCED_SPEED_MPS, ConnectError
 from flickctl.hardware.config import load_hardware
 from flickctl.hardware.emulator import BenchCell, EmulatedCell
-from flickctl.kinematics import FiveBarKinematics
-from flickctl.profile import load_profile
+from flickctl.services.controller import throw_setup
 
 LP = load_profile("profiles/lab.yaml")
 PROFILE = LP.profile
 HW = load_hardware("hardware/cell.yaml")
 SETUP, _ = throw_setup(PROFILE, "disc24", math.radians(25))
 RUN_UP_X = SETUP.tcp_x0 - SETUP.tcp_v0**2 / (2 * PROFILE.arm.max_acceleration)
-LOGGER = "flickctl.hardware.backend"
+LOGGER = "flickctl.hardware.adapter"
 
 
 def open_queues(channel: str) -> int:

@@ -4,21 +4,20 @@ from __future__ import annotations
 
 import math
 
-import pytest
-
 import can  # noqa: F401 - python-can, a test dependency (the emulated CAN bus): missing, this module errors
-import serial  # noqa: F401 - pyserial, a test dependency (the emulated IR sensor): missing, this module errors
 import pybullet  # noqa: F401 - a core dependency: without it this module errors, it never skips
+import pytest
+import serial  # noqa: F401 - pyserial, a test dependency (the emulated IR sensor): missing, this module errors
 
-from flickctl.backend import CONTROL_PERIOD
-from flickctl.controller import ThrowParams
+from flickctl.domain.port import CONTROL_PERIOD
+from flickctl.domain.profile import load_profile
 from flickctl.hardware import odrive_can as oc
 from flickctl.hardware.config import load_hardware
 from flickctl.hardware.emulator import EmulatedCell, Fault
-from flickctl.profile import load_profile
+from flickctl.services.controller import ThrowParams
+from flickctl.services.throwing import throw_once
 from flickctl.sim.noise import NoiseModel
 from flickctl.sim.plant import BulletPlant
-from flickctl.throw import throw_once
 
 PARAMS = ThrowParams(math.radians(25), math.radians(-10), 0.85)
 
@@ -101,7 +100,7 @@ def test_a_fault_after_the_flight_is_measured_does_not_lose_the_trial(lp, hw):
 
 
 def test_ctrl_c_stops_the_arm_and_idles_the_motors(lp, hw):
-    from flickctl.controller import run_throw
+    from flickctl.services.controller import run_throw
 
     cell = EmulatedCell(lp.profile, hw, noise=NoiseModel.default())
     backend = cell.make_backend()

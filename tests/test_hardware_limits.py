@@ -8,13 +8,13 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from flickctl.backend import Command
+from flickctl.domain.kinematics import FiveBarKinematics
+from flickctl.domain.port import Command
+from flickctl.domain.profile import load_profile
 from flickctl.hardware import odrive_can as oc
+from flickctl.hardware.adapter import HardwareBackend
 from flickctl.hardware.arm import Arm, ArmState
-from flickctl.hardware.backend import HardwareBackend
 from flickctl.hardware.config import load_hardware
-from flickctl.kinematics import FiveBarKinematics
-from flickctl.profile import load_profile
 
 PROFILE = load_profile("profiles/lab.yaml").profile
 HW = load_hardware("hardware/cell.yaml")

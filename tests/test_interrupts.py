@@ -51,7 +51,7 @@ def comparable(trials: list[dict]) -> dict:
 
 
 def stored(store: Path) -> tuple[dict, list[dict]]:
-    from flickctl.store import open_store
+    from flickctl.support.store import open_store
 
     with open_store(store, create=False) as st:
         cid = st.campaigns()[0]["campaign_id"]
@@ -243,8 +243,8 @@ def test_a_killed_worker_fails_its_trial_and_the_campaign_finishes(tmp_path, run
 def test_a_worker_that_exits_mid_trial_is_replaced(tmp_path, monkeypatch, reference):
     """The pool in-process: trial 4's worker calls os._exit (the fork start method carries the patch into the
     workers); that trial is aborted with the exit code, every other trial is the reference's."""
-    from flickctl import campaign
     from flickctl.api import run_batch
+    from flickctl.services import campaign
 
     real = campaign._run_trial
 
@@ -265,9 +265,9 @@ def test_a_worker_that_exits_mid_trial_is_replaced(tmp_path, monkeypatch, refere
 
 @pytest.mark.parametrize("workers", [1, 2])
 def test_a_campaign_that_raises_ends_failed_with_the_error(tmp_path, monkeypatch, workers):
-    from flickctl import campaign
     from flickctl.api import run_batch
     from flickctl.errors import BackendError
+    from flickctl.services import campaign
 
     real = campaign._run_trial
 
@@ -363,7 +363,7 @@ OLD_CAMPAIGNS = """CREATE TABLE campaigns (
 
 
 def test_a_store_from_before_the_failed_status_is_upgraded_in_place(tmp_path):
-    from flickctl.store import _SCHEMA, open_store
+    from flickctl.support.store import _SCHEMA, open_store
 
     path = tmp_path / "old.sqlite"
     con = sqlite3.connect(path)

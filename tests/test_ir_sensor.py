@@ -77,7 +77,7 @@ def test_constants():
     assert irs.BAUD_MARGIN == pytest.approx(1.44)
     assert irs.MAX_FRAME_RATE_HZ == pytest.approx(1440)
     assert irs.FRAME_WIRE_TIME_S == pytest.approx(694.4e-6, rel=1e-3)
-    from flickctl.profile import Sensor
+    from flickctl.domain.profile import Sensor
 
     assert irs.DEFAULT_WINDOW_M == (Sensor().window_min, Sensor().window_max)
 

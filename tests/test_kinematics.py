@@ -1,4 +1,4 @@
-"""Kinematics of the parallelogram five-bar finger (flickctl.kinematics)."""
+"""Kinematics of the parallelogram five-bar finger (flickctl.domain.kinematics)."""
 
 from __future__ import annotations
 
@@ -10,8 +10,8 @@ import pytest
 from hypothesis import given
 from hypothesis import strategies as st
 
-from flickctl.kinematics import FiveBarKinematics
-from flickctl.profile import Finger, load_profile
+from flickctl.domain.kinematics import FiveBarKinematics
+from flickctl.domain.profile import Finger, load_profile
 
 LAB = Path(__file__).resolve().parents[1] / "profiles" / "lab.yaml"
 FINGER = load_profile(LAB).profile.finger

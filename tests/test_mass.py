@@ -9,9 +9,9 @@ from pathlib import Path
 import pytest
 
 from flickctl.cli import main
+from flickctl.domain.profile import load_profile
 from flickctl.errors import ProfileError
-from flickctl.profile import load_profile
-from flickctl.throw import load_noise
+from flickctl.services.throwing import load_noise
 
 ROOT = Path(__file__).resolve().parents[1]
 LAB = ROOT / "profiles" / "lab.yaml"
@@ -61,7 +61,7 @@ def test_weighs_disc24_within_a_gram_and_writes_the_calibration(cell, capsys):
     assert code == 0, err
     assert json.loads(out)["mass_kg"] == pytest.approx(res["mass_kg"], abs=1e-5)
     # a second --write keeps the first entry and the file's header comment
-    from flickctl.calibration.mass import Weighing, write_mass
+    from flickctl.services.calibration.mass import Weighing, write_mass
 
     write_mass(lp, Weighing("disc14", 0.0141, 1e-5, 0.014, 0.09, 10, (0, 0), (0, 0), (0, 0), 25.0, 0))
     text = written.read_text()

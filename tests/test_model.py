@@ -14,11 +14,11 @@ import numpy as np
 import pytest
 from PIL import Image
 
-from flickctl.ballistics import Parabola, parabola_from_height_range
-from flickctl.calibration.dataset import FlightData
-from flickctl.calibration.figures import density_figure, learning_curve_figure
-from flickctl.calibration.model import LearnedFingerModel, density_weights, save_model, train
+from flickctl.domain.ballistics import Parabola, parabola_from_height_range
 from flickctl.errors import FlickctlError, ModelUnavailable
+from flickctl.services.calibration.dataset import FlightData
+from flickctl.services.calibration.figures import density_figure, learning_curve_figure
+from flickctl.services.calibration.model import LearnedFingerModel, density_weights, save_model, train
 
 MASSES = (0.014, 0.024, 0.033, 0.043)
 ROOT = Path(__file__).resolve().parents[1]
@@ -175,7 +175,7 @@ def test_save_load_round_trip(trained, model_file):
     assert np.allclose([ai, af], trained.predict_batch(test.inputs()[:1])[0], atol=1e-12)
     import json
 
-    from flickctl.calibration.model import content_hash
+    from flickctl.services.calibration.model import content_hash
 
     assert m.hash == content_hash(json.loads(model_file.read_text())) and len(m.hash) == 64
     assert m.dataset_hash == "d" * 64 and m.profile_hash == "a" * 64
@@ -189,7 +189,7 @@ def test_loading_without_a_profile_skips_the_fit_check(model_file):
 
 
 def test_a_model_without_a_flick_key_fits_no_profile(model_file):
-    from flickctl.profile import load_profile
+    from flickctl.domain.profile import load_profile
 
     m = LearnedFingerModel.load(model_file)
     with pytest.raises(ModelUnavailable) as ei:
@@ -250,7 +250,7 @@ def test_a_model_of_another_format_is_refused(model_file, plain_dir):
 
 
 def test_a_model_from_a_newer_flickctl_is_refused(model_file, plain_dir):
-    from flickctl.calibration.model import VERSION
+    from flickctl.services.calibration.model import VERSION
 
     p = _write_payload(model_file, plain_dir, "m.json", version=VERSION + 1)
     with pytest.raises(ModelUnavailable) as ei:
@@ -352,7 +352,7 @@ def test_malformed_stored_flights_are_a_clear_error(model_file, tmp_path, flight
 def test_appending_to_a_dataset_with_an_older_header_keeps_the_columns_aligned(tmp_path):
     import csv
 
-    from flickctl.calibration.dataset import COLUMNS, append_row, read_rows
+    from flickctl.services.calibration.dataset import COLUMNS, append_row, read_rows
 
     old = [c for c in COLUMNS if c != "drag_k_per_m"]
     p = tmp_path / "old.csv"
@@ -372,7 +372,7 @@ def _flight_rows(data: FlightData) -> np.ndarray:
 def test_flick_look_up_reproduces_a_linear_map_at_the_edges_and_between_masses():
     """A locally linear fit returns a linear map exactly, also at the corner of the commanded box and for a mass
     between the training masses, where a mean of the nearest flicks is pulled toward the interior."""
-    from flickctl.calibration.model import CalibrationFlights
+    from flickctl.services.calibration.model import CalibrationFlights
 
     rng = np.random.default_rng(4)
     n = 300
@@ -390,7 +390,7 @@ def test_flick_look_up_reproduces_a_linear_map_at_the_edges_and_between_masses()
 
 
 def test_flick_look_up_predicts_a_curved_map_it_did_not_store(data):
-    from flickctl.calibration.model import CalibrationFlights
+    from flickctl.services.calibration.model import CalibrationFlights
 
     flights = CalibrationFlights(_flight_rows(data))
     rng = np.random.default_rng(9)
@@ -401,7 +401,7 @@ def test_flick_look_up_predicts_a_curved_map_it_did_not_store(data):
 
 
 def test_queries_for_a_test_mass_lie_where_its_neighbouring_masses_fly(data):
-    from flickctl.calibration.curve import pick_queries
+    from flickctl.services.calibration.curve import pick_queries
 
     # make the lightest flights reach far higher than any other: bins only they reach must not be picked for 35 g
     tall = data.subset(np.nonzero(np.isclose(data.mass, 0.014))[0])

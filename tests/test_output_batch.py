@@ -81,8 +81,8 @@ def test_batch_profile_overrides_and_is_stored(capsys, tmp_path):
     out, err = capsys.readouterr()
     assert code == 0, err
     cid = json.loads(out)["campaign_id"]
-    from flickctl.profile import load_profile
-    from flickctl.store import open_store
+    from flickctl.domain.profile import load_profile
+    from flickctl.support.store import open_store
 
     with open_store(store, create=False) as st:
         info = st.campaign(cid)

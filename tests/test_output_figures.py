@@ -10,8 +10,8 @@ import pybullet  # noqa: F401 - a core dependency: without it this module errors
 import pytest
 from PIL import Image
 
-from flickctl.profile import load_profile
-from flickctl.report import summarise, table2_rows
+from flickctl.domain.profile import load_profile
+from flickctl.services.report import summarise, table2_rows
 
 ROOT = Path(__file__).resolve().parents[1]
 LAB = ROOT / "profiles" / "lab.yaml"
@@ -43,7 +43,7 @@ def _report():
 
 
 def test_campaign_figures(tmp_path):
-    from flickctl.plots import plot_campaign
+    from flickctl.services.plots import plot_campaign
 
     rep = _report()
     paths = plot_campaign(rep, tmp_path, table2_rows(rep, PAPER_CELL))
@@ -60,7 +60,7 @@ def test_campaign_figures(tmp_path):
 
 
 def test_open_table_cells_draw_no_bar_or_buckets(tmp_path):
-    from flickctl.plots import plot_throw
+    from flickctl.services.plots import plot_throw
 
     rep = _report()
     profile = load_profile(LAB).profile
@@ -75,7 +75,7 @@ def test_open_table_cells_draw_no_bar_or_buckets(tmp_path):
 
 
 def test_gif_is_large_framed_on_the_throw_and_draws_the_bar(tmp_path):
-    from flickctl.controller import ThrowParams, run_throw
+    from flickctl.services.controller import ThrowParams, run_throw
     from flickctl.sim.plant import BulletPlant
     from flickctl.sim.video import INSET_SCALE, VideoRecorder
 

@@ -54,12 +54,12 @@ def refused(code: int, err: str, option: str, path: Path, words: str) -> None:
 def no_work(monkeypatch):
     """Any throw, flick, training or figure started fails the test loudly."""
     import flickctl.api as api
-    import flickctl.calibration.collect as collect
-    import flickctl.calibration.curve as curve
-    import flickctl.calibration.dataset as dataset
-    import flickctl.calibration.model as model
-    import flickctl.campaign as campaign
-    import flickctl.throw as throw
+    import flickctl.services.calibration.collect as collect
+    import flickctl.services.calibration.curve as curve
+    import flickctl.services.calibration.dataset as dataset
+    import flickctl.services.calibration.model as model
+    import flickctl.services.campaign as campaign
+    import flickctl.services.throwing as throw
 
     def boom(*a, **k):
         raise AssertionError("the work started before the output path was checked")
@@ -153,7 +153,7 @@ def test_calibration_outputs_are_checked_before_the_work(capsys, no_work, places
 
 
 def test_collect_makes_missing_folders_of_its_dataset(capsys, tmp_path, monkeypatch):
-    import flickctl.calibration.collect as collect
+    import flickctl.services.calibration.collect as collect
 
     ran = []
     monkeypatch.setattr(collect, "_flick", lambda job: ran.append(job) or {"sample": job["sample"]})

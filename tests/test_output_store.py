@@ -14,7 +14,7 @@ from pathlib import Path
 import pytest
 
 from flickctl.cli import main
-from flickctl.store import open_store
+from flickctl.support.store import open_store
 
 ROOT = Path(__file__).resolve().parents[1]
 LAB = ROOT / "profiles" / "lab.yaml"
@@ -193,9 +193,9 @@ def test_a_killed_campaign_shows_as_interrupted(capsys, tmp_path):
 
 def test_a_reused_pid_is_not_the_owner(tmp_path):
     """The owner is the PID *and* its start time: a later process with the same PID does not keep it running."""
-    from flickctl.store import _proc_start, owner_alive
-
     import socket
+
+    from flickctl.support.store import _proc_start, owner_alive
 
     me = os.getpid()
     start = _proc_start(me)
@@ -209,7 +209,7 @@ def test_a_reused_pid_is_not_the_owner(tmp_path):
 def test_the_store_grows_with_what_is_finished(tmp_path):
     """A 14-cell campaign of 100 000 trials per cell: the plan is 14 runs, not 1.4 million rows; each recorded
     trial adds its own plan row; the plan reads back whole and a trial that disagrees with it is still refused."""
-    from flickctl.store import StoreError
+    from flickctl.support.store import StoreError
 
     store = tmp_path / "big.sqlite"
     n = 100_000

@@ -10,8 +10,8 @@ import pytest
 from rich.console import Console
 
 import flickctl.console as con
-from flickctl.outcome import OUTCOMES
-from flickctl.report import PAPER_TABLE2, render, summarise
+from flickctl.domain.outcome import OUTCOMES
+from flickctl.services.report import PAPER_TABLE2, render, summarise
 
 ROOT = Path(__file__).resolve().parents[1]
 LAB = ROOT / "profiles" / "lab.yaml"

@@ -16,8 +16,8 @@ from pathlib import Path
 import pytest
 
 from flickctl.cli import main
-from flickctl.planner import plan_throw, target_for_bucket
-from flickctl.profile import load_profile
+from flickctl.domain.profile import load_profile
+from flickctl.services.planning.planner import plan_throw, target_for_bucket
 
 ROOT = Path(__file__).resolve().parents[1]
 LAB_FILE = ROOT / "profiles" / "lab.yaml"
@@ -294,7 +294,7 @@ def test_lab_bucket_plan_reports_finger_parameters(capsys):
     assert lo <= math.radians(d["alpha_i_deg"]) <= hi
     # the reported angles are the commanded ones: the model file's own look-up of the calibration flicks at those
     # angles (loaded here independently of the plan) gives the apex and stationary range the plan reports
-    from flickctl.calibration.model import LearnedFingerModel
+    from flickctl.services.calibration.model import LearnedFingerModel
 
     model = LearnedFingerModel.load(LAB_FILE.parent.parent / "calibration" / "lab" / "model.json")
     apex, stationary = model.forward(lp.profile.objects["disc14"].mass, math.radians(d["alpha_i_deg"]),

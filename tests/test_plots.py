@@ -8,10 +8,10 @@ import numpy as np
 import pytest
 from PIL import Image
 
-from flickctl.ballistics import fit_parabola, parabola_from_height_range
+from flickctl.domain.ballistics import fit_parabola, parabola_from_height_range
+from flickctl.domain.profile import load_profile
 from flickctl.errors import FlickctlError
-from flickctl.plots import plot_throw
-from flickctl.profile import load_profile
+from flickctl.services.plots import plot_throw
 
 
 @pytest.fixture(scope="module")
@@ -73,6 +73,6 @@ def test_missing_folder_is_a_flickctl_error(profile, tmp_path):
 def test_matplotlib_is_not_imported_with_the_module():
     import subprocess
 
-    code = "import flickctl.plots, sys; print('matplotlib' in sys.modules)"
+    code = "import flickctl.services.plots, sys; print('matplotlib' in sys.modules)"
     r = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
     assert r.stdout.strip() == "False"

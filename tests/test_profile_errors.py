@@ -18,8 +18,8 @@ from hypothesis import strategies as st
 from ruamel.yaml import YAML
 
 from flickctl.cli import main
+from flickctl.domain.profile import Profile, _plain, parse_profile, read_yaml
 from flickctl.errors import ProfileError
-from flickctl.profile import Profile, _plain, parse_profile, read_yaml
 
 ROOT = Path(__file__).resolve().parents[1]
 LAB = ROOT / "profiles" / "lab.yaml"

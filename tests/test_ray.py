@@ -16,8 +16,8 @@ import ray
 
 from flickctl.api import run_batch
 from flickctl.cli import main
-from flickctl.profile import LoadedProfile
-from flickctl.store import open_store
+from flickctl.domain.profile import LoadedProfile
+from flickctl.support.store import open_store
 
 LAB = Path(__file__).resolve().parents[1] / "profiles" / "lab.yaml"
 

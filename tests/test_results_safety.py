@@ -13,9 +13,9 @@ import numpy as np
 import pytest
 
 from flickctl.api import campaign_snapshot, run_batch
-from flickctl.campaign import cell_plans, load_campaign, planned_trials
 from flickctl.cli import main
-from flickctl.store import FORMAT_VERSION, StoreError, open_store
+from flickctl.services.campaign import cell_plans, load_campaign, planned_trials
+from flickctl.support.store import FORMAT_VERSION, StoreError, open_store
 
 ROOT = Path(__file__).resolve().parents[1]
 LAB = ROOT / "profiles" / "lab.yaml"
@@ -34,7 +34,7 @@ def cli(capsys, *args):
 
 def flight_table(path: Path, height: float, landing: float) -> Path:
     """An exported Tracker table of a flight with this apex that comes down at ``landing`` [m]."""
-    from flickctl.ballistics import parabola_from_height_range
+    from flickctl.domain.ballistics import parabola_from_height_range
 
     par = parabola_from_height_range(height, landing)
     xs = np.linspace(0.05, landing - 0.05, 40)
@@ -183,7 +183,7 @@ def workspace(tmp_path):
 
 
 def test_train_refuses_to_overwrite_a_model_and_names_the_profile_that_uses_it(capsys, workspace, monkeypatch):
-    import flickctl.calibration.model as model_module
+    import flickctl.services.calibration.model as model_module
 
     def no_training(*a, **k):
         raise AssertionError("training started")

@@ -16,8 +16,8 @@ import pytest
 
 from flickctl.api import profile_from_snapshot, profile_snapshot, run_batch
 from flickctl.cli import main
-from flickctl.profile import load_profile
-from flickctl.store import open_store
+from flickctl.domain.profile import load_profile
+from flickctl.support.store import open_store
 
 ROOT = Path(__file__).resolve().parents[1]
 

@@ -1,4 +1,4 @@
-"""The scoop pre-check of the paper's Eq. (1) (flickctl.scoop), checked against the mechanics it claims to solve."""
+"""The scoop pre-check of the paper's Eq. (1) (flickctl.domain.scoop), checked against the mechanics it claims to solve."""
 
 from __future__ import annotations
 
@@ -9,8 +9,8 @@ import pytest
 from hypothesis import assume, given
 from hypothesis import strategies as st
 
-from flickctl.profile import load_profile
-from flickctl.scoop import scoop_feasible, scoop_impact, scoop_precheck
+from flickctl.domain.profile import load_profile
+from flickctl.domain.scoop import scoop_feasible, scoop_impact, scoop_precheck
 
 LAB = Path(__file__).resolve().parents[1] / "profiles" / "lab.yaml"
 

@@ -10,27 +10,26 @@ import subprocess
 import sys
 from pathlib import Path
 
+import pybullet  # noqa: F401,E402 - a core dependency: without it this module errors, it never skips
 import pytest
 
-import pybullet  # noqa: F401,E402 - a core dependency: without it this module errors, it never skips
-
-from flickctl.backend import CONTROL_PERIOD  # noqa: E402
-from flickctl.controller import (  # noqa: E402
+from flickctl.domain.port import CONTROL_PERIOD  # noqa: E402
+from flickctl.domain.profile import load_profile  # noqa: E402
+from flickctl.errors import FlickctlError  # noqa: E402
+from flickctl.services.controller import (  # noqa: E402
     CARRY_ACCEL,
     CARRY_BRAKE,
-    State,
     TERMINAL,
+    State,
     ThrowController,
     ThrowParams,
     drive,
     placed_setup,
     throw_setup,
 )
-from flickctl.errors import FlickctlError  # noqa: E402
-from flickctl.profile import load_profile  # noqa: E402
+from flickctl.services.throwing import throw_once  # noqa: E402
 from flickctl.sim.noise import NoiseModel  # noqa: E402
 from flickctl.sim.plant import BulletPlant, PlantSettings  # noqa: E402
-from flickctl.throw import throw_once  # noqa: E402
 
 ROOT = Path(__file__).resolve().parents[1]
 LAB = ROOT / "profiles" / "lab.yaml"
@@ -104,7 +103,7 @@ def test_a_placed_object_starts_without_overlap_and_is_at_rest_against_the_wall(
                 gaps = [pt[8] for pt in c.getClosestPoints(p.obj, body, 0.01)]
                 assert min(gaps) > -1e-6, (obj, body)  # no overlap anywhere at t = 0
             params = ThrowParams(math.radians(ai), 0.0, 0.0)
-            from flickctl.controller import PlacedFlickController
+            from flickctl.services.controller import PlacedFlickController
 
             ctl = PlacedFlickController(world, params, setup)
             s = drive(p, setup, ctl, lambda: ctl.state != State.SETTLE, t_max=1.0)
@@ -124,8 +123,8 @@ def test_placed_flicks_fly(lp):
 
 
 def test_collect_refuses_to_resume_a_file_of_the_other_protocol(lp, tmp_path):
-    from flickctl.calibration.collect import collect
-    from flickctl.calibration.dataset import COLUMNS
+    from flickctl.services.calibration.collect import collect
+    from flickctl.services.calibration.dataset import COLUMNS
 
     out = tmp_path / "flicks.csv"
     with open(out, "w", newline="") as fh:
@@ -139,8 +138,8 @@ def test_collect_refuses_to_resume_a_file_of_the_other_protocol(lp, tmp_path):
 
 
 def test_collect_records_the_protocol_per_row(lp, tmp_path):
-    from flickctl.calibration.collect import collect
-    from flickctl.calibration.dataset import read_rows
+    from flickctl.services.calibration.collect import collect
+    from flickctl.services.calibration.dataset import read_rows
 
     out = tmp_path / "flicks.csv"
     collect(lp, out, samples=1, protocol="placed")

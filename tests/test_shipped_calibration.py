@@ -5,8 +5,8 @@ from __future__ import annotations
 from pathlib import Path
 
 from flickctl.api import load_model, model_path
-from flickctl.calibration.dataset import file_hash, load_flights, read_rows
-from flickctl.profile import load_profile
+from flickctl.domain.profile import load_profile
+from flickctl.services.calibration.dataset import file_hash, load_flights, read_rows
 
 ROOT = Path(__file__).resolve().parents[1]
 LAB = ROOT / "profiles" / "lab.yaml"

@@ -14,15 +14,14 @@ import sys
 from pathlib import Path
 
 import numpy as np
+import pybullet  # noqa: F401 - a core dependency: without it this module errors, it never skips
 import pytest
 
-import pybullet  # noqa: F401 - a core dependency: without it this module errors, it never skips
-
-from flickctl.controller import ThrowParams
-from flickctl.profile import LoadedProfile, load_profile, parse_profile, read_yaml, _plain
+from flickctl.domain.profile import LoadedProfile, _plain, load_profile, parse_profile, read_yaml
+from flickctl.services.controller import ThrowParams
+from flickctl.services.throwing import throw_once
 from flickctl.sim.noise import NoiseModel
 from flickctl.sim.plant import BulletPlant, PlantSettings
-from flickctl.throw import throw_once
 
 ROOT = Path(__file__).resolve().parents[1]
 LAB = ROOT / "profiles" / "lab.yaml"

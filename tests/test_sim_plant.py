@@ -8,14 +8,13 @@ from __future__ import annotations
 
 import math
 
+import pybullet  # noqa: F401 - a core dependency: without it this module errors, it never skips
 import pytest
 
-import pybullet  # noqa: F401 - a core dependency: without it this module errors, it never skips
-
-from flickctl.backend import Command, ThrowSetup
-from flickctl.controller import ThrowController, ThrowParams, throw_setup
-from flickctl.kinematics import FiveBarKinematics
-from flickctl.profile import load_profile
+from flickctl.domain.kinematics import FiveBarKinematics
+from flickctl.domain.port import Command, ThrowSetup
+from flickctl.domain.profile import load_profile
+from flickctl.services.controller import ThrowController, ThrowParams, throw_setup
 from flickctl.sim.noise import NoiseModel
 from flickctl.sim.plant import BulletPlant
 

@@ -1,4 +1,4 @@
-"""The durable trial store (flickctl.store): round trip, idempotent records, clear errors, and SIGKILL durability."""
+"""The durable trial store (flickctl.support.store): round trip, idempotent records, clear errors, and SIGKILL durability."""
 
 from __future__ import annotations
 
@@ -16,7 +16,7 @@ from pathlib import Path
 import pytest
 
 from flickctl.errors import FlickctlError
-from flickctl.store import FORMAT_VERSION, StoreError, TrialStore, default_store_path, open_store
+from flickctl.support.store import FORMAT_VERSION, StoreError, TrialStore, default_store_path, open_store
 
 ROOT = Path(__file__).resolve().parents[1]
 YAML_TEXT = "name: demo\ntrials: 3\n"
@@ -179,7 +179,7 @@ def test_missing_store_and_bad_folder(tmp_path):
 READ_ONLY_SCENARIO = textwrap.dedent("""
     import sys
     from pathlib import Path
-    from flickctl.store import StoreError, open_store
+    from flickctl.support.store import StoreError, open_store
     base = Path(sys.argv[1])
     planned = [{"trial_index": 0, "seed": 1}]
     def campaign(store):
@@ -272,7 +272,7 @@ def test_default_store_path(monkeypatch, tmp_path):
 
 CHILD = textwrap.dedent("""
     import sys, time
-    from flickctl.store import open_store
+    from flickctl.support.store import open_store
     path, cid = sys.argv[1], sys.argv[2]
     with open_store(path, create=False) as store:
         for p in store.missing_trials(cid):

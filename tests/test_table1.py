@@ -13,14 +13,14 @@ from pathlib import Path
 import pytest
 
 from flickctl.api import load_model, make_plan
-from flickctl.profile import load_profile
+from flickctl.domain.profile import load_profile
 
 ROOT = Path(__file__).resolve().parents[1]
 LAB = ROOT / "profiles" / "lab.yaml"
 
 @pytest.fixture(scope="module")
 def table1():
-    from flickctl.calibration.table1 import table1_rows
+    from flickctl.services.calibration.table1 import table1_rows
 
     lp = load_profile(LAB)
     return {r["row"]: r for r in table1_rows(lp, load_model(lp, required=True), trials=5)}

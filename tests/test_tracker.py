@@ -9,7 +9,7 @@ import numpy as np
 import pytest
 
 from flickctl.errors import FlickctlError
-from flickctl.tracker import Track, TrackerError, flight_parabola, read_table, read_tracker, read_trk
+from flickctl.services.tracker import Track, TrackerError, flight_parabola, read_table, read_tracker, read_trk
 
 FIXTURES = Path(__file__).resolve().parent / "fixtures" / "tracker"
 SHARED = Path(__file__).resolve().parents[1].parent / "shared" / "data" / "tracker"

@@ -1,4 +1,4 @@
-"""Unit strings -> SI floats (flickctl.units)."""
+"""Unit strings -> SI floats (flickctl.domain.units)."""
 
 from __future__ import annotations
 
@@ -9,7 +9,7 @@ from hypothesis import given
 from hypothesis import strategies as st
 from pydantic import BaseModel, ValidationError
 
-from flickctl.units import _UNITS, Damping, Length, Mass, parse_quantity
+from flickctl.domain.units import _UNITS, Damping, Length, Mass, parse_quantity
 
 # --- one accepted spelling per dimension --------------------------------------------------------------------------
 

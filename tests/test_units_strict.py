@@ -13,11 +13,11 @@ from pathlib import Path
 
 import pytest
 
-from flickctl.campaign import load_campaign
 from flickctl.cli import main
+from flickctl.domain.profile import load_profile
 from flickctl.errors import ProfileError
 from flickctl.hardware.config import load_hardware
-from flickctl.profile import load_profile
+from flickctl.services.campaign import load_campaign
 from flickctl.sim.noise import NoiseModel
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -126,7 +126,7 @@ def test_a_bare_angle_in_a_noise_file(work):
 
 def test_code_keeps_si_floats():
     """Bare floats are SI radians when code builds a model (no file): only files must spell the unit."""
-    from flickctl.profile import Finger
+    from flickctl.domain.profile import Finger
 
     f = Finger(alpha_i_range=(0.3, 0.6))
     assert f.alpha_i_range == (0.3, 0.6)
@@ -238,9 +238,9 @@ def test_plan_within_the_calibration_flicks_still_plans(capsys):
 
 def test_bucket_target_above_the_flicks_names_the_profile_fields():
     # through the planner itself: a profile edited on disk would no longer match the shipped model's hash
-    from flickctl.calibration.model import LearnedFingerModel
     from flickctl.errors import PlanningError
-    from flickctl.planner import plan_throw
+    from flickctl.services.calibration.model import LearnedFingerModel
+    from flickctl.services.planning.planner import plan_throw
 
     prof = load_profile(LAB).profile
     high = prof.model_copy(update={"planner": prof.planner.model_copy(update={"bar_clearance_margin": 0.5})})

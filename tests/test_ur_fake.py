@@ -13,16 +13,16 @@ import time
 import pytest
 import rtde_control  # ur-rtde 1.6.5, a test dependency (the test extra): missing, this module errors, never skips
 
-from flickctl.backend import SafetyStop
-from flickctl.controller import throw_setup
+from flickctl.domain.port import SafetyStop
+from flickctl.domain.profile import load_profile
 from flickctl.hardware import odrive_can as oc
+from flickctl.hardware.adapter import HardwareBackend
 from flickctl.hardware.arm import URArm
-from flickctl.hardware.backend import HardwareBackend
 from flickctl.hardware.config import load_hardware
 from flickctl.hardware.emulator import BenchCell
 from flickctl.hardware.fake_ur import FakeURProcess
 from flickctl.hardware.ir_sensor import IRSensor
-from flickctl.profile import load_profile
+from flickctl.services.controller import throw_setup
 
 PROFILE = load_profile("profiles/lab.yaml").profile
 HW = load_hardware("hardware/cell.yaml")

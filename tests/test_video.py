@@ -5,15 +5,13 @@ from __future__ import annotations
 import math
 
 import numpy as np
-import pytest
-
 import pybullet  # noqa: F401 - a core dependency: without it this module errors, it never skips
-
+import pytest
 from PIL import Image, ImageSequence
 
-from flickctl.controller import ThrowParams, run_throw
+from flickctl.domain.profile import load_profile
 from flickctl.errors import FlickctlError
-from flickctl.profile import load_profile
+from flickctl.services.controller import ThrowParams, run_throw
 from flickctl.sim.plant import BulletPlant
 from flickctl.sim.video import VideoRecorder
 

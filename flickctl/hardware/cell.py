@@ -7,9 +7,9 @@ import re
 import subprocess
 from collections.abc import Callable
 
-from ..backend import CONTROL_PERIOD, SafetyStop
+from ..domain.port import CONTROL_PERIOD, SafetyStop
+from ..domain.profile import Profile
 from ..errors import BackendError
-from ..profile import Profile
 from .config import HardwareConfig
 
 EXTRA_HINT = "the hardware extra is not installed: pip install 'flickctl[hardware]'"
@@ -67,8 +67,8 @@ def open_backend(profile: Profile, hw: HardwareConfig, *, emulate: bool = False,
         return backend
     import can
 
+    from .adapter import HardwareBackend
     from .arm import URArm
-    from .backend import HardwareBackend
     from .ir_sensor import IRSensor
 
     def bus_factory():
@@ -86,7 +86,7 @@ def open_backend(profile: Profile, hw: HardwareConfig, *, emulate: bool = False,
 
 def preflight(backend, profile: Profile, periods: int = 50) -> list[dict]:
     """Connect, read every device for ``periods`` control periods, verify limits and gains. One row per check."""
-    from ..controller import throw_setup
+    from ..domain.setup import throw_setup
 
     hw: HardwareConfig = backend.hw
     rows: list[dict] = []

@@ -8,8 +8,8 @@ from typing import Annotated, Literal
 
 from pydantic import BaseModel, ConfigDict, Field, model_validator
 
-from ..profile import _plain, read_yaml, validate_file
-from ..units import Angle, AngularSpeed, Damping, Frequency, Length, Stiffness, Time, Torque, within
+from ..domain.profile import _plain, read_yaml, validate_file
+from ..domain.units import Angle, AngularSpeed, Damping, Frequency, Length, Stiffness, Time, Torque, within
 
 DEFAULT_HARDWARE = Path("hardware") / "cell.yaml"
 

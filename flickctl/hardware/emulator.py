@@ -5,7 +5,7 @@
   ``waitPeriod`` steps the plant one control period (virtual clock) or paces it in real time;
 - the IR sensor as :class:`~flickctl.hardware.ir_sensor.EmulatedIRSensor` on a pseudo-terminal.
 
-So :class:`~flickctl.hardware.backend.HardwareBackend`, its CAN/RTDE/serial drivers, the frame encoders and the
+So :class:`~flickctl.hardware.adapter.HardwareBackend`, its CAN/RTDE/serial drivers, the frame encoders and the
 safety logic run exactly as on a cell; only the far ends of the wires are emulated. Faults can be injected (frame
 loss and delay, a motor error in the heartbeat, sensor dropout, RTDE disconnect, a slow period). The emulated world
 starts each throw at its start state (the run-up of a real arm to the approach speed is not emulated);
@@ -24,8 +24,8 @@ import itertools
 import math
 from dataclasses import dataclass
 
-from ..backend import CellState, Command
-from ..profile import Profile
+from ..domain.port import CellState, Command
+from ..domain.profile import Profile
 from . import odrive_can as oc
 from .config import HardwareConfig, Motor
 
@@ -378,8 +378,8 @@ def _drivers_on(cell, world):
     """The production drivers (URArm, IRSensor, HardwareBackend) wired to an emulated cell's devices: its RTDE
     stand-in, its IR sensor's port and its virtual CAN bus. ``world``: the plant the backend drives (None for a
     cell with no plant behind it)."""
+    from .adapter import HardwareBackend
     from .arm import URArm
-    from .backend import HardwareBackend
     from .ir_sensor import IRSensor
 
     a = cell.hw.arm

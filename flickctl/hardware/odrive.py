@@ -3,7 +3,7 @@
 The host side only: configuration (controller mode, limits, gains), the per-period setpoint, and the telemetry the
 ODrives send cyclically (Get_Encoder_Estimates, Get_Torques, Heartbeat). Frames are built by
 :mod:`flickctl.hardware.odrive_can`; this module owns the bus traffic and the motor calibration (turns <-> the
-finger-frame motor angles of :mod:`flickctl.kinematics`).
+finger-frame motor angles of :mod:`flickctl.domain.kinematics`).
 """
 
 from __future__ import annotations

@@ -14,7 +14,7 @@ from typing import Annotated
 import numpy as np
 from pydantic import BaseModel, ConfigDict, Field
 
-from ..units import Angle
+from ..domain.units import Angle
 
 
 class NoiseSpec(BaseModel):
@@ -69,7 +69,7 @@ class NoiseModel:
 
     @classmethod
     def from_file(cls, path: str | Path) -> NoiseModel:
-        from ..profile import _plain, read_yaml, validate_file
+        from ..domain.profile import _plain, read_yaml, validate_file
 
         return cls(validate_file(NoiseSpec, _plain(read_yaml(Path(path)) or {}), str(path)))
 

@@ -1,4 +1,4 @@
-"""The pybullet plant of the scoop-and-flick cell: an adapter of :class:`flickctl.backend.Backend`.
+"""The pybullet plant of the scoop-and-flick cell: an adapter of :class:`flickctl.domain.port.Backend`.
 
 World frame = the flick frame: origin on the table top at the flick point, x toward the buckets, z up.
 
@@ -31,11 +31,11 @@ from typing import Any
 
 import numpy as np
 
-from ..backend import CONTROL_PERIOD, Backend, CellState, Command, ThrowSetup
-from ..ballistics import AIR_DENSITY
+from ..domain.ballistics import AIR_DENSITY
+from ..domain.kinematics import FiveBarKinematics
+from ..domain.port import CONTROL_PERIOD, Backend, CellState, Command, ThrowSetup
+from ..domain.profile import ObjectSpec, Profile
 from ..errors import BackendError
-from ..kinematics import FiveBarKinematics
-from ..profile import ObjectSpec, Profile
 from .noise import NoiseModel, NoiseSample
 
 

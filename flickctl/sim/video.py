@@ -23,7 +23,7 @@ from __future__ import annotations
 import math
 from pathlib import Path
 
-from ..backend import CONTROL_PERIOD
+from ..domain.port import CONTROL_PERIOD
 from ..errors import FlickctlError
 
 OBJECT_RGBA = (1.0, 0.55, 0.0, 1.0)

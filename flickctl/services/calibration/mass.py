@@ -28,13 +28,13 @@ from pathlib import Path
 
 import numpy as np
 
-from ..backend import CONTROL_PERIOD, Command
-from ..ballistics import G
+from ...domain.ballistics import G
+from ...domain.kinematics import FiveBarKinematics
+from ...domain.port import CONTROL_PERIOD, Command
+from ...domain.profile import SHAPE_KEYS
+from ...errors import FlickctlError
 from ..controller import State as ThrowState
 from ..controller import ThrowController, ThrowParams, drive, throw_setup
-from ..errors import FlickctlError
-from ..kinematics import FiveBarKinematics
-from ..profile import SHAPE_KEYS
 
 
 @dataclass(frozen=True)
@@ -197,7 +197,7 @@ def weigh(backend, lp, object_name: str, *, alpha_i: float | None = None, seed: 
           settings: WeighSettings | None = None, catalog_mass=_CATALOG) -> Weighing:
     """Weigh ``object_name`` on a backend (sim or hardware): a tare run, then the loaded run. ``catalog_mass`` is
     reported beside the result (default: the profile's mass of the object; None for an object it lacks)."""
-    from ..provenance import provenance
+    from ...support.provenance import provenance
 
     profile = lp.profile
     spec = profile.object(object_name)
@@ -230,7 +230,7 @@ def weigh(backend, lp, object_name: str, *, alpha_i: float | None = None, seed: 
                     math.degrees(ai), seed, provenance(profile_hash=lp.hash, seed=seed, backend=backend.name))
 
 
-# --- the mass calibration file (where it lives: flickctl.profile.masses_path) ------------------------------------
+# --- the mass calibration file (where it lives: flickctl.domain.profile.masses_path) ----------------------------
 def shape_entry(spec) -> dict:
     """The shape fields of an object spec as unit strings, for the mass calibration file."""
     out = {"shape": spec.shape}

@@ -29,8 +29,7 @@ from typing import Annotated, Literal
 
 from pydantic import BaseModel, ConfigDict, Field, model_validator
 
-from .errors import FlickctlError, PlanningError
-from .profile import (
+from ..domain.profile import (
     ALPHA_MAX_DEG,
     ARM_SPEED_MAX,
     BAR_HEIGHT_MAX,
@@ -41,7 +40,9 @@ from .profile import (
     read_yaml,
     validate_file,
 )
-from .units import Angle, Length, Speed, within
+from ..domain.units import Angle, Length, Speed, within
+from ..errors import FlickctlError, PlanningError
+from .planning.service import load_model, make_plan, planned_angles
 
 
 class CampaignError(FlickctlError):
@@ -166,7 +167,6 @@ def planned_trials(camp: Campaign) -> list[dict]:
 def cell_plans(camp: Campaign, lp: LoadedProfile, model=None) -> list[dict]:
     """Finger parameters and arm speed per cell (planned once; the same for every trial of a cell). ``model``: the
     profile's finger model if already loaded (else loaded when a cell needs it)."""
-    from .api import load_model, make_plan, planned_angles
 
     plans = []
     for i, c in enumerate(camp.cells):
@@ -208,10 +208,10 @@ def _close_worker() -> None:
 
 
 def _run_trial(job: dict) -> dict:
+    from ..sim.noise import NoiseModel
+    from ..sim.plant import BulletPlant, PlantSettings
     from .controller import ThrowParams
-    from .sim.noise import NoiseModel
-    from .sim.plant import BulletPlant, PlantSettings
-    from .throw import throw_once
+    from .throwing import throw_once
 
     lp = _worker["lp"]
     plant = _worker.get("plant")
@@ -219,8 +219,8 @@ def _run_trial(job: dict) -> dict:
     settings = PlantSettings(obstacles=not _worker["open_table"])
     if plant is None:
         if spec["name"] == "hardware":
-            from .hardware.cell import open_backend
-            from .hardware.config import load_hardware
+            from ..hardware.cell import open_backend
+            from ..hardware.config import load_hardware
 
             world = lp.world if spec.get("emulate", False) else lp.profile
             plant = open_backend(world, load_hardware(spec.get("hardware")), emulate=spec.get("emulate", False),
@@ -232,7 +232,7 @@ def _run_trial(job: dict) -> dict:
     target_bucket = job["target"].get("bucket")
     enter = None
     if spec["name"] == "hardware" and not spec.get("emulate"):
-        from .throw import operator_outcome
+        from .throwing import operator_outcome
 
         enter = operator_outcome(input)
     r = throw_once(plant, lp, job["object"], ThrowParams(job["alpha_i"], job["alpha_f"], job["arm_speed"],
@@ -248,8 +248,8 @@ def _run_trial(job: dict) -> dict:
 def died_result(job: dict, lp: LoadedProfile, backend: str, reason: str, wall_time_s: float) -> dict:
     """The stored result of a trial whose worker process died under it (segfault, OOM kill, os._exit): outcome
     ``aborted`` with ``abort_reason`` saying how it died, in the same fields as a thrown trial's result."""
-    from .outcome import Outcome
-    from .provenance import provenance
+    from ..domain.outcome import Outcome
+    from ..support.provenance import provenance
 
     d = {"object": job["object"], "alpha_i_deg": math.degrees(job["alpha_i"]),
          "alpha_f_deg": math.degrees(job["alpha_f"]), "arm_speed_mps": job["arm_speed"],

@@ -43,9 +43,9 @@ from pathlib import Path
 
 import numpy as np
 
-from ..ballistics import Parabola
-from ..errors import FlickctlError, ModelUnavailable
-from ..profile import fields_hash
+from ...domain.ballistics import Parabola
+from ...domain.profile import fields_hash
+from ...errors import FlickctlError, ModelUnavailable
 from .dataset import FlightData, file_hash
 
 FORMAT = "flickctl-finger-model"
@@ -349,17 +349,17 @@ def plant_fields(*, noise: bool = True) -> dict:
     """The simulated flicks' side of the flick key, flat: the plant's settings as ``calibration collect`` builds
     them (the open table), the control period, the air density of the drag, the noise model (``NoiseSpec``'s
     defaults, or None for ``--no-noise``) and the controller's parameters (``ThrowParams``' defaults and the
-    numeric constants of ``flickctl.controller`` and its controller classes)."""
+    numeric constants of ``flickctl.services.controller`` and its controller classes)."""
     import dataclasses
 
+    from ...domain.ballistics import AIR_DENSITY
+    from ...domain.port import CONTROL_PERIOD
+    from ...sim.noise import NoiseSpec
+    from ...sim.plant import PlantSettings
     from .. import controller
-    from ..backend import CONTROL_PERIOD
-    from ..ballistics import AIR_DENSITY
-    from ..sim.noise import NoiseSpec
-    from ..sim.plant import PlantSettings
 
     out: dict = {}
-    settings = PlantSettings(obstacles=False)  # as flickctl.calibration.collect builds the plant
+    settings = PlantSettings(obstacles=False)  # as flickctl.services.calibration.collect builds the plant
     for f in dataclasses.fields(settings):
         out[f"plant.{f.name}"] = _plain(getattr(settings, f.name))
     out["plant.control_period"] = CONTROL_PERIOD
@@ -389,7 +389,7 @@ def plant_fields(*, noise: bool = True) -> dict:
 def flick_key(profile, basis: dict) -> dict:
     """The flick key of ``profile`` for flicks taken as ``basis`` says (``dataset.flick_basis``: objects,
     simulated, scooped; optional ``noise``, default True): {hash, objects, simulated, scooped, noise, fields}."""
-    from ..profile import fields_hash, flick_fields
+    from ...domain.profile import fields_hash, flick_fields
 
     objects = sorted(basis.get("objects", []))
     scooped, simulated = bool(basis.get("scooped", True)), bool(basis.get("simulated", True))

@@ -1,7 +1,7 @@
 """The backend port: what the throw controller needs from a cell, once per control period.
 
 The pybullet plant (:mod:`flickctl.sim.plant`) and the hardware drivers are two adapters of this port; nothing above
-it knows which one it talks to. Angles are motor angles in the finger frame (see :mod:`flickctl.kinematics`).
+it knows which one it talks to. Angles are motor angles in the finger frame (see :mod:`flickctl.domain.kinematics`).
 """
 
 from __future__ import annotations

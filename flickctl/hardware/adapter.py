@@ -8,9 +8,9 @@ The port enforces the limits of ``hardware/cell.yaml`` and of the profile: a com
 logged, never sent, and :meth:`HardwareBackend.send` returns what was really sent. A watchdog (encoder silence, a
 heartbeat error or wrong axis state, a stale sensor, an arm failure or a frozen arm controller, a CAN error, too
 many missed deadlines) idles the motors in the period it trips, then stops the arm without waiting for it (the arm
-decelerates at the profile's limit), and raises :class:`~flickctl.backend.SafetyStop`. The fingertip is tracked
+decelerates at the profile's limit), and raises :class:`~flickctl.domain.port.SafetyStop`. The fingertip is tracked
 every period from the measured TCP position and the five-bar forward kinematics of the measured motor angles (the
-controller does that on the returned :class:`~flickctl.backend.CellState`).
+controller does that on the returned :class:`~flickctl.domain.port.CellState`).
 
 Before a throw (:meth:`HardwareBackend.reset`) the finger is switched to closed loop at its measured pose and ramped
 to the start pose, and on a real cell the arm moves to the run-up point and runs up; both run the watchdog every
@@ -28,10 +28,10 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from ..backend import CONTROL_PERIOD, Backend, CellState, Command, SafetyStop, ThrowSetup
+from ..domain.kinematics import FiveBarKinematics
+from ..domain.port import CONTROL_PERIOD, Backend, CellState, Command, SafetyStop, ThrowSetup
+from ..domain.profile import Profile
 from ..errors import BackendError
-from ..kinematics import FiveBarKinematics
-from ..profile import Profile
 from . import odrive_can as oc
 from .arm import ArmState
 from .config import HardwareConfig
@@ -199,7 +199,7 @@ class HardwareBackend(Backend):
     def disconnect(self) -> None:
         """Idle the motors and stop the arm (each tried even if the other fails), then close the IR sensor, the
         arm's connection and the CAN bus (and an emulated world the backend owns), each guarded. Every failure is
-        logged (``flickctl.hardware.backend``); ``connected`` is False afterwards whatever failed."""
+        logged (``flickctl.hardware.adapter``); ``connected`` is False afterwards whatever failed."""
         if self.bus is None:
             return
         bus, motors = self.bus, self.motors

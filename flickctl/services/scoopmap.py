@@ -14,7 +14,7 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 
-from ..controller import TERMINAL, State, ThrowController, ThrowParams, drive, throw_setup
+from .controller import TERMINAL, State, ThrowController, ThrowParams, drive, throw_setup
 
 
 @dataclass(frozen=True)
@@ -36,8 +36,8 @@ def scoop_trial(plant, profile, object_name: str, alpha_i: float, approach_speed
 
 
 def _job(job: dict) -> dict:
-    from .noise import NoiseModel
-    from .plant import BulletPlant, PlantSettings
+    from ..sim.noise import NoiseModel
+    from ..sim.plant import BulletPlant, PlantSettings
 
     st = _worker
     if "plant" not in st:

@@ -6,13 +6,13 @@ import functools
 import subprocess
 from pathlib import Path
 
-from . import __version__
+from .. import __version__
 
 
 @functools.lru_cache(maxsize=1)
 def code_version() -> str:
     """The package version, plus the git commit (and '+dirty') when running from a checkout."""
-    root = Path(__file__).resolve().parent.parent
+    root = Path(__file__).resolve().parents[2]  # flickctl/support/provenance.py -> the checkout
     try:
         out = subprocess.run(
             ["git", "-C", str(root), "describe", "--always", "--dirty", "--abbrev=12"],

@@ -5,7 +5,7 @@ from __future__ import annotations
 
 import io
 
-from .errors import FlickctlError
+from ..errors import FlickctlError
 
 STATUSES = ("running", "interrupted", "failed", "finished")
 
@@ -13,7 +13,7 @@ STATUSES = ("running", "interrupted", "failed", "finished")
 def resolve_campaign_id(given: str, store=None) -> str:
     """The whole campaign id for ``given``: the id itself, or a prefix only one campaign has (as git takes commits).
     Unknown or ambiguous ids are a StoreError naming the store."""
-    from .store import open_store
+    from ..support.store import open_store
 
     with open_store(store, create=False, readonly=True) as st:
         return st.resolve_id(given)
@@ -21,8 +21,8 @@ def resolve_campaign_id(given: str, store=None) -> str:
 
 def list_campaigns(store=None, status: str | None = None) -> list[dict]:
     """Every campaign, newest first, with its status as it is now: a campaign whose process is gone shows
-    ``interrupted`` (see :meth:`flickctl.store.TrialStore.live_status`). ``status`` keeps only that status."""
-    from .store import open_store
+    ``interrupted`` (see :meth:`flickctl.support.store.TrialStore.live_status`). ``status`` keeps only that status."""
+    from ..support.store import open_store
 
     if status is not None and status not in STATUSES:
         raise FlickctlError(f"unknown status {status!r}; use {', '.join(STATUSES)}", field="--status")
@@ -54,7 +54,7 @@ def _emulated(campaign_yaml: str | None) -> bool:
 def list_trials(campaign_id: str, store=None) -> list[dict]:
     """A campaign's finished trials, by index: index, object, target, seed, outcome, bucket, apex, landing, who
     measured the landing (the plant, the emulator, the operator at the throw, or the Tracker file imported)."""
-    from .store import open_store
+    from ..support.store import open_store
 
     with open_store(store, create=False, readonly=True) as st:
         cid = st.resolve_id(campaign_id)
@@ -75,7 +75,7 @@ def list_trials(campaign_id: str, store=None) -> list[dict]:
 
 def delete_campaign(campaign_id: str, store=None) -> dict:
     """Delete a campaign and everything stored with it; returns {campaign_id, trials} (the trials deleted)."""
-    from .store import open_store
+    from ..support.store import open_store
 
     with open_store(store, create=False) as st:
         cid = st.resolve_id(campaign_id)
@@ -85,7 +85,7 @@ def delete_campaign(campaign_id: str, store=None) -> dict:
 
 def campaign_summary(campaign_id: str, store=None) -> dict:
     """The campaign's row as :func:`list_campaigns` shows it (live status, counts, file)."""
-    from .store import open_store
+    from ..support.store import open_store
 
     with open_store(store, create=False, readonly=True) as st:
         cid = st.resolve_id(campaign_id)

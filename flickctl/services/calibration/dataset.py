@@ -10,12 +10,12 @@ from pathlib import Path
 
 import numpy as np
 
-from ..errors import FlickctlError
+from ...errors import FlickctlError
 
 COLUMNS = ["sample", "object", "mass_kg", "alpha_i_deg", "alpha_f_deg", "a", "b", "c", "max_height_m", "range_m",
            "flight_time_s", "fit_rmse_m", "drag_k_per_m", "outcome", "seed", "source", "protocol"]
 # protocol: how the sample's object came onto the finger, "placed" (the paper's Sec. III-A) or "scooped"
-# (flickctl.calibration.collect); empty for rows measured elsewhere (Tracker imports)
+# (flickctl.services.calibration.collect); empty for rows measured elsewhere (Tracker imports)
 REQUIRED = ["mass_kg", "alpha_i_deg", "alpha_f_deg", "a", "b", "c", "max_height_m", "range_m", "outcome"]
 FLEW = ("short", "long", "in_bucket", "measured")  # outcomes with a usable free flight ("measured": Tracker)
 
@@ -146,7 +146,7 @@ def load_flights(path: str | Path) -> FlightData:
 
 def flight_table(profile, flights: FlightData) -> np.ndarray:
     """The flights as the planner's look-up table: rows of (m, α_i, α_f, apex, range, c, drag area factor), NaN
-    where the factor is unknown (``flickctl.calibration.model.CalibrationFlights``)."""
+    where the factor is unknown (``flickctl.services.calibration.model.CalibrationFlights``)."""
     return np.column_stack([flights.mass, flights.alpha_i, flights.alpha_f, flights.height, flights.range,
                             flights.c, drag_area_factors(profile, flights)])
 
@@ -154,7 +154,7 @@ def flight_table(profile, flights: FlightData) -> np.ndarray:
 def drag_area_factors(profile, flights: FlightData) -> np.ndarray:
     """Each flight's measured drag as a share of its object's face + side area: φ = k·m / (½·ρ·Cd·(face + side)),
     the attitude it flew in (2/π for an object tumbling evenly in the flight plane). NaN where unknown."""
-    from ..ballistics import AIR_DENSITY
+    from ...domain.ballistics import AIR_DENSITY
 
     out = np.full(len(flights), np.nan)
     if flights.drag_k is None or flights.objects is None:

@@ -8,12 +8,12 @@ from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
 
-from .backend import Backend
+from ..domain.outcome import Outcome, measure
+from ..domain.port import Backend
+from ..domain.profile import LoadedProfile
+from ..errors import BackendError, FlickctlError
+from ..support.provenance import provenance
 from .controller import ThrowController, ThrowParams, run_placed_flick, run_throw
-from .errors import BackendError, FlickctlError
-from .outcome import Outcome, measure
-from .profile import LoadedProfile
-from .provenance import provenance
 
 BACKENDS = ("sim", "hardware")
 DEFAULT_NOISE_FILE = Path("simulation") / "noise.yaml"
@@ -21,7 +21,7 @@ DEFAULT_NOISE_FILE = Path("simulation") / "noise.yaml"
 
 def load_noise(path: str | Path | None, enabled: bool = True):
     """The noise model: none with ``enabled=False``; else ``path``, else simulation/noise.yaml, else the defaults."""
-    from .sim.noise import NoiseModel
+    from ..sim.noise import NoiseModel
 
     if not enabled:
         return NoiseModel.none()
@@ -39,12 +39,12 @@ def make_backend(name: str, lp: LoadedProfile, noise=None, settings=None, *, har
     """``sim``: the pybullet plant. ``hardware``: the cell's drivers (``hardware`` is the hardware file), on the real
     devices or, with ``emulate``, on an emulated cell driven by the plant (``realtime`` paces it like a cell)."""
     if name == "sim":
-        from .sim.plant import BulletPlant
+        from ..sim.plant import BulletPlant
 
         return BulletPlant(lp.world, settings=settings, noise=noise)
     if name == "hardware":
-        from .hardware.cell import open_backend
-        from .hardware.config import load_hardware
+        from ..hardware.cell import open_backend
+        from ..hardware.config import load_hardware
 
         hw = load_hardware(hardware)
         return open_backend(lp.world if emulate else lp.profile, hw, emulate=emulate, noise=noise, settings=settings,

@@ -22,9 +22,10 @@ import math
 from dataclasses import dataclass, field
 from enum import Enum
 
-from .backend import CONTROL_PERIOD, Backend, CellState, Command, SafetyStop, ThrowSetup
-from .kinematics import FiveBarKinematics
-from .profile import Profile
+from ..domain.kinematics import FiveBarKinematics
+from ..domain.port import CONTROL_PERIOD, Backend, CellState, Command, SafetyStop, ThrowSetup
+from ..domain.profile import Profile
+from ..domain.setup import placed_setup, throw_setup
 
 
 class State(str, Enum):
@@ -238,33 +239,6 @@ class ThrowController:
                                     float(ca), float(cd), cmd.kp, s.motor_torque[0], s.motor_torque[1], s.proximity))
 
 
-def throw_setup(profile: Profile, object_name: str, alpha_i: float, seed: int = 0,
-                approach_speed: float | None = None) -> tuple[ThrowSetup, float]:
-    """Start of a throw: finger at (α_i, δ_i) with its edge on the table, the object ahead of it, the arm already at
-    the approach speed (``approach_speed``, default the profile's ``arm.approach_speed``).
-
-    Returns the setup and the object's far-edge x (for the scoop-failure window).
-    """
-    kin = FiveBarKinematics.from_finger(profile.finger)
-    f = profile.finger
-    o = profile.object(object_name)
-    th = kin.motors_from_config(alpha_i, f.delta_i)
-    edge_x, edge_z = kin.edge(*th)
-    near = -profile.arm.object_offset
-    obj_x = near + o.footprint_length / 2
-    tip_x0 = near - profile.arm.start_gap
-    setup = ThrowSetup(
-        object_name=object_name,
-        start_motor_pos=(float(th[0]), float(th[1])),
-        tcp_height=-float(edge_z),
-        tcp_x0=tip_x0 - float(edge_x),
-        object_x0=obj_x,
-        tcp_v0=profile.arm.approach_speed if approach_speed is None else approach_speed,
-        seed=seed,
-    )
-    return setup, near + o.footprint_length
-
-
 class PlacedFlickController(ThrowController):
     """The paper's calibration flick (Sec. III-A): the object was placed on the finger at (α_s, δ_s) against the wall;
     the arm stays still.
@@ -303,19 +277,6 @@ class PlacedFlickController(ThrowController):
             cmd = Command(0.0, self.sp_f, g.p_high, g.d)
         self._log(s, tip, cmd)
         return cmd
-
-
-def placed_setup(profile: Profile, object_name: str, alpha_i: float, seed: int = 0) -> ThrowSetup:
-    """Start of a placed flick: finger at (α_s, δ_s) with its edge on the table at the flick point, arm still, the
-    object on the finger against the wall (the backend places it: ``extras["placed"]``)."""
-    kin = FiveBarKinematics.from_finger(profile.finger)
-    f = profile.finger
-    a_s = kin.alpha_s(alpha_i, f.delta_i, f.delta_s)
-    th = kin.motors_from_config(a_s, f.delta_s)
-    edge_x, edge_z = kin.edge(*th)
-    return ThrowSetup(object_name=object_name, start_motor_pos=(float(th[0]), float(th[1])),
-                      tcp_height=-float(edge_z), tcp_x0=-float(edge_x), object_x0=0.0, tcp_v0=0.0, seed=seed,
-                      extras={"placed": True})
 
 
 def run_placed_flick(backend: Backend, profile: Profile, object_name: str, params: ThrowParams, seed: int = 0,

@@ -16,9 +16,9 @@ from typing import Protocol
 
 import numpy as np
 
-from . import ballistics
-from .errors import PlanningError
-from .profile import BAR_HEIGHT_MAX, RANGE_MAX, Profile
+from ...domain import ballistics
+from ...domain.profile import BAR_HEIGHT_MAX, RANGE_MAX, Profile
+from ...errors import PlanningError
 
 
 class FingerModel(Protocol):

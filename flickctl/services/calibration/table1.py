@@ -9,16 +9,16 @@ from __future__ import annotations
 
 import math
 
+from ..planning.service import make_plan, planned_angles
 from ..report import PAPER_TABLE1
 
 
 def table1_rows(lp, model, *, trials: int = 5, object_name: str = "disc24", on_row=None,
                 base_seed: int = 1000) -> list[dict]:
-    from ..api import make_plan, planned_angles
+    from ...sim.noise import NoiseModel
+    from ...sim.plant import BulletPlant, PlantSettings
     from ..controller import ThrowParams
-    from ..sim.noise import NoiseModel
-    from ..sim.plant import BulletPlant, PlantSettings
-    from ..throw import throw_once
+    from ..throwing import throw_once
 
     rows = []
     with BulletPlant(lp.profile, settings=PlantSettings(obstacles=False), noise=NoiseModel.default()) as plant:

@@ -83,7 +83,7 @@ from datetime import UTC, datetime, timedelta
 from pathlib import Path
 from typing import Any
 
-from .errors import FlickctlError
+from ..errors import FlickctlError
 
 #: 1: campaigns, planned_trials, trials. 2: + measurements (the history of hand-measured results) and
 #: campaign_snapshots (what a campaign was planned with, so a resume needs none of the files); see _migrate.

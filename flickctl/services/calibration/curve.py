@@ -12,6 +12,7 @@ import math
 
 import numpy as np
 
+from ..planning.service import make_plan, planned_angles
 from .dataset import FlightData, flight_table
 from .model import CalibrationFlights, FlightLookup, train
 
@@ -44,9 +45,8 @@ def query_errors(lp, plant, model, queries: dict[str, tuple[float, float]], *, o
                  trials: int = 5, seed_base: int = 0) -> list[dict]:
     """Throw each (range, height) query ``trials`` times, arm still, with the planned finger parameters; the mean
     absolute error of apex and range of each."""
-    from ..api import make_plan, planned_angles
     from ..controller import ThrowParams
-    from ..throw import throw_once
+    from ..throwing import throw_once
 
     rows = []
     for kind, (r, h) in queries.items():
@@ -67,8 +67,8 @@ def query_errors(lp, plant, model, queries: dict[str, tuple[float, float]], *, o
 
 def learning_curve(lp, data: FlightData, sizes, *, object_name: str = "disc35", trials: int = 5, seed: int = 0,
                    on_row=None) -> list[dict]:
-    from ..sim.noise import NoiseModel
-    from ..sim.plant import BulletPlant, PlantSettings
+    from ...sim.noise import NoiseModel
+    from ...sim.plant import BulletPlant, PlantSettings
     queries = pick_queries(data, mass=lp.profile.object(object_name).mass)
     rng = np.random.default_rng(seed)
     order = rng.permutation(len(data))

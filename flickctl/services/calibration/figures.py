@@ -12,7 +12,7 @@ from pathlib import Path
 
 import numpy as np
 
-from ..errors import FlickctlError
+from ...errors import FlickctlError
 from .dataset import FlightData
 
 #: line colours of the learning curves, as in the paper's Fig. 6

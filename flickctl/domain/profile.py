@@ -24,7 +24,7 @@ from typing import Annotated, Any, Literal, TypeVar, Union, get_args, get_origin
 
 from pydantic import BaseModel, ConfigDict, Field, ValidationError, field_validator, model_validator
 
-from .errors import ProfileError
+from ..errors import ProfileError
 from .units import (
     FILE_CONTEXT,
     Acceleration,
@@ -442,9 +442,9 @@ class Profile(_Model):
 
 # --- the flick key: what the calibration flicks depend on (issue 12) ------------------------------------------------
 #: The calibration flicks are taken with the arm still at the flick point, on the open table (no bar, no buckets:
-#: ``flickctl.calibration.collect``). What shapes them is the finger, the contact, the objects flicked and, when the
-#: object is scooped onto the finger first, the arm's approach. Everything else (``name``, ``cell.*``, ``planner.*``,
-#: the rest of the catalog, descriptions, ``trained:``, ``arm.max_speed`` and ``arm.follow_through``,
+#: ``flickctl.services.calibration.collect``). What shapes them is the finger, the contact, the objects flicked and,
+#: when the object is scooped onto the finger first, the arm's approach. Everything else (``name``, ``cell.*``,
+#: ``planner.*``, the rest of the catalog, descriptions, ``trained:``, ``arm.max_speed`` and ``arm.follow_through``,
 #: ``contact.corner_friction``, the commandable box) does not change a flick: tests/test_flick_key.py shows it with
 #: seeded A/B flicks in the plant. The commandable box (``finger.alpha_i_range``/``alpha_f_range``) chooses which
 #: commands a collection draws, not what a command does; the model stores it and the planner warns outside it.

@@ -23,7 +23,7 @@ from pathlib import Path
 
 import numpy as np
 
-from ..errors import FlickctlError
+from ...errors import FlickctlError
 from .dataset import COLUMNS, append_row, read_rows
 
 TRAINING_OBJECTS = ("disc14", "disc24", "disc33", "disc43")
@@ -52,10 +52,10 @@ _worker_state: dict = {}
 
 def _flick(job: dict) -> dict:
     """One calibration flick (runs in a worker process with its own pybullet client)."""
+    from ...sim.noise import NoiseModel
+    from ...sim.plant import BulletPlant, PlantSettings
     from ..controller import ThrowParams
-    from ..sim.noise import NoiseModel
-    from ..sim.plant import BulletPlant, PlantSettings
-    from ..throw import throw_once
+    from ..throwing import throw_once
 
     lp = _worker_state["lp"]
     plant = _worker_state.get("plant")

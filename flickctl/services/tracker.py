@@ -39,7 +39,7 @@ from pathlib import Path
 
 import numpy as np
 
-from flickctl.ballistics import Parabola, fit_parabola
+from flickctl.domain.ballistics import Parabola, fit_parabola
 from flickctl.errors import FlickctlError
 
 __all__ = [

@@ -17,7 +17,7 @@ import os
 import tempfile
 from pathlib import Path
 
-from .errors import FlickctlError
+from ..errors import FlickctlError
 
 _PROBE_PREFIX = ".flickctl-probe-"
 

@@ -17,8 +17,8 @@ from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
 
-from .errors import FlickctlError
-from .profile import Profile
+from ..domain.profile import Profile
+from ..errors import FlickctlError
 
 # one colour per object (matplotlib's tab10, a qualitative palette readable by most colour-blind viewers)
 _PALETTE = ("tab:blue", "tab:orange", "tab:green", "tab:purple", "tab:brown", "tab:pink", "tab:olive", "tab:cyan",
@@ -51,7 +51,7 @@ def planned_path(plan: dict | None) -> list[tuple[float, float]] | None:
     """The flight a plan commands (x, z) [m], from the flick point to the table, with step 2's drag allowance."""
     if not plan or plan.get("predicted_height_m") is None:
         return None
-    from .ballistics import planned_flight
+    from ..domain.ballistics import planned_flight
 
     c = float(plan.get("launch_c_m", (plan.get("parabola") or {}).get("c", 0.0)))
     path = planned_flight(plan["predicted_height_m"], plan["stationary_range_m"], c, plan["arm_speed_mps"],
@@ -291,7 +291,8 @@ def landing_scatter(profile: Profile | None, report: dict, bucket: str, trials: 
 
 def summary_heatmap(report: dict, out: Path, paper_rows: list[dict] | None = None) -> Path | None:
     """Success per cell (object x bucket) as a heat map with n/N and the Wilson 95 % interval in each cell; the
-    paper's Table II beside it when ``paper_rows`` (rows of :func:`flickctl.report.table2_rows`) carry its counts."""
+    paper's Table II beside it when ``paper_rows`` (rows of :func:`flickctl.services.report.table2_rows`) carry its
+    counts."""
     import numpy as np
     from matplotlib.backends.backend_agg import FigureCanvasAgg
     from matplotlib.figure import Figure
@@ -369,7 +370,7 @@ def plot_campaign(report: dict[str, Any], folder: str | Path, paper_rows: list[d
     """A campaign's figures (see the module docstring). Needs ``report["_trials"]`` (stored trial results); the cell
     comes from ``report["_profile"]`` or the profile file ``report["profile_path"]``; ``report["open_table"]`` says
     the throws had no bar or buckets. ``paper_rows``: the Table II rows with the paper's counts, for the heat map."""
-    from .profile import load_profile
+    from ..domain.profile import load_profile
 
     folder = Path(folder)
     trials = report.get("_trials") or []

@@ -1,0 +1,68 @@
+"""The planning service's entry points for a loaded profile: the finger model the profile names (planner step 1),
+a plan as a JSON-ready dict, and the (α_i, α_f) a plan commands. The campaigns, the calibration curves and the API
+plan through these."""
+
+from __future__ import annotations
+
+import math
+import os
+from pathlib import Path
+
+from ...domain.profile import LoadedProfile, load_profile
+from ...errors import PlanningError, ProfileError
+from ...support.provenance import provenance
+from .planner import plan_throw
+
+
+def model_path(lp: LoadedProfile) -> Path | None:
+    """The profile's finger model file (planner.model, relative to the profile's folder), or None."""
+    m = lp.profile.planner.model
+    return None if m is None else Path(os.path.normpath(Path(lp.path).parent / m))
+
+
+def load_model(lp: LoadedProfile, *, required: bool = False):
+    """Planner step 1 for this profile: the learned model, checked against the profile's hash."""
+    from ...errors import ModelUnavailable
+    from ..calibration.model import LearnedFingerModel
+
+    path = model_path(lp)
+    if path is None:
+        if required:
+            raise ModelUnavailable("the profile names no finger model (planner.model); train one with "
+                                   "`flickctl calibrate train`", file=str(lp.path), field="planner.model")
+        return None
+    if not path.exists():
+        if required:
+            raise ModelUnavailable("model file not found; train it with `flickctl calibrate train`", file=str(path))
+        return None
+    return LearnedFingerModel.load(path, profile=lp.profile, profile_file=str(lp.path))
+
+
+def make_plan(profile: str | os.PathLike | LoadedProfile | None, object_name: str, *, bucket: str | None = None,
+              height: float | None = None, range_: float | None = None, arm_speed: float | None = None,
+              model=None, require_model: bool = False, drag: bool = True) -> dict:
+    """Plan a throw (see :func:`flickctl.services.planning.planner.plan_throw`) and return it as a JSON-ready dict."""
+    lp = profile if isinstance(profile, LoadedProfile) else load_profile(profile)
+    if bucket is not None and (range_ is not None and height is None):
+        raise PlanningError("with --bucket, --range needs --height too")
+    if model is None:
+        model = load_model(lp, required=require_model)
+    try:
+        plan = plan_throw(lp.profile, object_name, bucket=bucket, height=height, range_=range_, arm_speed=arm_speed,
+                          model=model, drag=drag)
+    except ProfileError as e:  # an unknown object or bucket: name the profile it is not in
+        if e.file is not None:
+            raise
+        raise ProfileError(e.reason, file=str(lp.path), field=e.field) from None
+    out = plan.to_dict()
+    # predicted_range_m is where the commanded flight lands (R + v·T with the drag allowance), not its stationary
+    # range; the same value under the name that says so
+    out["predicted_landing_m"] = out["predicted_range_m"]
+    out["provenance"] = provenance(profile_hash=lp.hash, model_hash=plan.finger_model)
+    out["profile"] = str(lp.path)
+    return out
+
+
+def planned_angles(profile: LoadedProfile, plan: dict) -> tuple[float, float]:
+    """The (α_i, α_f) [rad] a plan from :func:`make_plan` commands, inside the commandable box."""
+    return profile.profile.finger.commandable(math.radians(plan["alpha_i_deg"]), math.radians(plan["alpha_f_deg"]))
