@@ -13,6 +13,42 @@ from .services.planning.planner import check_envelope
 from .services.planning.service import load_model, make_plan, model_path, planned_angles
 from .support.provenance import provenance
 
+#: the façade's re-exports from the services and the support modules, imported when first used (so that the CLI's
+#: --help and --version stay fast): the CLI reaches the layers below only through this module
+_REEXPORTS = {
+    "code_version": "flickctl.support.provenance",
+    "default_store_path": "flickctl.support.store",
+    "check_output_file": "flickctl.support.paths",
+    "check_output_folder": "flickctl.support.paths",
+    "make_output_folder": "flickctl.support.paths",
+    "parse_quantity": "flickctl.domain.units",
+    "resolve_campaign_id": "flickctl.services.manage",
+    "list_campaigns": "flickctl.services.manage",
+    "list_trials": "flickctl.services.manage",
+    "delete_campaign": "flickctl.services.manage",
+    "campaign_summary": "flickctl.services.manage",
+    "load_campaign": "flickctl.services.campaign",
+    "operator_outcome": "flickctl.services.throwing",
+    "cell_geometry": "flickctl.services.report",
+    "layout": "flickctl.services.report",
+    "render": "flickctl.services.report",
+    "table2_rows": "flickctl.services.report",
+    "total_line": "flickctl.services.report",
+    "totals": "flickctl.services.report",
+    "plot_campaign": "flickctl.services.plots",
+    "scoop_map": "flickctl.services.scoopmap",
+    "plot_scoop_maps": "flickctl.services.scoopmap",
+}
+
+
+def __getattr__(name: str):
+    module = _REEXPORTS.get(name)
+    if module is None:
+        raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
+    import importlib
+
+    return getattr(importlib.import_module(module), name)
+
 
 def describe_profile(profile: str | os.PathLike | LoadedProfile | None) -> dict:
     """The validated profile in SI units plus derived quantities (α_s range, TCP heights)."""
@@ -138,8 +174,7 @@ def _video_hook(recorder):
     """The recorder films the plant: the simulator itself, or the emulated cell's plant."""
 
     def hook(backend, state):
-        world = getattr(backend, "world", None)
-        recorder(world.plant if world is not None else backend, state)
+        recorder(backend.simulation(), state)
 
     return hook
 
@@ -661,13 +696,6 @@ def campaign_report(campaign_id: str, store=None) -> dict:
     report["_profile"] = (None if snap is None
                           else profile_from_snapshot(snap["profile"], campaign_id=campaign_id).profile)
     return report
-
-
-def list_campaigns(store=None) -> list[dict]:
-    from .support.store import open_store
-
-    with open_store(store, readonly=True) as st:  # it only reads: works on a store nobody may write
-        return st.campaigns()
 
 
 def import_landing(campaign_id: str, trial_index: int, tracker_file, *, store=None, track: str | None = None,

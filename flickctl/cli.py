@@ -94,7 +94,7 @@ app.add_typer(profile_app, name="profile")
 
 def _version(value: bool) -> None:
     if value:
-        from .support.provenance import code_version
+        from .api import code_version
 
         typer.echo(f"flickctl {code_version()}")
         raise typer.Exit(0)
@@ -111,7 +111,7 @@ def _root(
 
 def _campaign_id(given: str, store) -> str:
     """A whole campaign id from the id or a unique prefix of it (see ``flickctl runs``)."""
-    from .services.manage import resolve_campaign_id
+    from .api import resolve_campaign_id
 
     return resolve_campaign_id(given, store)
 
@@ -137,7 +137,7 @@ def _json_default(o):
 
 
 def _quantity_option(value: str | None, dimension: str, option: str) -> float | None:
-    from .domain.units import parse_quantity
+    from .api import parse_quantity
 
     if value is None:
         return None
@@ -246,7 +246,7 @@ def throw(
     try:
         enter = None
         if backend == "hardware" and not emulate and sys.stdin.isatty():
-            from .services.throwing import operator_outcome
+            from .api import operator_outcome
 
             enter = operator_outcome(lambda q: typer.prompt(q))
         with _ctrl_c("throw") as stop:
@@ -381,9 +381,9 @@ def batch(
         if "id" not in started:
             sys.stderr.write("interrupted before the campaign started\n")
             raise typer.Exit(130) from None
-        from .api import list_campaigns
+        from .api import campaign_summary
 
-        row = next(r for r in list_campaigns(store) if r["campaign_id"] == started["id"])
+        row = campaign_summary(started["id"], store)
         print_interrupted(row["finished_trials"], row["planned_trials"], started["id"])
         raise typer.Exit(130) from None
     finally:
@@ -408,14 +408,14 @@ def _note(line: str) -> None:
 
 
 def _store_path(store) -> str:
-    from .support.store import default_store_path
+    from .api import default_store_path
 
     return str(store if store is not None else default_store_path())
 
 
 def _total_line(report: dict) -> str | None:
     """'total 107/140 in the target bucket (the paper: ...)' for a Table II layout, else None."""
-    from .services.report import layout, total_line, totals
+    from .api import layout, total_line, totals
 
     kind, rows = layout(report, report.get("paper_table"), _geometry(report) if report.get("paper_table") else None)
     return total_line(totals(kind, rows)) if kind == "table2" and rows else None
@@ -432,7 +432,7 @@ LONG_RUN_S = 600.0  # over ten minutes: say so first, and ask on a terminal
 def _batch_size(campaign, resume, trials, store, profile) -> tuple[int, str]:
     """(trials to run, backend) of a batch, read before it starts (for the estimate)."""
     if resume is not None:
-        from .services.manage import campaign_summary
+        from .api import campaign_summary
 
         try:
             row = campaign_summary(resume, store)
@@ -441,7 +441,7 @@ def _batch_size(campaign, resume, trials, store, profile) -> tuple[int, str]:
         return row["planned_trials"] - row["finished_trials"], "sim"
     if campaign is None:
         return 0, "sim"
-    from .services.campaign import load_campaign
+    from .api import load_campaign
 
     camp, _, _ = load_campaign(campaign, trials, profile=profile)
     backend = "sim" if camp.backend == "sim" or camp.emulate else "hardware"
@@ -483,11 +483,11 @@ def _check_format(fmt: str) -> None:
 
 def _geometry(report: dict) -> dict | None:
     """The cell the campaign ran in (bar, buckets), for the paper match; None when the profile cannot be read."""
-    from .services.report import cell_geometry
+    from .api import cell_geometry
 
     prof = report.get("_profile")
     if prof is None and report.get("profile_path"):
-        from .domain.profile import load_profile
+        from .api import load_profile
 
         try:
             prof = load_profile(report["profile_path"]).profile
@@ -497,7 +497,7 @@ def _geometry(report: dict) -> dict | None:
 
 
 def _print_report(report: dict, fmt: str) -> None:
-    from .services.report import render
+    from .api import render
 
     _check_format(fmt)
     paper = report.pop("paper_table", None)
@@ -541,15 +541,13 @@ def report(
 
     Example: flickctl report c-20261213-150102-ab12 --format markdown
     """
-    from .api import campaign_report
-    from .support.paths import check_output_folder, make_output_folder
+    from .api import campaign_report, check_output_folder, make_output_folder
 
     _check_format(fmt)
     check_output_folder(plot, "--plot")  # a missing folder is made (in an existing, writable parent)
     rep = campaign_report(_campaign_id(campaign_id, store), store)
     if plot is not None:
-        from .services.plots import plot_campaign
-        from .services.report import table2_rows
+        from .api import plot_campaign, table2_rows
 
         make_output_folder(plot, "--plot")
         paper_rows = table2_rows(rep, _geometry(rep)) if rep.get("paper_table") == "table2" else None
@@ -579,7 +577,7 @@ def runs(
     """
     if ctx.invoked_subcommand is not None:
         return
-    from .services.manage import list_campaigns
+    from .api import list_campaigns
 
     rows = list_campaigns(store, status=status)
     if as_json:
@@ -601,7 +599,7 @@ def runs_rm(
 
     Example: flickctl runs rm c-20261213-151103-541d --yes
     """
-    from .services.manage import campaign_summary, delete_campaign
+    from .api import campaign_summary, delete_campaign
 
     row = campaign_summary(campaign_id, store)
     if not yes:
@@ -628,7 +626,7 @@ def trials_cmd(
 
     The index is what import-landing takes. Example: flickctl trials c-20261213-151103-541d
     """
-    from .services.manage import list_trials
+    from .api import list_trials
 
     rows = list_trials(campaign_id, store)
     if as_json:
@@ -1003,8 +1001,7 @@ def sim_scoop_map(
 
     Example: flickctl sim scoop-map --object pcb1 --speeds 0.3,0.5,0.8 --alpha-i 20,30,35 --seeds 20
     """
-    from .domain.profile import load_profile
-    from .services.scoopmap import scoop_map
+    from .api import load_profile, scoop_map
 
     v = _list_option(speeds, "--speeds", lambda x: _quantity_option(x, "speed", "--speeds"))
     if any(x <= 0 for x in v):
@@ -1013,7 +1010,7 @@ def sim_scoop_map(
     lp = load_profile(profile)
     va = _quantity_option(arm_speed, "speed", "--arm-speed")
     assert va is not None  # the option has a default
-    from .support.paths import check_output_file
+    from .api import check_output_file
 
     check_output_file(plot, "--plot")  # before the map's trials, as every other output path
     try:
@@ -1023,7 +1020,7 @@ def sim_scoop_map(
     result = scoop_map(lp.world, object_, v, a, seeds=seeds, base_seed=base_seed, arm_speed=va, workers=workers,
                        noise=not no_noise)
     if plot is not None:
-        from .services.scoopmap import plot_scoop_maps
+        from .api import plot_scoop_maps
 
         plot_scoop_maps([result], plot)
     if as_json:

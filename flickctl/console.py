@@ -230,7 +230,7 @@ def print_checks(rows: list[dict]) -> None:
 
 def report_table(report: dict, paper_table: str | None, geometry: dict | None = None) -> tuple[Table, str | None]:
     """The report as a rich table (and the total line of a Table II layout)."""
-    from .services.report import layout, total_line, totals
+    from .api import layout, total_line, totals
 
     kind, rows = layout(report, paper_table, geometry)
     t = _table()

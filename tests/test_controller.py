@@ -48,7 +48,7 @@ class ScriptedCell(Backend):
         self.cmd = Command(0.0, self.th, 0.0, 0.0)
         return self._read()
 
-    def send(self, command: Command) -> Command:
+    def _send_internal(self, command: Command) -> Command:  # the port's template clipped it (Backend.send)
         self.cmd = command
         self.sent.append(command)
         return command

@@ -117,16 +117,9 @@ class LoopTiming:
                 "max_ms": float(a.max()), "missed": self.missed}
 
 
-@dataclass(frozen=True)
-class ClipEvent:
-    t: float
-    what: str
-    requested: float
-    sent: float
-
-
 class HardwareBackend(Backend):
     name = "hardware"
+    timing: LoopTiming  # the port's ``timing``: the loop's periods and missed deadlines
 
     def __init__(self, profile: Profile, hw: HardwareConfig, *, bus_factory, arm, sensor, world=None):
         """``bus_factory()`` opens the python-can bus; ``arm`` is an Arm; ``sensor`` an IRSensor. ``world`` is the
@@ -140,7 +133,7 @@ class HardwareBackend(Backend):
         self.world = world
         self.bus = None
         self.motors: FingerMotors | None = None
-        self.clips: list[ClipEvent] = []
+        self.clips = []
         self.timing = LoopTiming()
         self.stopped: tuple[float, str] | None = None
         self.flight = world.flight if world is not None else None
@@ -400,52 +393,47 @@ class HardwareBackend(Backend):
         self.safe_stop(reason)
         raise BackendError(reason, field="arm")
 
-    def send(self, command: Command) -> Command:
-        """Clip to the limits, log every clip, send, and return what was sent."""
-        assert self.motors is not None
-        f = self.profile.finger
+    def _gain_limits(self) -> tuple[tuple[float, float], tuple[float, float]]:
+        """The port's gains: kp in 0..kp_max, kd in 1e-3..kd_max (hardware/cell.yaml's limits)."""
         lim = self.hw.limits
-        alpha, delta = (float(v) for v in self.kin.config_from_motors(*command.setpoint))
-        alpha_c = min(max(alpha, f.alpha_limits[0]), f.alpha_limits[1])
-        delta_c = min(max(delta, f.delta_limits[0]), f.delta_limits[1])
-        self._clip("alpha", alpha, alpha_c)
-        self._clip("delta", delta, delta_c)
-        sp = tuple(float(v) for v in self.kin.motors_from_config(alpha_c, delta_c))
-        kp = min(max(command.kp, 0.0), lim.kp_max)
-        kd = min(max(command.kd, 1e-3), lim.kd_max)
-        self._clip("kp", command.kp, kp)
-        self._clip("kd", command.kd, kd)
-        v = min(max(command.arm_velocity, -self.profile.arm.max_speed), self.profile.arm.max_speed)
-        # workspace: never command a speed the arm could not brake from before the workspace's end
+        return (0.0, lim.kp_max), (1e-3, lim.kd_max)
+
+    def _arm_velocity_limits(self) -> tuple[float, float]:
+        """arm.max_speed, and never a speed the arm could not brake from before the workspace's end (at
+        arm.max_acceleration, from the TCP's x now to the ends of the port's tcp_x)."""
+        v_max = self.profile.arm.max_speed
         x = self._tcp_x
         a = self.profile.arm.max_acceleration
+        lim = self.hw.limits
         v_hi = math.sqrt(2 * a * max(0.0, lim.tcp_x[1] - x))
         v_lo = -math.sqrt(2 * a * max(0.0, x - lim.tcp_x[0]))
-        v_c = min(max(v, v_lo), v_hi)
-        self._clip("arm_velocity", command.arm_velocity, v_c)
+        return max(-v_max, v_lo), min(v_max, v_hi)
+
+    def _clip_time(self) -> float:
+        return self._t
+
+    def _send_internal(self, command: Command) -> Command:
+        """Send a command inside the limits (``Backend.send`` clipped and logged it); after a safety stop, hold."""
+        assert self.motors is not None
         if self.stopped is not None:
             return Command(0.0, self._last_cmd.setpoint, self._last_cmd.kp, self._last_cmd.kd)
         try:
-            self.motors.set_gains(kp, kd)
-            self.motors.set_setpoint(sp)  # type: ignore[arg-type]  # also feeds the ODrives' watchdogs
+            self.motors.set_gains(command.kp, command.kd)
+            self.motors.set_setpoint(command.setpoint)  # also feeds the ODrives' watchdogs
         except BackendError as e:  # python-can's send errors: a cell fault, the safety stop's path
             self._trip(f"CAN failure: {e.reason}")
         try:
-            self.arm.command_speed_x(v_c, a)  # one command per period: it feeds the arm's watchdog too
+            # one command per period: it feeds the arm's watchdog too
+            self.arm.command_speed_x(command.arm_velocity, self.profile.arm.max_acceleration)
         except BackendError as e:
             self._trip(f"arm failure: {e.reason}")
-        sent = Command(v_c, sp, kp, kd)  # type: ignore[arg-type]
-        self._last_cmd = sent
-        return sent
+        self._last_cmd = command
+        return command
 
     def send_hold(self) -> Command:
         """Hold the last setpoint with the arm still (pre-flight checks)."""
         c = self._last_cmd
         return self.send(Command(0.0, c.setpoint, c.kp, c.kd))
-
-    def _clip(self, what: str, requested: float, sent: float) -> None:
-        if abs(requested - sent) > 1e-12:
-            self.clips.append(ClipEvent(self._t, what, requested, sent))
 
     def step(self) -> CellState:
         try:
@@ -541,6 +529,10 @@ class HardwareBackend(Backend):
         if self.stopped is None:
             self.stopped = (self._t, reason)
         self._halt(self.motors, f"safe stop ({reason})")
+
+    def simulation(self) -> object | None:
+        """The emulated cell's plant (None on a real cell)."""
+        return None if self.world is None else self.world.plant
 
     def object_in_flight(self) -> bool | None:
         if self.world is not None and self.stopped is None:

@@ -84,6 +84,17 @@ def open_backend(profile: Profile, hw: HardwareConfig, *, emulate: bool = False,
     return HardwareBackend(profile, hw, bus_factory=bus_factory, arm=arm, sensor=sensor)
 
 
+def open_from_profile(lp, *, noise=None, settings=None, hardware=None, emulate: bool = False,
+                      realtime: bool = False):
+    """The ``hardware`` entry of the backend registry (``flickctl.services.throwing.BACKENDS``): the drivers of the
+    hardware file ``hardware`` (default hardware/cell.yaml) on the profile's cell, or with ``emulate`` on an emulated
+    cell of the profile's world."""
+    from .config import load_hardware
+
+    return open_backend(lp.world if emulate else lp.profile, load_hardware(hardware), emulate=emulate, noise=noise,
+                        settings=settings, realtime=realtime)
+
+
 def preflight(backend, profile: Profile, periods: int = 50) -> list[dict]:
     """Connect, read every device for ``periods`` control periods, verify limits and gains. One row per check."""
     from ..domain.setup import throw_setup

@@ -209,24 +209,17 @@ def _close_worker() -> None:
 
 def _run_trial(job: dict) -> dict:
     from ..sim.noise import NoiseModel
-    from ..sim.plant import BulletPlant, PlantSettings
+    from ..sim.plant import PlantSettings
     from .controller import ThrowParams
-    from .throwing import throw_once
+    from .throwing import make_backend, throw_once
 
     lp = _worker["lp"]
     plant = _worker.get("plant")
     spec = _worker["backend"]
     settings = PlantSettings(obstacles=not _worker["open_table"])
     if plant is None:
-        if spec["name"] == "hardware":
-            from ..hardware.cell import open_backend
-            from ..hardware.config import load_hardware
-
-            world = lp.world if spec.get("emulate", False) else lp.profile
-            plant = open_backend(world, load_hardware(spec.get("hardware")), emulate=spec.get("emulate", False),
-                                 noise=NoiseModel.default(), settings=settings)
-        else:
-            plant = BulletPlant(lp.world, settings=settings, noise=NoiseModel.default())
+        plant = make_backend(spec["name"], lp, noise=NoiseModel.default(), settings=settings,
+                             hardware=spec.get("hardware"), emulate=spec.get("emulate", False))
         plant.connect()
         _worker["plant"] = plant
     target_bucket = job["target"].get("bucket")

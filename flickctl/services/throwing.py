@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import importlib
 import math
 import time
 from collections.abc import Callable
@@ -15,7 +16,6 @@ from ..errors import BackendError, FlickctlError
 from ..support.provenance import provenance
 from .controller import ThrowController, ThrowParams, run_placed_flick, run_throw
 
-BACKENDS = ("sim", "hardware")
 DEFAULT_NOISE_FILE = Path("simulation") / "noise.yaml"
 
 
@@ -34,22 +34,25 @@ def load_noise(path: str | Path | None, enabled: bool = True):
     return NoiseModel.default()
 
 
+#: the backends by name, as python-can's interface table (``can.interfaces.BACKENDS``): the module and the factory
+#: ``factory(lp, *, noise, settings, hardware, emulate, realtime) -> Backend``, imported only when chosen (a backend's
+#: dependencies, pybullet or python-can, load only for it)
+BACKENDS: dict[str, tuple[str, str]] = {
+    "sim": ("flickctl.sim", "open_backend"),
+    "hardware": ("flickctl.hardware.cell", "open_from_profile"),
+}
+
+
 def make_backend(name: str, lp: LoadedProfile, noise=None, settings=None, *, hardware=None, emulate: bool = False,
                  realtime: bool = False) -> Backend:
-    """``sim``: the pybullet plant. ``hardware``: the cell's drivers (``hardware`` is the hardware file), on the real
-    devices or, with ``emulate``, on an emulated cell driven by the plant (``realtime`` paces it like a cell)."""
-    if name == "sim":
-        from ..sim.plant import BulletPlant
-
-        return BulletPlant(lp.world, settings=settings, noise=noise)
-    if name == "hardware":
-        from ..hardware.cell import open_backend
-        from ..hardware.config import load_hardware
-
-        hw = load_hardware(hardware)
-        return open_backend(lp.world if emulate else lp.profile, hw, emulate=emulate, noise=noise, settings=settings,
-                            realtime=realtime)
-    raise BackendError(f"unknown backend {name!r}; available: {', '.join(BACKENDS)}", field="--backend")
+    """The backend ``name`` of :data:`BACKENDS` for this profile. ``sim``: the pybullet plant. ``hardware``: the
+    cell's drivers (``hardware`` is the hardware file), on the real devices or, with ``emulate``, on an emulated cell
+    driven by the plant (``realtime`` paces it like a cell)."""
+    if name not in BACKENDS:
+        raise BackendError(f"unknown backend {name!r}; available: {', '.join(BACKENDS)}", field="--backend")
+    module, factory = BACKENDS[name]
+    open_backend = getattr(importlib.import_module(module), factory)
+    return open_backend(lp, noise=noise, settings=settings, hardware=hardware, emulate=emulate, realtime=realtime)
 
 
 @dataclass
@@ -96,7 +99,7 @@ def throw_once(backend: Backend, lp: LoadedProfile, object_name: str, params: Th
     run = run_placed_flick if placed else run_throw
     ctl, state = run(backend, profile, object_name, params, seed=seed, on_step=on_step)
     wall = time.perf_counter() - t0
-    flight = getattr(backend, "flight", None)
+    flight = backend.flight
     if flight is None and ctl.state.value == "done":
         if enter_outcome is None:
             raise BackendError(f"backend {backend.name!r} cannot see where the object landed; run interactively to "
@@ -113,7 +116,7 @@ def throw_once(backend: Backend, lp: LoadedProfile, object_name: str, params: Th
         sim_time_s=state.t,
         wall_time_s=wall,
         provenance=provenance(profile_hash=lp.hash, seed=seed, backend=backend.name),
-        extra={"loop_timing": backend.timing.summary()} if hasattr(backend, "timing") else {},
+        extra={} if backend.timing is None else {"loop_timing": backend.timing.summary()},
     )
 
 

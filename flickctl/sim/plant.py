@@ -83,6 +83,7 @@ def _quiet_stdout():
 
 class BulletPlant(Backend):
     name = "sim"
+    flight: FlightRecord  # the port's ``flight``: the plant always sees the object
 
     def __init__(self, profile: Profile, settings: PlantSettings | None = None, noise: NoiseModel | None = None):
         self.profile = profile
@@ -139,6 +140,7 @@ class BulletPlant(Backend):
         self.ns: NoiseSample = self.noise.sample(setup.seed)
         self._rng = np.random.default_rng([setup.seed, 7])
         self.t = 0.0
+        self.clips = []
         self.flight = FlightRecord()
         self._build_static()
         self._build_finger(setup)
@@ -464,18 +466,16 @@ class BulletPlant(Backend):
         return q
 
     # --- stepping ----------------------------------------------------------------------------------------------
-    def send(self, command: Command) -> Command:
-        f = self.profile.finger
-        a_lo, a_hi = f.alpha_limits
-        d_lo, d_hi = f.delta_limits
-        alpha, delta = self.kin.config_from_motors(*command.setpoint)
-        alpha_c = float(min(max(alpha, a_lo), a_hi))
-        delta_c = float(min(max(delta, d_lo), d_hi))
-        sp = tuple(float(x) for x in self.kin.motors_from_config(alpha_c, delta_c))
-        v = float(min(max(command.arm_velocity, -self.profile.arm.max_speed), self.profile.arm.max_speed))
-        sent = Command(v, sp, command.kp, command.kd)  # type: ignore[arg-type]
-        self._cmd = sent
-        return sent
+    def _send_internal(self, command: Command) -> Command:
+        """The command (clipped by ``Backend.send``) drives the coming period's PD loop and arm ramp."""
+        self._cmd = command
+        return command
+
+    def _clip_time(self) -> float:
+        return self.t
+
+    def simulation(self) -> BulletPlant:
+        return self
 
     def _bind_hot_calls(self) -> None:
         """Resolve the per-step client calls once (BulletClient looks each attribute up on every use)."""

@@ -673,6 +673,9 @@ class FlightLookup:
     ``CalibrationFlights`` or None): shared by the model loaded from a file and one trained in memory."""
 
     _flights: CalibrationFlights | None = None
+    #: what the flicks' training recorded (``FingerModel``); unknown unless the model file says
+    n_train: int | None = None
+    domain: dict | None = None
 
     @property
     def flights(self) -> CalibrationFlights | None:
@@ -691,9 +694,14 @@ class FlightLookup:
         """The drag area factor of a command's flights from the calibration flicks (``CalibrationFlights``)."""
         return None if self._flights is None else self._flights.forward_drag(mass, alpha_i, alpha_f, k)
 
+    def outside_box(self, alpha_i: float, alpha_f: float) -> str | None:
+        """Why a command lies outside the box the model's flicks were drawn from: unknown here (None)."""
+        return None
+
 
 class LearnedFingerModel(FlightLookup):
-    """A trained finger model loaded from its file; implements the planner's ``FingerModel`` protocol."""
+    """A trained finger model loaded from its file; implements the planner's ``FingerModel`` protocol
+    (:mod:`flickctl.domain.finger_model`)."""
 
     def __init__(self, payload: dict, *, file_hash: str, path: str = "<memory>"):
         file = path

@@ -4,32 +4,21 @@ Step 1: the finger parameters (α_i, α_f) come from the learned map f: (m, a, b
 target parabola whose apex clears the bar. Step 2: the flight time T of that parabola gives the arm speed that puts
 the landing point on the target, v_arm = (target range − R) / T.
 
-Step 1 is the ``FingerModel`` protocol here; the planner never invents finger parameters: without a model it reports
-them as not available.
+Step 1 is the ``FingerModel`` protocol (:mod:`flickctl.domain.finger_model`); the planner never invents finger
+parameters: without a model it reports them as not available.
 """
 
 from __future__ import annotations
 
 import math
 from dataclasses import asdict, dataclass, field
-from typing import Protocol
 
 import numpy as np
 
 from ...domain import ballistics
+from ...domain.finger_model import FingerModel
 from ...domain.profile import BAR_HEIGHT_MAX, RANGE_MAX, Profile
 from ...errors import PlanningError
-
-
-class FingerModel(Protocol):
-    """Planner step 1: finger parameters for an object of mass ``mass`` and a target parabola."""
-
-    #: identifies the model in provenance records (a content hash)
-    hash: str
-
-    def predict(self, mass: float, parabola: ballistics.Parabola) -> tuple[float, float]:
-        """Return (α_i, α_f) in radians."""
-        ...
 
 
 @dataclass
@@ -95,12 +84,11 @@ def object_drag(obj, area_factor: float | None = None) -> float:
     return ballistics.tumbling_drag(obj.mass, obj.drag_coefficient, obj.face_area, side, area_factor=phi)
 
 
-def _drag_for(model, obj, profile: Profile, ai: float | None, af: float | None) -> float:
+def _drag_for(model: FingerModel, obj, profile: Profile, ai: float | None, af: float | None) -> float:
     """k for the commanded flick: the area factor its calibration flicks showed, applied to this object."""
-    fwd = getattr(model, "forward_drag", None)
     phi = None
-    if fwd is not None and ai is not None and af is not None:
-        phi = fwd(obj.mass, *profile.finger.commandable(ai, af))
+    if ai is not None and af is not None:
+        phi = model.forward_drag(obj.mass, *profile.finger.commandable(ai, af))
     return object_drag(obj, phi)
 
 
@@ -122,7 +110,7 @@ def _arm_speed_for(target: float, h: float, r: float, c: float, t: float, k: flo
     return v
 
 
-def _verified_command(model, profile: Profile, mass: float, ai: float, af: float, h: float, r: float,
+def _verified_command(model: FingerModel, profile: Profile, mass: float, ai: float, af: float, h: float, r: float,
                       tol: float = 0.01, span_deg: float = 4.0, apex_weight: float = 1.0
                       ) -> tuple[float, float, float, float]:
     """Check the model's answer against the calibration flicks it was trained on: clip it into the commandable box
@@ -132,7 +120,7 @@ def _verified_command(model, profile: Profile, mass: float, ai: float, af: float
     what clears the bar while step 2's arm speed makes up the range. Returns (α_i, α_f, miss of the clipped answer,
     miss of the returned command) [rad, rad, m, m], misses in that metric. Without stored flicks: plain clipping."""
     ai_c, af_c = profile.finger.commandable(ai, af)
-    flights = getattr(model, "flights", None)
+    flights = model.flights
     f0 = None if flights is None else flights.forward_batch(mass, np.array([ai_c]), np.array([af_c]), cols=(3, 4))
     if f0 is None:
         return ai_c, af_c, math.nan, math.nan
@@ -152,28 +140,28 @@ def _verified_command(model, profile: Profile, mass: float, ai: float, af: float
     return ai_c, af_c, m0, m0
 
 
-def calibrated_reach(model) -> tuple[float, float, int] | None:
+def calibrated_reach(model: FingerModel) -> tuple[float, float, int] | None:
     """(highest apex, farthest stationary range, number of flicks) among the calibration flicks the finger model
     carries (else its training domain); None for a model that knows neither. This is what the finger has been seen
     to do: the planner answers inside it and refuses a target beyond it."""
-    flights = getattr(model, "flights", None)
-    rows = getattr(flights, "rows", None)
+    flights = model.flights
+    rows = None if flights is None else flights.rows
     if rows is not None and len(rows):
         apex, rng = rows[:, 3], rows[:, 4]
         ok = np.isfinite(apex) & np.isfinite(rng)
         if ok.any():
             return float(apex[ok].max()), float(rng[ok].max()), int(ok.sum())
-    dom = getattr(model, "domain", None)
+    dom = model.domain
     if isinstance(dom, dict) and isinstance(dom.get("height"), list) and isinstance(dom.get("range"), list):
         try:
-            n = int(getattr(model, "n_train", 0) or 0)
+            n = int(model.n_train or 0)
             return float(dom["height"][1]), float(dom["range"][1]), n
         except (TypeError, ValueError, IndexError):
             return None
     return None
 
 
-def check_reach(profile: Profile, model, h: float, r: float, *, height_field: str = "--height",
+def check_reach(profile: Profile, model: FingerModel | None, h: float, r: float, *, height_field: str = "--height",
                 range_field: str = "--range") -> None:
     """Refuse a target apex ``h`` or stationary range ``r`` beyond what this finger and arm can do (PlanningError
     naming the option and the limit): above the plausible bounds of a table-top cell always, and beyond the highest
@@ -219,16 +207,15 @@ def _consistent_step1(profile: Profile, model: FingerModel, mass: float, h: floa
     range and keeps the answer whose calibration flicks (the k nearest commands) best reproduce the query: apex,
     range and the c itself. Models without stored flicks keep their ``query_c``."""
     _check_apex(h, c)
-    flights = getattr(model, "flights", None)
+    flights = model.flights
     cr = flights.c_range() if flights is not None else None
-    batch = getattr(model, "predict_batch", None)
-    if cr is not None and batch is not None:
+    if cr is not None:
         assert flights is not None  # cr came from it
         lo, hi = profile.finger.alpha_i_range
         lo_f, hi_f = profile.finger.alpha_f_range
         cs = [cc for cc in np.linspace(cr[0], cr[1], candidates) if cc < h - 0.01] or [c]
         pars = [ballistics.parabola_from_height_range(h, r, float(cc)) for cc in cs]
-        ans = np.asarray(batch(np.array([[mass, p.a, p.b, p.c] for p in pars])))
+        ans = np.asarray(model.predict_batch(np.array([[mass, p.a, p.b, p.c] for p in pars])))
         fwd = flights.forward_batch(mass, np.clip(ans[:, 0], lo, hi), np.clip(ans[:, 1], lo_f, hi_f))
         if fwd is not None:
             miss = (fwd[:, 0] - h) ** 2 + (fwd[:, 1] - r) ** 2 + (fwd[:, 2] - np.array(cs)) ** 2
@@ -381,7 +368,7 @@ def _plan_once(
     # step 1 first: the target parabola in the form the model learned (z = a·x² + b·x + c in the flick frame). Its c,
     # the flight's height at the flick point, depends on where and how the finger releases, i.e. on the command
     # itself, and step 2's flight time is that of this parabola. Without a model: the paper's symmetric target.
-    c0 = float(getattr(model, "query_c", 0.0) or 0.0)
+    c0 = 0.0 if model is None else float(model.query_c or 0.0)
     if model is None:
         parabola = ballistics.parabola_from_height_range(h, r, c0)
         notes.append("finger parameters not available: no learned finger model (planner step 1) is loaded")
@@ -414,9 +401,9 @@ def _plan_once(
     for n, (a_i, a_f, on_flight) in enumerate(attempts):
         last = n == len(attempts) - 1
         flight = (h, r, parabola.c)
-        fwd = model.forward(obj.mass, a_i, a_f) if on_flight and hasattr(model, "forward") else None
+        fwd = model.forward(obj.mass, a_i, a_f) if on_flight else None
         if fwd is not None:
-            c2 = model.forward_c(obj.mass, a_i, a_f) if hasattr(model, "forward_c") else None
+            c2 = model.forward_c(obj.mass, a_i, a_f)
             flight = (fwd[0], fwd[1], parabola.c if c2 is None or not c2 < fwd[0] - 0.01 else c2)
             notes.append(f"its calibrated flight: apex {fwd[0]:.3f} m, stationary range {fwd[1]:.3f} m"
                          + ("; arm speed planned for it" if b is not None else ""))
@@ -436,8 +423,7 @@ def _plan_once(
     plan.alpha_i_deg, plan.alpha_f_deg = math.degrees(a_i), math.degrees(a_f)
     # a profile whose commandable box reaches past the one the model's flicks were drawn from: say so on each plan
     # that goes there (LearnedFingerModel.outside_box)
-    outside = getattr(model, "outside_box", None)
-    why = outside(a_i, a_f) if outside is not None else None
+    why = model.outside_box(a_i, a_f)
     if why:
         plan.notes.append(f"warning: {why}")
     return plan
