@@ -172,12 +172,7 @@ def plan(
     r = _quantity_option(range_, "length", "--range")
     v = _quantity_option(arm_speed, "speed", "--arm-speed")
     result = make_plan(profile, object, bucket=bucket, height=h, range_=r, arm_speed=v, drag=not no_drag)
-    if as_json:
-        _emit_json(result)
-    else:
-        from .console import print_plan
-
-        print_plan(result)
+    _show(result, as_json, "print_plan")
 
 
 @app.command()
@@ -402,6 +397,16 @@ def batch(
     _note(f"      flickctl trials {cid}    (every trial: seed, outcome, apex, landing)")
 
 
+def _show(data, as_json: bool, printer: str) -> None:
+    """``data`` as JSON on stdout with --json, else as the console's table (``console.<printer>``)."""
+    if as_json:
+        _emit_json(data)
+        return
+    from . import console
+
+    getattr(console, printer)(data)
+
+
 def _note(line: str) -> None:
     """A line for the person at the terminal, on stderr (stdout carries only the result)."""
     sys.stderr.write(line + "\n")
@@ -580,12 +585,7 @@ def runs(
     from .api import list_campaigns
 
     rows = list_campaigns(store, status=status)
-    if as_json:
-        _emit_json(rows)
-    else:
-        from .console import print_runs
-
-        print_runs(rows)
+    _show(rows, as_json, "print_runs")
 
 
 @runs_app.command("rm")
@@ -629,12 +629,7 @@ def trials_cmd(
     from .api import list_trials
 
     rows = list_trials(campaign_id, store)
-    if as_json:
-        _emit_json(rows)
-    else:
-        from .console import print_trials
-
-        print_trials(rows)
+    _show(rows, as_json, "print_trials")
 
 
 @app.command("import-landing")
@@ -911,12 +906,7 @@ def hardware_check(
     from .api import hardware_check as run_check
 
     rows = run_check(profile, hardware, emulate=emulate)
-    if as_json:
-        _emit_json(rows)
-    else:
-        from .console import print_checks
-
-        print_checks(rows)
+    _show(rows, as_json, "print_checks")
     if not all(r["ok"] for r in rows):
         raise typer.Exit(2)
 
@@ -960,12 +950,7 @@ def profile_show(
     from .api import describe_profile
 
     desc = describe_profile(path)
-    if as_json:
-        _emit_json(desc)
-    else:
-        from .console import print_profile
-
-        print_profile(desc)
+    _show(desc, as_json, "print_profile")
 
 
 sim_app = typer.Typer(cls=_Group, help="The simulated cell: measured maps of the plant.", no_args_is_help=True)
