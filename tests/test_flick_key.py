@@ -17,10 +17,11 @@ from pathlib import Path
 import pytest
 
 from flickctl.api import calibration_train, load_model, make_plan
-from flickctl.domain.profile import LoadedProfile, _plain, load_profile, parse_profile, read_yaml
+from flickctl.domain.profile import LoadedProfile, load_profile, parse_profile
 from flickctl.errors import FlickctlError, ModelUnavailable
 from flickctl.services.calibration.dataset import flick_basis, read_rows
 from flickctl.services.calibration.model import LearnedFingerModel, content_hash, flick_key
+from flickctl.support.yamlfile import plain, read_yaml
 
 ROOT = Path(__file__).resolve().parents[1]
 LAB = ROOT / "profiles" / "lab.yaml"
@@ -29,7 +30,7 @@ CAL = ROOT / "calibration" / "lab"
 
 @pytest.fixture(scope="module")
 def lab_data() -> dict:
-    return _plain(read_yaml(LAB))
+    return plain(read_yaml(LAB))
 
 
 @pytest.fixture

@@ -13,7 +13,7 @@ from flickctl.domain.finger_model import FingerModel, FlightTable
 from flickctl.domain.kinematics import FiveBarKinematics
 from flickctl.domain.port import Backend, CellState, Command, ThrowSetup
 from flickctl.domain.profile import load_profile
-from flickctl.errors import BackendError
+from flickctl.errors import BackendError, FlickctlError
 
 ROOT = Path(__file__).resolve().parent.parent
 LP = load_profile(ROOT / "profiles" / "lab.yaml")
@@ -137,3 +137,23 @@ def test_no_probe_of_the_backend_or_the_finger_model(module):
                 and node.args[0].id in ("backend", "be", "plant", "model", "flights")):
             probes.append(f"{node.func.id}({node.args[0].id}, ...) at line {node.lineno}")
     assert probes == []
+
+
+def test_collect_flicks_the_objects_the_catalog_marks_trained():
+    from flickctl.services.calibration.collect import sample_plan, training_objects
+
+    assert training_objects(LP.profile) == ("disc14", "disc24", "disc33", "disc43")  # the paper's four (Sec. III-A)
+    objects = {name: o.model_copy(update={"trained": name in ("disc24", "pcb1")})
+               for name, o in LP.profile.objects.items()}
+    other = LP.profile.model_copy(update={"objects": objects})
+    assert [j["object"] for j in sample_plan(other, 4, seed=0)] == ["disc24", "pcb1", "disc24", "pcb1"]
+
+
+def test_collect_refuses_a_catalog_with_no_trained_object():
+    from flickctl.services.calibration.collect import training_objects
+
+    objects = {name: o.model_copy(update={"trained": False}) for name, o in LP.profile.objects.items()}
+    none = LP.profile.model_copy(update={"objects": objects})
+    with pytest.raises(FlickctlError, match="no object is marked 'trained: true'") as e:
+        training_objects(none, "profiles/x.yaml")
+    assert e.value.field == "objects.*.trained" and e.value.file == "profiles/x.yaml"

@@ -18,8 +18,9 @@ from hypothesis import strategies as st
 from ruamel.yaml import YAML
 
 from flickctl.cli import main
-from flickctl.domain.profile import Profile, _plain, parse_profile, read_yaml
+from flickctl.domain.profile import Profile, parse_profile
 from flickctl.errors import ProfileError
+from flickctl.support.yamlfile import plain, read_yaml
 
 ROOT = Path(__file__).resolve().parents[1]
 LAB = ROOT / "profiles" / "lab.yaml"
@@ -253,7 +254,7 @@ def test_huge_integer_mass(capsys, tmp_path):
 
 # --- random mutations never produce a traceback -------------------------------------------------------------------------
 
-BASE = _plain(read_yaml(LAB))
+BASE = plain(read_yaml(LAB))
 assert isinstance(parse_profile(copy.deepcopy(BASE), "x.yaml"), Profile)
 
 

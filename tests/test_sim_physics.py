@@ -17,11 +17,12 @@ import numpy as np
 import pybullet  # noqa: F401 - a core dependency: without it this module errors, it never skips
 import pytest
 
-from flickctl.domain.profile import LoadedProfile, _plain, load_profile, parse_profile, read_yaml
+from flickctl.domain.profile import LoadedProfile, load_profile, parse_profile
 from flickctl.services.controller import ThrowParams
 from flickctl.services.throwing import throw_once
 from flickctl.sim.noise import NoiseModel
 from flickctl.sim.plant import BulletPlant, PlantSettings
+from flickctl.support.yamlfile import plain, read_yaml
 
 ROOT = Path(__file__).resolve().parents[1]
 LAB = ROOT / "profiles" / "lab.yaml"
@@ -82,7 +83,7 @@ def test_five_seeded_trials_land_within_3_cm(lp):
 
 
 def _profile_with(lp, edit) -> LoadedProfile:
-    data = _plain(read_yaml(LAB))
+    data = plain(read_yaml(LAB))
     edit(data)
     return LoadedProfile(profile=parse_profile(data, str(LAB)), path=LAB)
 

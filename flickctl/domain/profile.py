@@ -25,6 +25,7 @@ from typing import Annotated, Any, Literal, TypeVar, Union, get_args, get_origin
 from pydantic import BaseModel, ConfigDict, Field, ValidationError, field_validator, model_validator
 
 from ..errors import ProfileError
+from ..support.yamlfile import plain, read_yaml
 from .units import (
     FILE_CONTEXT,
     Acceleration,
@@ -344,7 +345,8 @@ class ObjectSpec(_Model):
         "dimensionless", hi=3.0, why="bluff bodies have drag coefficients of 1-2.3 (a flat plate 1.17)")] = Field(
         1.17, description="Drag coefficient of the broad face; the frontal area follows from shape and attitude."
     )
-    trained: bool = Field(False, description="Whether the object is one of the calibration (training) objects.")
+    trained: bool = Field(False, description="Whether the object is one of the calibration (training) objects: "
+                                           "`calibrate collect` flicks these, in the catalog's order.")
     description: str = Field("", description="What the object is (paper reference).")
 
     @model_validator(mode="after")
@@ -651,42 +653,11 @@ def validate_file(model: type[M], data: Any, file: str) -> M:
         raise format_validation_error(e, file, model) from None
 
 
-def read_yaml(path: Path):
-    """Parse a YAML file with comments kept (ruamel round-trip), raising ProfileError with line and column."""
-    from ruamel.yaml import YAML
-    from ruamel.yaml.error import MarkedYAMLError, YAMLError
-
-    try:
-        text = path.read_text(encoding="utf-8")
-    except FileNotFoundError:
-        raise ProfileError("file not found", file=str(path)) from None
-    except (OSError, UnicodeDecodeError) as e:
-        raise ProfileError(f"cannot read: {e}", file=str(path)) from None
-    yaml = YAML(typ="rt")
-    try:
-        return yaml.load(text)
-    except MarkedYAMLError as e:
-        mark = e.problem_mark or e.context_mark
-        where = f"line {mark.line + 1}, column {mark.column + 1}" if mark else "YAML"
-        raise ProfileError(f"malformed YAML: {e.problem or e.context}", file=str(path), field=where) from None
-    except YAMLError as e:
-        raise ProfileError(f"malformed YAML: {e}", file=str(path)) from None
-
-
-def _plain(data):
-    """ruamel's CommentedMap/Seq -> plain dict/list (pydantic wants mappings it knows)."""
-    if isinstance(data, dict):
-        return {str(k) if not isinstance(k, str) else k: _plain(v) for k, v in data.items()}
-    if isinstance(data, list):
-        return [_plain(v) for v in data]
-    return data
-
-
 def parse_profile(data, file: str = "<profile>") -> Profile:
     if not isinstance(data, dict):
         raise ProfileError("a profile must be a YAML mapping at the top level", file=file)
     try:
-        return Profile.model_validate(_plain(data), context=FILE_CONTEXT)
+        return Profile.model_validate(plain(data), context=FILE_CONTEXT)
     except ValidationError as e:
         raise format_validation_error(e, file, Profile) from None
 
@@ -735,7 +706,7 @@ RECORD_KEYS = ("mass", "uncertainty", "catalog_mass", "seed", "backend", "profil
 def read_masses(path: Path, profile: Profile) -> tuple[dict[str, float], dict[str, ObjectSpec]]:
     """From a mass calibration file (``masses: {name: {mass: "24.1 g", ...}}``): object -> mass [kg], and the
     objects it adds to the catalog (an entry for a name the catalog lacks carries its shape)."""
-    data = _plain(read_yaml(path))
+    data = plain(read_yaml(path))
     file = str(path)
     if data is None:
         return {}, {}

@@ -8,8 +8,9 @@ from typing import Annotated, Literal
 
 from pydantic import BaseModel, ConfigDict, Field, model_validator
 
-from ..domain.profile import _plain, read_yaml, validate_file
+from ..domain.profile import validate_file
 from ..domain.units import Angle, AngularSpeed, Damping, Frequency, Length, Stiffness, Time, Torque, within
+from ..support.yamlfile import plain, read_yaml
 
 DEFAULT_HARDWARE = Path("hardware") / "cell.yaml"
 
@@ -139,4 +140,4 @@ def load_hardware(path: str | Path | None = None) -> HardwareConfig:
         from ..errors import ProfileError
 
         raise ProfileError("a hardware file must be a YAML mapping", file=str(p))
-    return validate_file(HardwareConfig, _plain(data), str(p))
+    return validate_file(HardwareConfig, plain(data), str(p))

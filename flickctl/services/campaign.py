@@ -35,13 +35,12 @@ from ..domain.profile import (
     BAR_HEIGHT_MAX,
     RANGE_MAX,
     LoadedProfile,
-    _plain,
     load_profile,
-    read_yaml,
     validate_file,
 )
 from ..domain.units import Angle, Length, Speed, within
 from ..errors import FlickctlError, PlanningError
+from ..support.yamlfile import plain, read_yaml
 from .planning.service import load_model, make_plan, planned_angles
 
 
@@ -121,7 +120,7 @@ def load_campaign(path: str | Path, trials: int | None = None,
     data = read_yaml(p)
     if not isinstance(data, dict):
         raise CampaignError("a campaign must be a YAML mapping", file=str(p))
-    camp = validate_file(Campaign, _plain(data), str(p))
+    camp = validate_file(Campaign, plain(data), str(p))
     if trials is not None:
         if trials <= 0:
             raise CampaignError("--trials must be positive", file=str(p), field="trials")

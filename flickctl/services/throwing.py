@@ -11,10 +11,12 @@ from pathlib import Path
 
 from ..domain.outcome import Outcome, measure
 from ..domain.port import Backend
-from ..domain.profile import LoadedProfile
-from ..errors import BackendError, FlickctlError
+from ..domain.profile import LoadedProfile, load_profile
+from ..errors import BackendError, FlickctlError, PlanningError
 from ..support.provenance import provenance
 from .controller import ThrowController, ThrowParams, run_placed_flick, run_throw
+from .planning.planner import check_envelope
+from .planning.service import make_plan, planned_angles
 
 DEFAULT_NOISE_FILE = Path("simulation") / "noise.yaml"
 
@@ -155,3 +157,117 @@ def operator_outcome(ask: Callable[[str], str]):
                        bar_cleared=False if kind == "hit_bar" else None)
 
     return enter
+
+
+def run_throws(profile, object_name: str, alpha_i: float | None, alpha_f: float | None, arm_speed: float | None, *,
+               backend: str = "sim", seed: int = 0, trials: int = 1, noise: bool = True, noise_file=None, trace=None,
+               plot=None, video=None, on_result=None, hardware=None, emulate: bool = False, realtime: bool = False,
+               enter_outcome=None, bucket: str | None = None, height: float | None = None,
+               range_: float | None = None, stop=lambda: False) -> list[dict]:
+    """Throw ``trials`` times with fixed finger parameters; trial k uses seed + k.
+
+    Each finished trial is handed to ``on_result`` (and appended to ``trace``) before the next one starts, so an
+    interrupted run keeps what it finished. ``stop()`` is polled before each trial (the CLI sets it on Ctrl-C): when
+    it is true no further trial starts. ``plot`` is drawn from the trials that finished, however the run ends (a
+    stop, an exception, a KeyboardInterrupt). Returns the trials as JSON-ready dicts.
+    """
+    from ..support.paths import check_output_file
+
+    for path, opt in ((trace, "--trace"), (plot, "--plot"), (video, "--video")):
+        check_output_file(path, opt)
+    lp = profile if isinstance(profile, LoadedProfile) else load_profile(profile)
+    plan = None
+    predicted = None
+    if bucket is not None or height is not None:
+        if alpha_i is not None or alpha_f is not None:
+            raise PlanningError("give either --alpha-i/--alpha-f or a target (--bucket, or --height/--range)")
+        plan = make_plan(lp, object_name, bucket=bucket, height=height, range_=range_, arm_speed=arm_speed,
+                         require_model=True)
+        if plan["alpha_i_deg"] is None:
+            raise PlanningError("the planner gave no finger parameters")
+        alpha_i, alpha_f = planned_angles(lp, plan)
+        arm_speed = plan["arm_speed_mps"]
+        predicted = _predicted_path(plan)
+    elif alpha_i is None or alpha_f is None:
+        raise PlanningError("give --alpha-i and --alpha-f, or a target (--bucket, or --height/--range)")
+    arm_speed = 0.0 if arm_speed is None else arm_speed
+    check_params(lp, object_name, alpha_i, alpha_f, arm_speed)
+    check_envelope(lp.profile, object_name)  # before any throw: an object the finger cannot carry (issue 12)
+    noise_model = load_noise(noise_file, enabled=noise)
+    params = ThrowParams(alpha_i, alpha_f, arm_speed,
+                         approach_speed=None if plan is None else plan.get("approach_speed_mps"))
+    if backend == "hardware" and not emulate and video is not None:
+        raise PlanningError("--video renders the simulator's camera; it needs --backend sim or --emulate")
+    recorder = None
+    if video is not None:
+        from ..sim.video import VideoRecorder
+
+        recorder = VideoRecorder()
+    out: list[dict] = []
+    with_paths: list[dict] = []
+    try:
+        with make_backend(backend, lp, noise=noise_model, hardware=hardware, emulate=emulate,
+                          realtime=realtime) as be:
+            for k in range(trials):
+                if stop():
+                    break
+                res = throw_once(be, lp, object_name, params, seed + k, enter_outcome=enter_outcome,
+                                 on_step=_video_hook(recorder) if k == 0 and recorder is not None else None,
+                                 target_bucket=bucket)
+                res.plan = plan
+                if plan is not None:  # the model that planned the throw is part of what produced it
+                    res.provenance = {**res.provenance, "model_hash": plan["provenance"].get("model_hash")}
+                d = res.to_dict()
+                d["noise"] = noise
+                out.append(d)
+                with_paths.append(res.to_dict(with_path=True))
+                if trace is not None:
+                    _append_trace(trace, res, first=(k == 0))
+                if on_result is not None:
+                    on_result(d)
+                if k == 0 and recorder is not None:
+                    recorder.save(video)
+    finally:
+        if plot is not None and with_paths:
+            from .plots import plot_throw
+
+            plot_throw(lp.profile, with_paths, plot, predicted=predicted,
+                       title=f"{object_name}: alpha_i {math.degrees(alpha_i):.1f} deg, alpha_f "
+                             f"{math.degrees(alpha_f):.1f} deg, arm {arm_speed:.2f} m/s")
+    return out
+
+
+def _append_trace(path, res, first: bool) -> None:
+    import csv
+    import io
+    from dataclasses import asdict, fields
+
+    from .controller import LogRow
+
+    names = ["seed", *[f.name for f in fields(LogRow)]]
+    buf = io.StringIO()  # one write per trial: an abort between trials leaves no half-written trial
+    w = csv.DictWriter(buf, fieldnames=names)
+    if first:
+        w.writeheader()
+    for row in res.controller.log.rows:
+        w.writerow({"seed": res.seed, **asdict(row)})
+    with open(path, "w" if first else "a", newline="") as fh:
+        fh.write(buf.getvalue())
+
+
+def _video_hook(recorder):
+    """The recorder films the plant: the simulator itself, or the emulated cell's plant."""
+
+    def hook(backend, state):
+        recorder(backend.simulation(), state)
+
+    return hook
+
+
+def _predicted_path(plan: dict) -> list[tuple[float, float]]:
+    from ..domain.ballistics import planned_flight
+
+    c = float(plan.get("launch_c_m", plan["parabola"]["c"]))
+    path = planned_flight(plan["predicted_height_m"], plan["stationary_range_m"], c, plan["arm_speed_mps"],
+                          plan.get("drag_k_per_m", 0.0))
+    return [(float(x), float(z)) for x, z in zip(path[:, 1], path[:, 2], strict=True)]

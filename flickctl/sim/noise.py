@@ -69,9 +69,10 @@ class NoiseModel:
 
     @classmethod
     def from_file(cls, path: str | Path) -> NoiseModel:
-        from ..domain.profile import _plain, read_yaml, validate_file
+        from ..domain.profile import validate_file
+        from ..support.yamlfile import plain, read_yaml
 
-        return cls(validate_file(NoiseSpec, _plain(read_yaml(Path(path)) or {}), str(path)))
+        return cls(validate_file(NoiseSpec, plain(read_yaml(Path(path)) or {}), str(path)))
 
     def sample(self, seed: int) -> NoiseSample:
         s = self.spec

@@ -26,12 +26,24 @@ import numpy as np
 from ...errors import FlickctlError
 from .dataset import COLUMNS, append_row, read_rows
 
-TRAINING_OBJECTS = ("disc14", "disc24", "disc33", "disc43")
 PROTOCOLS = ("placed", "scooped")
 
 
-def sample_plan(profile, n: int, seed: int, objects=TRAINING_OBJECTS) -> list[dict]:
-    """The n samples of a collection: object, α_i, α_f and the trial seed of each."""
+def training_objects(profile, file: str | None = None) -> tuple[str, ...]:
+    """The calibration objects: those the profile's catalog marks ``trained: true``, in the catalog's order (the
+    lab profile: disc14, disc24, disc33, disc43, the paper's four training discs, Sec. III-A)."""
+    names = tuple(name for name, o in profile.objects.items() if o.trained)
+    if not names:
+        raise FlickctlError("no object is marked 'trained: true', so there is nothing to collect calibration flicks "
+                            "with; mark the training objects in the catalog", file=file, field="objects.*.trained")
+    return names
+
+
+def sample_plan(profile, n: int, seed: int, objects: tuple[str, ...] | None = None) -> list[dict]:
+    """The n samples of a collection: object (round robin over ``objects``, default the profile's trained objects),
+    α_i, α_f and the trial seed of each."""
+    if objects is None:
+        objects = training_objects(profile)
     f = profile.finger
     out = []
     for k in range(n):
@@ -113,7 +125,8 @@ def collect(lp, out: str | Path, *, samples: int = 440, seed: int = 0, workers: 
                 done.add(int(r["sample"]))
             except (KeyError, ValueError):
                 pass
-    jobs = [j for j in sample_plan(lp.profile, samples, seed) if j["sample"] not in done]
+    objects = training_objects(lp.profile, str(lp.path))
+    jobs = [j for j in sample_plan(lp.profile, samples, seed, objects) if j["sample"] not in done]
     out.parent.mkdir(parents=True, exist_ok=True)
     if workers <= 1:
         _init_worker(lp, noise, protocol)
