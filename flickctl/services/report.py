@@ -8,14 +8,13 @@ import json
 import math
 from collections import Counter
 
-# The paper's numbers (Ahn et al., Tables I and II), to print beside ours.
-PAPER_TABLE2 = {  # object -> (bucket1 successes, bucket2 successes) out of 10
-    "disc24": (10, 10), "disc35": (10, 10), "thin19": (10, 9), "pcb1": (10, 9), "pcb2": (8, 8), "nut27": (4, 3),
-    "carton": (9, 7),
-}
+from ..support import paper
+
+# The paper's numbers (Ahn et al., Tables I and II), to print beside ours, from the package's one copy of its
+# tables (flickctl/data/paper/)
+PAPER_TABLE2 = paper.table2()  # object -> (bucket1 successes, bucket2 successes) out of 10
 PAPER_TABLE1 = [  # (arm speed, height = stationary range, height MAE cm, range MAE cm)
-    (0.2, 0.30, 2.2, 3.7), (0.2, 0.40, 1.2, 1.3), (0.2, 0.50, 0.6, 1.9), (0.0, 0.50, 1.4, 0.7), (0.2, 0.50, 0.6, 1.9),
-    (0.5, 0.50, 0.3, 5.7), (1.0, 0.50, 0.9, 5.2),
+    (v, h, h_mae, r_mae) for v, h, _t, _r, h_mae, r_mae in paper.table1()
 ]
 
 
