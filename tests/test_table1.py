@@ -1,4 +1,5 @@
-"""The paper's Table I protocol in the plant with the shipped model (calibration issue's acceptance), row by row.
+"""The paper's Table I protocol (the table1 campaign) in the plant with the shipped model (calibration issue's
+acceptance), row by row.
 
 Every row must meet the goal (height MAE <= 1.5 cm, range MAE <= 3.0 cm over five seeded throws of disc24). The
 quick test keeps the planner's part: with the model's stored flicks, step 1 settles on a c that the commanded flicks
@@ -19,20 +20,22 @@ ROOT = Path(__file__).resolve().parents[1]
 LAB = ROOT / "profiles" / "lab.yaml"
 
 @pytest.fixture(scope="module")
-def table1():
-    from flickctl.services.calibration.table1 import table1_rows
+def table1(tmp_path_factory):
+    """The table1 campaign (profiles/campaigns/table1.yaml, the one Table I protocol) into a store of its own."""
+    from flickctl.api import run_batch
 
-    lp = load_profile(LAB)
-    return {r["row"]: r for r in table1_rows(lp, load_model(lp, required=True), trials=5)}
+    store = tmp_path_factory.mktemp("table1") / "store.sqlite"
+    report = run_batch(ROOT / "profiles" / "campaigns" / "table1.yaml", store=store, workers=2)
+    return {c["cell_index"] + 1: c for c in report["cells"]}
 
 
 @pytest.mark.slow
 @pytest.mark.parametrize("row", range(1, 8))
 def test_table1_row_meets_the_error_goal(table1, row):
-    r = table1[row]
-    assert r["flights"] == 5, r["outcomes"]
-    assert r["height_mae_m"] <= 0.015
-    assert r["range_mae_m"] <= 0.030
+    c = table1[row]
+    assert c["trials"] == 5 and sum(c["outcomes"].values()) == 5, c["outcomes"]
+    assert c["height_mae_m"] <= 0.015
+    assert c["range_mae_m"] <= 0.030
 
 
 def test_step1_settles_on_the_c_of_the_commanded_flicks():
