@@ -22,7 +22,9 @@ from flickctl.api import flight_rows
 from flickctl.domain.ballistics import parabola_from_height_range
 from flickctl.domain.profile import load_profile
 from flickctl.services.calibration.dataset import DatasetError, FlightData, file_hash, load_flights
-from flickctl.services.calibration.model import LearnedFingerModel, save_model, train
+from flickctl.services.calibration.model import LearnedFingerModel
+from flickctl.services.calibration.modelfile import save_model
+from flickctl.services.calibration.training import train
 from flickctl.services.planning.planner import _consistent_step1, _verified_command, plan_throw
 
 LAB = Path("calibration/lab/flicks.csv")

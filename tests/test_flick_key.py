@@ -1,8 +1,8 @@
 """The flick key (issue 12): a finger model fits every profile whose calibration flicks would be the same.
 
 The key hashes exactly the fields that shape a calibration flick (flickctl.domain.profile.flick_fields and
-flickctl.services.calibration.model.plant_fields). Moving the bar or the buckets, editing the catalog or the planner keeps
-the shipped model; changing the finger does not, and the message names each field with both values. A seeded A/B in
+flickctl.services.calibration.modelfile.plant_fields). Moving the bar or the buckets, editing the catalog or the
+planner keeps the shipped model; changing the finger does not, and the message names each field with both values. A seeded A/B in
 the plant shows that the fields the key leaves out really do not change a calibration flick.
 """
 
@@ -19,8 +19,9 @@ import pytest
 from flickctl.api import calibration_train, load_model, make_plan
 from flickctl.domain.profile import LoadedProfile, load_profile, parse_profile
 from flickctl.errors import FlickctlError, ModelUnavailable
-from flickctl.services.calibration.dataset import flick_basis, read_rows
-from flickctl.services.calibration.model import LearnedFingerModel, content_hash, flick_key
+from flickctl.services.calibration.dataset import flick_basis
+from flickctl.services.calibration.model import LearnedFingerModel
+from flickctl.services.calibration.modelfile import content_hash, flick_key
 from flickctl.support.yamlfile import plain, read_yaml
 
 ROOT = Path(__file__).resolve().parents[1]

@@ -111,7 +111,8 @@ def _protocol_members(proto) -> set[str]:
 
 def test_the_finger_models_implement_every_member_of_the_protocol():
     from flickctl.services.calibration.curve import _InMemoryModel
-    from flickctl.services.calibration.model import CalibrationFlights, LearnedFingerModel
+    from flickctl.services.calibration.flights import CalibrationFlights
+    from flickctl.services.calibration.model import LearnedFingerModel
 
     members = _protocol_members(FingerModel)
     assert {"hash", "query_c", "flights", "predict", "predict_batch", "forward", "forward_c", "forward_drag",
@@ -157,3 +158,50 @@ def test_collect_refuses_a_catalog_with_no_trained_object():
     with pytest.raises(FlickctlError, match="no object is marked 'trained: true'") as e:
         training_objects(none, "profiles/x.yaml")
     assert e.value.field == "objects.*.trained" and e.value.file == "profiles/x.yaml"
+
+
+def test_torch_is_imported_only_by_the_training_module():
+    importers = []
+    for path in sorted((ROOT / "flickctl").rglob("*.py")):
+        for node in ast.walk(ast.parse(path.read_text())):
+            names = ([a.name for a in node.names] if isinstance(node, ast.Import)
+                     else [node.module or ""] if isinstance(node, ast.ImportFrom) else [])
+            if any(n == "torch" or n.startswith("torch.") for n in names):
+                importers.append(path.relative_to(ROOT / "flickctl").as_posix())
+    assert sorted(set(importers)) == ["services/calibration/training.py"]
+
+
+def test_the_planner_warns_of_a_command_the_scoop_precheck_calls_infeasible():
+    from flickctl.services.calibration.model import LearnedFingerModel
+    from flickctl.services.planning.planner import plan_throw
+
+    model = LearnedFingerModel.load(ROOT / "calibration" / "lab" / "model.json")
+    lab = plan_throw(LP.profile, "disc24", bucket="bucket1", model=model)
+    assert not any("scoop pre-check" in n for n in lab.notes)  # the lab blade (mu 0.3) scoops up to 73 deg
+    # a blade of friction 3 pushes an object struck steeper than atan(1/3) = 18.4 deg away (Eq. (1))
+    sticky = LP.profile.model_copy(update={"contact": LP.profile.contact.model_copy(update={"finger_friction": 3.0})})
+    plan = plan_throw(sticky, "disc24", bucket="bucket1", model=model)
+    assert plan.alpha_i is not None and plan.alpha_i > math.atan(1 / 3.0)
+    warning = [n for n in plan.notes if "scoop pre-check calls this command infeasible" in n]
+    assert len(warning) == 1 and "pushes the object away" in warning[0]
+
+
+@pytest.mark.parametrize("h, r, c", [(0.6, 0.6, 0.05), (0.5, 0.5, 0.0), (0.7, 0.45, 0.08)])
+@pytest.mark.parametrize("v", [0.2, 0.5, 1.0, 1.5])
+@pytest.mark.parametrize("k", [0.02, 0.05, 0.1])
+def test_the_planners_drag_model_against_the_rk4_reference(h, r, c, v, k):
+    """planned_flight adds to the calibrated (stationary) flight the arm's v·t and the first-order difference in
+    drag between the faster launch and the stationary one. The reference: ballistics.sample_trajectory's RK4 with
+    quadratic drag k, landing of the faster launch minus that of the stationary one. The first-order model is off
+    by second-order terms; over apexes 0.45-0.7 m, arm speeds 0.2-1.5 m/s and k 0.02-0.1 1/m (the catalog's tumbling
+    discs and PCBs: about 0.04-0.06) it was measured within 1.6 % of the shift v·T (9 mm at most, on 1.07 m); the
+    bound is 2 %."""
+    from flickctl.domain import ballistics as B
+
+    vx0, vz0 = B.launch_velocity(h, r, 0.0, c=c)
+    planned = B.planned_flight(h, r, c, v, k)[-1, 1] - B.planned_flight(h, r, c, 0.0, k)[-1, 1]
+    drag = B.Drag(mass=1.0, cd=1.0, area=2 * k / B.AIR_DENSITY)  # k = ½·ρ·Cd·A/m
+    assert drag.k == pytest.approx(k, rel=1e-12)
+    rk4 = (B.sample_trajectory(0.0, c, vx0 + v, vz0, drag=drag, dt=1e-4)[-1, 1]
+           - B.sample_trajectory(0.0, c, vx0, vz0, drag=drag, dt=1e-4)[-1, 1])
+    assert abs(planned - rk4) <= 0.02 * v * B.flight_time(h, c=c)

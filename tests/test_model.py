@@ -18,7 +18,9 @@ from flickctl.domain.ballistics import Parabola, parabola_from_height_range
 from flickctl.errors import FlickctlError, ModelUnavailable
 from flickctl.services.calibration.dataset import FlightData
 from flickctl.services.calibration.figures import density_figure, learning_curve_figure
-from flickctl.services.calibration.model import LearnedFingerModel, density_weights, save_model, train
+from flickctl.services.calibration.model import LearnedFingerModel
+from flickctl.services.calibration.modelfile import save_model
+from flickctl.services.calibration.training import density_weights, train
 
 MASSES = (0.014, 0.024, 0.033, 0.043)
 ROOT = Path(__file__).resolve().parents[1]
@@ -175,7 +177,7 @@ def test_save_load_round_trip(trained, model_file):
     assert np.allclose([ai, af], trained.predict_batch(test.inputs()[:1])[0], atol=1e-12)
     import json
 
-    from flickctl.services.calibration.model import content_hash
+    from flickctl.services.calibration.modelfile import content_hash
 
     assert m.hash == content_hash(json.loads(model_file.read_text())) and len(m.hash) == 64
     assert m.dataset_hash == "d" * 64 and m.profile_hash == "a" * 64
@@ -250,7 +252,7 @@ def test_a_model_of_another_format_is_refused(model_file, plain_dir):
 
 
 def test_a_model_from_a_newer_flickctl_is_refused(model_file, plain_dir):
-    from flickctl.services.calibration.model import VERSION
+    from flickctl.services.calibration.modelfile import VERSION
 
     p = _write_payload(model_file, plain_dir, "m.json", version=VERSION + 1)
     with pytest.raises(ModelUnavailable) as ei:
@@ -372,7 +374,7 @@ def _flight_rows(data: FlightData) -> np.ndarray:
 def test_flick_look_up_reproduces_a_linear_map_at_the_edges_and_between_masses():
     """A locally linear fit returns a linear map exactly, also at the corner of the commanded box and for a mass
     between the training masses, where a mean of the nearest flicks is pulled toward the interior."""
-    from flickctl.services.calibration.model import CalibrationFlights
+    from flickctl.services.calibration.flights import CalibrationFlights
 
     rng = np.random.default_rng(4)
     n = 300
@@ -390,7 +392,7 @@ def test_flick_look_up_reproduces_a_linear_map_at_the_edges_and_between_masses()
 
 
 def test_flick_look_up_predicts_a_curved_map_it_did_not_store(data):
-    from flickctl.services.calibration.model import CalibrationFlights
+    from flickctl.services.calibration.flights import CalibrationFlights
 
     flights = CalibrationFlights(_flight_rows(data))
     rng = np.random.default_rng(9)

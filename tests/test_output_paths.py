@@ -57,7 +57,7 @@ def no_work(monkeypatch):
     import flickctl.services.calibration.collect as collect
     import flickctl.services.calibration.curve as curve
     import flickctl.services.calibration.dataset as dataset
-    import flickctl.services.calibration.model as model
+    import flickctl.services.calibration.training as model
     import flickctl.services.campaign as campaign
     import flickctl.services.throwing as throw
 

@@ -183,7 +183,7 @@ def workspace(tmp_path):
 
 
 def test_train_refuses_to_overwrite_a_model_and_names_the_profile_that_uses_it(capsys, workspace, monkeypatch):
-    import flickctl.services.calibration.model as model_module
+    import flickctl.services.calibration.training as model_module
 
     def no_training(*a, **k):
         raise AssertionError("training started")

@@ -137,6 +137,6 @@ def profile_fit(profile) -> dict:
 
 
 def _jsonable(v):
-    from .calibration.model import _ABSENT
+    from .calibration.modelfile import _ABSENT
 
     return None if v is _ABSENT else v

@@ -14,7 +14,8 @@ import numpy as np
 
 from ..planning.service import make_plan, planned_angles
 from .dataset import FlightData, flight_table
-from .model import CalibrationFlights, FlightLookup, train
+from .flights import CalibrationFlights, FlightLookup
+from .training import train
 
 
 def pick_queries(data: FlightData, bins: int = 8, mass: float | None = None) -> dict[str, tuple[float, float]]:

@@ -146,7 +146,7 @@ def load_flights(path: str | Path) -> FlightData:
 
 def flight_table(profile, flights: FlightData) -> np.ndarray:
     """The flights as the planner's look-up table: rows of (m, α_i, α_f, apex, range, c, drag area factor), NaN
-    where the factor is unknown (``flickctl.services.calibration.model.CalibrationFlights``)."""
+    where the factor is unknown (``flickctl.services.calibration.flights.CalibrationFlights``)."""
     return np.column_stack([flights.mass, flights.alpha_i, flights.alpha_f, flights.height, flights.range,
                             flights.c, drag_area_factors(profile, flights)])
 

@@ -208,7 +208,9 @@ def weigh(backend, lp, object_name: str, *, alpha_i: float | None = None, seed: 
     tare = np.array(run_weigh(backend, profile, object_name, ai, seed=seed, tare=True, settings=cfg).samples)
     loaded = np.array(run_weigh(backend, profile, object_name, ai, seed=seed, settings=cfg).samples)
     th1, th2 = loaded[:, 2].mean(), loaded[:, 3].mean()
-    scale = G * kin.l1 * math.cos(th1)
+    # the torque map τ = Jᵀ F (domain.kinematics.jacobian): for the weight F = (0, -m·g) on the fingertip, motor 1
+    # carries m·g·∂z/∂θ1, the same for every point of the distal link (it moves with the elbow): l1·cos θ1
+    scale = G * float(kin.jacobian(th1, th2)[1, 0])
     if abs(scale) < 1e-3:
         raise WeighingFailed("the hold configuration puts the proximal link vertical; motor 1 cannot weigh there")
     d_tau = loaded[:, :2].mean(axis=0) - tare[:, :2].mean(axis=0)

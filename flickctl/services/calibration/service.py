@@ -95,7 +95,8 @@ def calibration_train(profile, data=None, out=None, *, epochs: int = 3000, densi
     campaigns in the store were planned with (their model hash names it)."""
     from ...support.paths import check_output_file
     from .dataset import file_hash, flick_basis, load_flights, read_rows
-    from .model import flick_key, save_model, train
+    from .modelfile import flick_key, save_model
+    from .training import train
 
     lp = profile if isinstance(profile, LoadedProfile) else load_profile(profile)
     data = _dataset(lp, data)

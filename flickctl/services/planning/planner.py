@@ -18,6 +18,7 @@ import numpy as np
 from ...domain import ballistics
 from ...domain.finger_model import FingerModel
 from ...domain.profile import BAR_HEIGHT_MAX, RANGE_MAX, Profile
+from ...domain.scoop import scoop_precheck
 from ...errors import PlanningError
 
 
@@ -295,8 +296,22 @@ def plan_throw(
     without it, the paper's drag-free v·T. For a bucket whose target comes from the profile (no --height/--range)
     and whose flight would not carry the object's whole body over the bar, the target apex is raised and the
     stationary range lengthened (within the calibrated flicks) until it does; the plan's notes say so. An object
-    the finger cannot carry (:func:`finger_envelope_error`) is refused first."""
+    the finger cannot carry (:func:`finger_envelope_error`) is refused first; a planned α_i that the paper's Eq. (1)
+    pre-check calls a failed scoop for the object (:func:`flickctl.domain.scoop.scoop_precheck`) gets a warning in the
+    plan's notes."""
     check_envelope(profile, object_name)
+    plan = _plan_throw(profile, object_name, bucket=bucket, height=height, range_=range_, arm_speed=arm_speed,
+                       model=model, drag=drag)
+    if plan.alpha_i is not None:
+        pc = scoop_precheck(profile, object_name, plan.alpha_i, approach_speed=plan.approach_speed_mps)
+        if not pc.feasible:
+            plan.notes.append(f"warning: the scoop pre-check calls this command infeasible: {pc.message}")
+    return plan
+
+
+def _plan_throw(profile: Profile, object_name: str, *, bucket: str | None, height: float | None,
+                range_: float | None, arm_speed: float | None, model: FingerModel | None, drag: bool) -> Plan:
+    """:func:`plan_throw` without the pre-checks: the target as given, then raised/lengthened for the bar."""
     try:
         first = _plan_once(profile, object_name, bucket=bucket, height=height, range_=range_, arm_speed=arm_speed,
                            model=model, drag=drag)
