@@ -5,8 +5,10 @@ from __future__ import annotations
 # the façade: every name here is a service's; api.py has no logic of its own (ARCHITECTURE.md)
 from .services.batch import (
     SNAPSHOT_VERSION,
+    CampaignView,
     campaign_report,
     campaign_snapshot,
+    campaign_view,
     import_landing,
     measured_by_hand,
     profile_from_snapshot,
@@ -28,11 +30,11 @@ from .services.planning.service import load_model, make_plan, model_path, planne
 from .services.throwing import run_throws
 
 __all__ = [
-    "SNAPSHOT_VERSION", "calibration_collect", "calibration_curve", "calibration_density", "calibration_mass",
-    "calibration_train", "campaign_report", "campaign_snapshot", "describe_profile", "flight_rows", "hardware_check",
-    "import_landing", "import_tracker", "load_model", "make_plan", "measured_by_hand", "model_path", "new_cell",
-    "planned_angles", "profile_fit", "profile_from_snapshot", "profile_snapshot", "profiles_using", "run_batch",
-    "run_throws",
+    "CampaignView", "SNAPSHOT_VERSION", "calibration_collect", "calibration_curve", "calibration_density",
+    "calibration_mass", "calibration_train", "campaign_report", "campaign_snapshot", "campaign_view",
+    "describe_profile", "flight_rows", "hardware_check", "import_landing", "import_tracker", "load_model",
+    "make_plan", "measured_by_hand", "model_path", "new_cell", "planned_angles", "profile_fit",
+    "profile_from_snapshot", "profile_snapshot", "profiles_using", "run_batch", "run_throws",
 ]
 
 #: the façade's re-exports from the services and the support modules, imported when first used (so that the CLI's
@@ -57,7 +59,7 @@ _REEXPORTS = {
     "table2_rows": "flickctl.services.report",
     "total_line": "flickctl.services.report",
     "totals": "flickctl.services.report",
-    "plot_campaign": "flickctl.services.plots",
+    "campaign_figures": "flickctl.services.plots",
     "scoop_map": "flickctl.services.scoopmap",
     "load_profile": "flickctl.domain.profile",
     "plot_scoop_maps": "flickctl.services.scoopmap",

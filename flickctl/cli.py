@@ -385,8 +385,11 @@ def batch(
         if progress.get("bar") is not None:
             progress["bar"].stop()
     cid = report["campaign_id"]
-    total = _total_line(report)
-    _print_report(report, fmt)
+    from .api import campaign_view
+
+    view = campaign_view(cid, store)
+    total = _total_line(view)
+    _print_report(view, fmt)
     if total and fmt in ("csv", "json"):
         _note(total)  # the table and markdown carry it; a CSV or JSON document stays the document
     _note(f"store: {_store_path(store)}")
@@ -418,11 +421,11 @@ def _store_path(store) -> str:
     return str(store if store is not None else default_store_path())
 
 
-def _total_line(report: dict) -> str | None:
+def _total_line(view) -> str | None:
     """'total 107/140 in the target bucket (the paper: ...)' for a Table II layout, else None."""
     from .api import layout, total_line, totals
 
-    kind, rows = layout(report, report.get("paper_table"), _geometry(report) if report.get("paper_table") else None)
+    kind, rows = layout(view.report, view.paper_table, view.geometry)
     return total_line(totals(kind, rows)) if kind == "table2" and rows else None
 
 
@@ -486,37 +489,18 @@ def _check_format(fmt: str) -> None:
         raise FlickctlError(f"unknown format {fmt!r}; use table, markdown, csv or json", field="--format")
 
 
-def _geometry(report: dict) -> dict | None:
-    """The cell the campaign ran in (bar, buckets), for the paper match; None when the profile cannot be read."""
-    from .api import cell_geometry
-
-    prof = report.get("_profile")
-    if prof is None and report.get("profile_path"):
-        from .api import load_profile
-
-        try:
-            prof = load_profile(report["profile_path"]).profile
-        except FlickctlError:
-            return None
-    return cell_geometry(prof) if prof is not None else None
-
-
-def _print_report(report: dict, fmt: str) -> None:
+def _print_report(view, fmt: str) -> None:
+    """A campaign's report (an ``api.CampaignView``) on stdout in ``fmt``."""
     from .api import render
 
     _check_format(fmt)
-    paper = report.pop("paper_table", None)
-    geometry = _geometry(report) if paper else None
-    report.pop("_trials", None)
-    report.pop("_profile", None)
-    report.pop("profile_path", None)
-    report.pop("open_table", None)
+    report = view.report
     if fmt == "table":
         from .console import print_report
 
-        print_report(report, paper, geometry)
+        print_report(report, view.paper_table, view.geometry)
     else:
-        sys.stdout.write(render(report, fmt, paper, geometry))
+        sys.stdout.write(render(report, fmt, view.paper_table, view.geometry))
         if fmt == "json":
             sys.stdout.write("\n")
     line = _hand_measured_line(report.get("measured_by_hand"))
@@ -546,19 +530,18 @@ def report(
 
     Example: flickctl report c-20261213-150102-ab12 --format markdown
     """
-    from .api import campaign_report, check_output_folder, make_output_folder
+    from .api import campaign_view, check_output_folder, make_output_folder
 
     _check_format(fmt)
     check_output_folder(plot, "--plot")  # a missing folder is made (in an existing, writable parent)
-    rep = campaign_report(_campaign_id(campaign_id, store), store)
+    view = campaign_view(_campaign_id(campaign_id, store), store)
     if plot is not None:
-        from .api import plot_campaign, table2_rows
+        from .api import campaign_figures
 
         make_output_folder(plot, "--plot")
-        paper_rows = table2_rows(rep, _geometry(rep)) if rep.get("paper_table") == "table2" else None
-        for p in plot_campaign(rep, plot, paper_rows):
+        for p in campaign_figures(view, plot):
             sys.stderr.write(f"wrote {p}\n")
-    _print_report(rep, "json" if as_json else fmt)
+    _print_report(view, "json" if as_json else fmt)
 
 
 runs_app = typer.Typer(cls=_Group, invoke_without_command=True)  # its help is the callback's docstring

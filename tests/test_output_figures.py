@@ -7,7 +7,6 @@ from pathlib import Path
 
 import numpy as np
 import pybullet  # noqa: F401 - a core dependency: without it this module errors, it never skips
-import pytest
 from PIL import Image
 
 from flickctl.domain.profile import load_profile
@@ -36,17 +35,15 @@ def _report():
             k += 1
     camp = {"campaign_id": "c-20261217-170102-ab12", "name": "table2", "status": "finished",
             "planned_trials": k, "finished_trials": k}
-    rep = summarise(camp, trials, planned)
-    rep["_trials"] = trials
-    rep["profile_path"] = str(LAB)
-    return rep
+    return summarise(camp, trials, planned), trials
 
 
 def test_campaign_figures(tmp_path):
     from flickctl.services.plots import plot_campaign
 
-    rep = _report()
-    paths = plot_campaign(rep, tmp_path, table2_rows(rep, PAPER_CELL))
+    rep, trials = _report()
+    profile = load_profile(LAB).profile
+    paths = plot_campaign(rep, trials, tmp_path, table2_rows(rep, PAPER_CELL), profile=profile)
     names = sorted(p.name for p in paths)
     assert names == ["cell00-disc24-bucket1.png", "cell01-nut27-bucket1.png", "cell02-disc24-bucket2.png",
                      "landings-bucket1.png", "landings-bucket2.png", "summary.png"]
@@ -54,7 +51,7 @@ def test_campaign_figures(tmp_path):
         with_paper = im.size
     alone = tmp_path / "alone"
     alone.mkdir()
-    plot_campaign(rep, alone, None)
+    plot_campaign(rep, trials, alone, None, profile=profile)
     with Image.open(alone / "summary.png") as im:
         assert im.size[0] < with_paper[0] * 0.75  # the paper's panel is beside ours only when it applies
 
@@ -62,9 +59,9 @@ def test_campaign_figures(tmp_path):
 def test_open_table_cells_draw_no_bar_or_buckets(tmp_path):
     from flickctl.services.plots import plot_throw
 
-    rep = _report()
+    _, trials = _report()
     profile = load_profile(LAB).profile
-    res = [t["result"] for t in rep["_trials"][:2]]
+    res = [t["result"] for t in trials[:2]]
     red = []
     for obstacles in (True, False):
         out = plot_throw(profile, res, tmp_path / f"o{obstacles}.png", obstacles=obstacles)

@@ -3,9 +3,10 @@ and a real cell's trial measured afterwards with Tracker."""
 
 from __future__ import annotations
 
+from dataclasses import dataclass
 from pathlib import Path
 
-from ..domain.profile import LoadedProfile, load_profile
+from ..domain.profile import LoadedProfile, Profile, load_profile
 from ..errors import FlickctlError, PlanningError
 from ..support.provenance import provenance
 from .planning.service import load_model, model_path
@@ -70,20 +71,16 @@ def run_batch(campaign_file=None, *, resume: str | None = None, store=None, tria
             on_start(cid, st.campaign(cid))
         run_campaign(st, cid, camp, lp, workers=workers, engine=engine, address=address, on_trial=on_trial, stop=stop,
                      plans=plans)
-        report = _report(st, cid, camp.paper_table)
-    report["profile_path"] = str(lp.path)
-    report["_profile"] = lp.profile  # the cell it ran in (the paper match, the figures)
-    report["open_table"] = camp.open_table
+        report = _report(st, cid)
     return report
 
 
-def _report(st, cid: str, paper_table, trials: list[dict] | None = None) -> dict:
+def _report(st, cid: str, trials: list[dict] | None = None) -> dict:
     from .report import summarise
 
     info = st.campaign(cid)
     trials = st.trials(cid) if trials is None else trials
     report = summarise(info, trials, st.planned_trials(cid))
-    report["paper_table"] = paper_table
     report["measured_by_hand"] = measured_by_hand(info, st.snapshot(cid), trials)
     return report
 
@@ -301,9 +298,26 @@ def measured_by_hand(info: dict, snap: dict | None, trials: list[dict]) -> dict:
     return {"trials": tracker + operator, "tracker": tracker, "operator": operator, "of": len(trials)}
 
 
-def campaign_report(campaign_id: str, store=None) -> dict:
-    """A campaign's report. It only reads, so the store is opened read-only (a store nobody may write works)."""
+@dataclass(frozen=True)
+class CampaignView:
+    """A campaign's report and what showing it needs. ``report`` is the plain data (what ``--format json`` prints);
+    ``paper_table`` and ``geometry`` (the cell's bar and buckets: ``report.cell_geometry``; None when the cell is not
+    known) set the match with the paper's table; ``trials`` (the stored results), ``profile`` (the cell as the
+    campaign was planned) and ``open_table`` draw the figures."""
+
+    report: dict
+    paper_table: str | None
+    geometry: dict | None
+    trials: list[dict]
+    profile: Profile | None
+    open_table: bool
+
+
+def campaign_view(campaign_id: str, store=None) -> CampaignView:
+    """A campaign's report with its paper table, its cell and its trials. It only reads, so the store is opened
+    read-only (a store nobody may write works)."""
     from ..support.store import open_store
+    from .report import cell_geometry
 
     with open_store(store, readonly=True) as st:
         info = st.campaign(campaign_id)
@@ -314,15 +328,24 @@ def campaign_report(campaign_id: str, store=None) -> dict:
         except FlickctlError:  # the report does not need the paper column
             paper, open_table = None, False
         trials = st.trials(campaign_id)
-        report = _report(st, campaign_id, paper, trials)
+        report = _report(st, campaign_id, trials)
         report["status"] = st.live_status(info)  # a 'running' campaign whose process is gone: interrupted
-        report["_trials"] = trials
-    report["profile_path"] = info["profile_path"]
-    report["open_table"] = open_table
-    # the cell as the campaign was planned (for the figures), when the campaign stored it
-    report["_profile"] = (None if snap is None
-                          else profile_from_snapshot(snap["profile"], campaign_id=campaign_id).profile)
-    return report
+    # the cell as the campaign was planned, when the campaign stored it; else its profile file, if it still reads
+    profile: Profile | None = None
+    if snap is not None:
+        profile = profile_from_snapshot(snap["profile"], campaign_id=campaign_id).profile
+    elif info.get("profile_path"):
+        try:
+            profile = load_profile(info["profile_path"]).profile
+        except FlickctlError:
+            profile = None
+    geometry = cell_geometry(profile) if profile is not None and paper else None
+    return CampaignView(report, paper, geometry, trials, profile, open_table)
+
+
+def campaign_report(campaign_id: str, store=None) -> dict:
+    """A campaign's report as plain data (:func:`campaign_view` has what showing it needs besides)."""
+    return campaign_view(campaign_id, store).report
 
 
 def import_landing(campaign_id: str, trial_index: int, tracker_file, *, store=None, track: str | None = None,

@@ -366,21 +366,27 @@ def summary_heatmap(report: dict, out: Path, paper_rows: list[dict] | None = Non
     return out
 
 
-def plot_campaign(report: dict[str, Any], folder: str | Path, paper_rows: list[dict] | None = None) -> list[Path]:
-    """A campaign's figures (see the module docstring). Needs ``report["_trials"]`` (stored trial results); the cell
-    comes from ``report["_profile"]`` or the profile file ``report["profile_path"]``; ``report["open_table"]`` says
-    the throws had no bar or buckets. ``paper_rows``: the Table II rows with the paper's counts, for the heat map."""
-    from ..domain.profile import load_profile
+def campaign_figures(view, folder: str | Path) -> list[Path]:
+    """The figures of a campaign (a ``services.batch.CampaignView``) into ``folder``: :func:`plot_campaign` with the
+    paper's Table II counts beside ours when the campaign names that table."""
+    from .report import table2_rows
 
+    paper_rows = table2_rows(view.report, view.geometry) if view.paper_table == "table2" else None
+    return plot_campaign(view.report, view.trials, folder, paper_rows, profile=view.profile,
+                         open_table=view.open_table)
+
+
+def plot_campaign(report: dict[str, Any], trials: list[dict], folder: str | Path,
+                  paper_rows: list[dict] | None = None, *, profile: Profile | None = None,
+                  open_table: bool = False) -> list[Path]:
+    """A campaign's figures (see the module docstring) from its report and its stored ``trials``, over the cell
+    ``profile`` (None: no paths are drawn); ``open_table``: the throws had no bar or buckets. ``paper_rows``: the
+    Table II rows with the paper's counts, for the heat map."""
     folder = Path(folder)
-    trials = report.get("_trials") or []
     if not trials:
         return []
     out: list[Path] = []
-    profile = report.get("_profile")
-    if profile is None and report.get("profile_path"):
-        profile = load_profile(report["profile_path"]).profile
-    obstacles = not report.get("open_table", False)
+    obstacles = not open_table
     # landing scatter per bucket target
     buckets: dict[str, list[dict]] = {}
     for t in trials:
