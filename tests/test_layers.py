@@ -205,3 +205,23 @@ def test_the_planners_drag_model_against_the_rk4_reference(h, r, c, v, k):
     rk4 = (B.sample_trajectory(0.0, c, vx0 + v, vz0, drag=drag, dt=1e-4)[-1, 1]
            - B.sample_trajectory(0.0, c, vx0, vz0, drag=drag, dt=1e-4)[-1, 1])
     assert abs(planned - rk4) <= 0.02 * v * B.flight_time(h, c=c)
+
+
+def test_the_operator_is_asked_until_the_answer_is_a_landing_the_cell_has():
+    from flickctl.services.throwing import operator_outcome
+
+    answers = iter(["maybe", " bucket2 ", "bar"])
+    asked = []
+
+    def ask(q):
+        asked.append(q)
+        return next(answers)
+
+    enter = operator_outcome(ask)
+    o = enter(LP.profile, "bucket1")
+    assert len(asked) == 2 and asked[0] == "where did it land? (bucket1 / bucket2 / short / long / bar / none)"
+    b2 = LP.profile.cell.bucket("bucket2")
+    assert (o.outcome, o.bucket, o.target_bucket, o.landing_x_m, o.bar_cleared) == (
+        "in_bucket", "bucket2", "bucket1", b2.range, True)
+    o = enter(LP.profile, "bucket1")
+    assert (o.outcome, o.bar_cleared, o.bucket) == ("hit_bar", False, None)

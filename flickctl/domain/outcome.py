@@ -124,3 +124,21 @@ def _bar_cleared(a: np.ndarray, bar_x: float, bar_height: float, landing_body: s
     return bool(np.interp(bar_x, x, z) > bar_height) if np.all(np.diff(x) > 0) else bool(
         z[np.argmin(np.abs(x - bar_x))] > bar_height
     )
+
+
+def operator_choices(profile: Profile) -> list[str]:
+    """What an operator may answer for where a real cell's throw landed: a bucket's name, short, long, bar or none."""
+    return [*(b.name for b in profile.cell.buckets), "short", "long", "bar", "none"]
+
+
+def outcome_from_operator(profile: Profile, answer: str, target_bucket: str | None) -> Outcome:
+    """The outcome an operator's ``answer`` (one of :func:`operator_choices`) records: in a bucket (landing at its
+    range, over the bar), short, long, on the bar, or no launch."""
+    if answer in [b.name for b in profile.cell.buckets]:
+        b = profile.cell.bucket(answer)
+        return Outcome("in_bucket", scooped=True, bucket=answer, target_bucket=target_bucket,
+                       landing_x_m=b.range, landing_body=answer, bar_cleared=True)
+    if answer not in operator_choices(profile):
+        raise ValueError(f"not an operator's answer: {answer!r}")
+    kind = {"bar": "hit_bar", "none": "no_launch"}.get(answer, answer)
+    return Outcome(kind, scooped=True, target_bucket=target_bucket, bar_cleared=False if kind == "hit_bar" else None)

@@ -9,7 +9,7 @@ from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
 
-from ..domain.outcome import Outcome, measure
+from ..domain.outcome import Outcome, measure, operator_choices, outcome_from_operator
 from ..domain.port import Backend
 from ..domain.profile import LoadedProfile, load_profile
 from ..errors import BackendError, FlickctlError, PlanningError
@@ -139,22 +139,15 @@ def check_params(lp: LoadedProfile, object_name: str, alpha_i: float, alpha_f: f
 
 
 def operator_outcome(ask: Callable[[str], str]):
-    """An ``enter_outcome`` for a real cell: the operator says where the object landed."""
+    """An ``enter_outcome`` for a real cell: ``ask`` (the interface's prompt) asks the operator where the object
+    landed until the answer is one of :func:`flickctl.domain.outcome.operator_choices`."""
 
     def enter(profile, target_bucket):
-        names = [b.name for b in profile.cell.buckets]
-        choices = [*names, "short", "long", "bar", "none"]
+        choices = operator_choices(profile)
         while True:
             answer = ask(f"where did it land? ({' / '.join(choices)})").strip()
             if answer in choices:
-                break
-        if answer in names:
-            b = profile.cell.bucket(answer)
-            return Outcome("in_bucket", scooped=True, bucket=answer, target_bucket=target_bucket,
-                           landing_x_m=b.range, landing_body=answer, bar_cleared=True)
-        kind = {"bar": "hit_bar", "none": "no_launch"}.get(answer, answer)
-        return Outcome(kind, scooped=True, target_bucket=target_bucket,
-                       bar_cleared=False if kind == "hit_bar" else None)
+                return outcome_from_operator(profile, answer, target_bucket)
 
     return enter
 
