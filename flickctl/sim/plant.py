@@ -39,8 +39,19 @@ from ..errors import BackendError
 from .noise import NoiseModel, NoiseSample
 
 
+FIDELITIES = ("reference", "fast")
+
+#: a field that says how much of the plant's physics runs, not what it computes where it runs (issue 18): the
+#: flick key leaves these out (``flickctl.calibration.model.plant_fields``)
+_STEPPING = {"flick_key": False}
+
+
 @dataclass(frozen=True)
 class PlantSettings:
+    """How the plant is built and stepped. ``reference()`` is the ground truth; ``fast()`` runs the same physics
+    with the same step and solver wherever a contact decides the outcome, and less of it elsewhere (multi-rate
+    stepping, issue 18): believed only as far as ``bench/fidelity.py`` shows it equal to the reference."""
+
     physics_dt: float = 1.0 / 4000.0
     solver_iterations: int = 100
     drag: bool = True
@@ -49,6 +60,42 @@ class PlantSettings:
     obstacles: bool = True  # the bar and the buckets; False is the open table of the calibration flicks
     arm_mass: float = 5.0
     arm_force: float = 2000.0
+    # --- multi-rate stepping (fast only; the reference steps every body at physics_dt with the full solver) ---
+    fidelity: str = field(default="reference", metadata=_STEPPING)
+    #: solver iterations while the carry is quasi-static (object at rest on the finger, command steady); 0: full
+    quasi_static_iterations: int = field(default=0, metadata=_STEPPING)
+    #: the object has left the finger for good after this long without contact (and moving away): the finger and
+    #: the arm leave the simulation; 0: never
+    detach_after: float = field(default=0.0, metadata=_STEPPING)
+    #: the object flying alone takes one step per control period while farther than this (plus a period's travel)
+    #: from the table, the bar and the buckets; the fine step resumes for the landing
+    landing_margin: float = field(default=0.01, metadata=_STEPPING)
+
+    @classmethod
+    def reference(cls, **kw) -> PlantSettings:
+        """Today's plant, the ground truth: every body at 1/4000 s with 100 solver iterations throughout."""
+        return cls(**kw)
+
+    @classmethod
+    def fast(cls, **kw) -> PlantSettings:
+        """Multi-rate stepping: the full solver at 1/4000 s while a contact that decides the outcome is live (the
+        approach and scoop, the flick, the landing); 20 iterations in the quasi-static carry; after release the
+        object flies alone with the bar and the buckets, one step per control period, until it nears them."""
+        return cls(fidelity="fast", quasi_static_iterations=int(os.environ.get("FLICK_QS", "50")), detach_after=0.020, **kw)
+
+    @classmethod
+    def named(cls, fidelity: str, **kw) -> PlantSettings:
+        """The settings of the fidelity called ``fidelity`` (``reference`` or ``fast``)."""
+        if fidelity == "reference":
+            return cls.reference(**kw)
+        if fidelity == "fast":
+            return cls.fast(**kw)
+        raise BackendError(f"unknown fidelity {fidelity!r}; choose one of {', '.join(FIDELITIES)}",
+                           field="--fidelity")
+
+    @property
+    def multirate(self) -> bool:
+        return self.quasi_static_iterations > 0 or self.detach_after > 0.0
 
 
 @dataclass
@@ -95,6 +142,7 @@ class BulletPlant(Backend):
         self._p: Any = None
         self._substeps = max(1, round(CONTROL_PERIOD / self.settings.physics_dt))
         self.flight = FlightRecord()
+        self._detached: dict | None = None
 
     # ----------------------------------------------------------------------------------------------------------
     @property
@@ -150,6 +198,13 @@ class BulletPlant(Backend):
         self._bind_hot_calls()
         self._last_torque = (0.0, 0.0)
         self._prox_queue: list[float | None] = []
+        # multi-rate stepping (fast fidelity): the state it keeps between control periods
+        self._contacts: set[int] = set()
+        self._iterations = s.solver_iterations
+        self._steady: tuple[Any, int] = (None, 0)  # (the command's setpoint and gains, periods it has held)
+        #: control periods stepped in each mode since reset (full solver, quasi-static, object alone coarse/fine)
+        self.periods = {"full": 0, "quasi_static": 0, "alone_coarse": 0, "alone_fine": 0}
+        self._detached = None  # the finger's and the arm's state once they left the simulation
         return self._read()
 
     # --- world -------------------------------------------------------------------------------------------------
@@ -538,6 +593,8 @@ class BulletPlant(Backend):
                                            force=self.settings.arm_force)
 
     def step(self) -> CellState:
+        if self.settings.multirate:
+            return self._step_multirate()
         self._update_arm()
         self._torque_noise = self._rng.normal(0.0, self.ns.torque_noise_std, 2) if self.ns.torque_noise_std else (0, 0)
         self._torque_sum = [0.0, 0.0]
@@ -550,9 +607,13 @@ class BulletPlant(Backend):
         self._last_torque = (self._torque_sum[0] / self._substeps, self._torque_sum[1] / self._substeps)
         return self._read()
 
-    def _observe(self) -> None:
+    def _observe(self, sample: bool = True) -> None:
+        """Release and landing from the object's contacts after a physics step; a path sample when ``sample`` (the
+        reference samples every physics step, the fast plant once per control period, so that the path's fit
+        weighs its whole flight evenly whatever the step) and at the landing."""
         f = self.flight
         contacts = {pt[2] for pt in self._getContactPoints(self.obj)}
+        self._contacts = contacts
         pos, _ = self._getBasePositionAndOrientation(self.obj)
         if contacts & self.finger_bodies:
             # still (or again) on the finger: whatever happened since the last contact was not the flight
@@ -568,18 +629,184 @@ class BulletPlant(Backend):
             return  # never touched the finger yet
         if f.release_t is None:
             f.release_t = f.last_finger_contact_t
-        f.samples.append((self.t, pos[0], pos[1], pos[2]))
-        f.max_z = max(f.max_z, pos[2])
         # landing: first contact with table, bar or a bucket after release
+        landing = None
         for body in contacts:
-            name = self._landing_names.get(body)
-            if name is not None:
-                f.landing_t = self.t
-                f.landing_body = name
-                f.landing_pos = pos
+            landing = self._landing_names.get(body)
+            if landing is not None:
                 break
+        if sample or landing is not None:
+            f.samples.append((self.t, pos[0], pos[1], pos[2]))
+            f.max_z = max(f.max_z, pos[2])
+        if landing is not None:
+            f.landing_t = self.t
+            f.landing_body = landing
+            f.landing_pos = pos
+
+    # --- multi-rate stepping (the fast fidelity, issue 18) ---------------------------------------------------------
+    def _step_multirate(self) -> CellState:
+        """One control period of the fast plant. With the finger in the simulation: the reference's substeps, with
+        the solver cut to ``quasi_static_iterations`` while the carry is quasi-static; then, once the object has
+        left the finger for good, the finger and the arm leave the simulation."""
+        if self._detached is not None:
+            return self._step_alone()
+        s = self.settings
+        self._update_arm()
+        self._torque_noise = self._rng.normal(0.0, self.ns.torque_noise_std, 2) if self.ns.torque_noise_std else (0, 0)
+        self._torque_sum = [0.0, 0.0]
+        iterations = s.quasi_static_iterations if s.quasi_static_iterations and self._quasi_static() \
+            else s.solver_iterations
+        if iterations != self._iterations:
+            self._client.setPhysicsEngineParameter(numSolverIterations=iterations)
+            self._iterations = iterations
+        self.periods["full" if iterations == s.solver_iterations else "quasi_static"] += 1
+        last = self._substeps - 1
+        for k in range(self._substeps):
+            self._physics_step()
+            self._observe(sample=k == last)
+        self._last_torque = (self._torque_sum[0] / self._substeps, self._torque_sum[1] / self._substeps)
+        state = self._read()
+        if s.detach_after > 0.0 and self._left_for_good():
+            self._detach(state)
+        return state
+
+    #: the carry is quasi-static after the command has held this many control periods (20 ms: the PD's transient
+    #: after a setpoint or gain change, P 12-48 N·m/rad with D 0.6 on ~1e-3 kg·m², has decayed well within it)
+    STEADY_PERIODS = 10
+    #: ... and while the object moves with the blade within these (m/s, rad/s): at rest on it, not sliding
+    REST_SPEED = 0.005
+    REST_SPIN = 0.2
+    #: ... and the finger's joints turn slower than this (rad/s): it holds its setpoint
+    HOLD_RATE = 0.2
+
+    def _quasi_static(self) -> bool:
+        """The object at rest on the finger, off the table, under a command that has not changed for
+        ``STEADY_PERIODS``: the carry before the flick. Decided at the start of a control period from the state
+        the last one left; any sliding, turning or new command brings the full solver back at once."""
+        cmd = self._cmd
+        key = (cmd.setpoint, cmd.kp, cmd.kd)
+        prev, n = self._steady
+        n = n + 1 if key == prev else 0
+        self._steady = (key, n)
+        contacts = self._contacts
+        if n < self.STEADY_PERIODS or not contacts & self.finger_bodies or any(
+                b in self._landing_names and b != self.table for b in contacts):
+            return False
+        js = self._getJointStates(self.body, [1, 2])
+        if abs(js[0][1]) > self.HOLD_RATE or abs(js[1][1]) > self.HOLD_RATE:
+            return False
+        vo, wo = self._getBaseVelocity(self.obj)
+        vb, wb = self._getBaseVelocity(self.blade)
+        dv = math.sqrt(sum((a - b) ** 2 for a, b in zip(vo, vb, strict=True)))
+        dw = math.sqrt(sum((a - b) ** 2 for a, b in zip(wo, wb, strict=True)))
+        return dv < self.REST_SPEED and dw < self.REST_SPIN
+
+    #: the object counts as gone when no part of it is within this of the finger (m)
+    CLEAR_OF_FINGER = 0.01
+
+    def _left_for_good(self) -> bool:
+        """Released, not landed, no contact with anything for ``detach_after``, at least ``CLEAR_OF_FINGER`` from
+        every part of the finger and moving away from the blade."""
+        f = self.flight
+        if f.release_t is None or f.landing_t is not None or f.last_finger_contact_t is None or self._contacts:
+            return False
+        if self.t - f.last_finger_contact_t < self.settings.detach_after - 1e-9:
+            return False
+        c = self._client
+        for body in (self.blade, self.body):
+            if c.getClosestPoints(self.obj, body, self.CLEAR_OF_FINGER):
+                return False
+        po, _ = self._getBasePositionAndOrientation(self.obj)
+        pb, _ = self._getBasePositionAndOrientation(self.blade)
+        vo, _ = self._getBaseVelocity(self.obj)
+        vb, _ = self._getBaseVelocity(self.blade)
+        return sum((a - b) * (u - w) for a, b, u, w in zip(po, pb, vo, vb, strict=True)) > 0.0
+
+    def _detach(self, state: CellState) -> None:
+        """The finger and the arm leave the simulation: the object flies alone with the table, the bar and the
+        buckets. The arm's carriage is velocity-controlled with ``arm_force`` (2000 N on ~5 kg: it reaches a
+        command that ramps by at most a_max·T = 8 mm/s a period within one physics step), so from here on its speed
+        is the ramped command and its position the integral; the finger's reading is frozen where it was (no
+        contact can reach it any more, and nothing downstream uses it after release)."""
+        c = self._client
+        c.removeConstraint(self._blade_cid)
+        c.removeBody(self.blade)
+        c.removeBody(self.body)
+        self.finger_bodies = set()
+        self._detached = {"x": state.tcp_x, "v": state.tcp_v, "th": state.motor_pos}
+        self._last_torque = (0.0, 0.0)
+        self._fine = True
+        # the obstacles as boxes: the table's top, the bar, each bucket as one box round its walls and floor
+        boxes: dict[str, list[float]] = {}
+        for body, name in self._landing_names.items():
+            lo, hi = c.getAABB(body)
+            b = boxes.setdefault(name, [*lo, *hi])
+            boxes[name] = [min(b[0], lo[0]), min(b[1], lo[1]), min(b[2], lo[2]),
+                           max(b[3], hi[0]), max(b[4], hi[1]), max(b[5], hi[2])]
+        self._obstacle_boxes = list(boxes.values())
+        com = np.array([*self.obj_spec.com_offset[:2], 0.0])
+        self._obj_radius = float(max(np.linalg.norm(np.array(v) - com) for v in self._object_hull(self.obj_spec)))
+
+    def _near_obstacle(self) -> bool:
+        """Whether the object could touch an obstacle within the next two control periods (its bounding sphere
+        against each obstacle's box, with ``landing_margin`` to spare)."""
+        pos, _ = self._getBasePositionAndOrientation(self.obj)
+        v, _ = self._getBaseVelocity(self.obj)
+        reach = self._obj_radius + self.settings.landing_margin + 2.0 * CONTROL_PERIOD * math.sqrt(
+            v[0] * v[0] + v[1] * v[1] + v[2] * v[2])
+        for b in self._obstacle_boxes:
+            dx = max(b[0] - pos[0], 0.0, pos[0] - b[3])
+            dy = max(b[1] - pos[1], 0.0, pos[1] - b[4])
+            dz = max(b[2] - pos[2], 0.0, pos[2] - b[5])
+            if dx * dx + dy * dy + dz * dz <= reach * reach:
+                return True
+        return False
+
+    def _step_alone(self) -> CellState:
+        """A control period of the object alone: one step of a control period while it is clear of every obstacle,
+        the reference's fine steps near one (the landing). Semi-implicit Euler under gravity puts the discrete path
+        g·t·h/2 below the exact parabola for a step h; the vertical speed is shifted by g·(h_c − h_f)/2 on each
+        change of step, so that the coarse steps continue the fine steps' path instead of dropping below it
+        (checked against the reference by bench/fidelity.py)."""
+        c, s, d = self._client, self.settings, self._detached
+        assert d is not None
+        # the arm, as its velocity-controlled carriage follows the ramped command (see _detach)
+        a_step = self.profile.arm.max_acceleration * CONTROL_PERIOD
+        target = self._cmd.arm_velocity * self.ns.arm_speed_scale
+        self._arm_v_cmd += min(max(target - self._arm_v_cmd, -a_step), a_step)
+        d["v"] = self._arm_v_cmd
+        d["x"] += d["v"] * CONTROL_PERIOD
+        fine = self._near_obstacle()
+        if fine != self._fine:
+            h_c, h_f = self._substeps * s.physics_dt, s.physics_dt
+            shift = 9.81 * (h_c - h_f) / 2 * (-1.0 if fine else 1.0)
+            v, w = self._getBaseVelocity(self.obj)
+            c.resetBaseVelocity(self.obj, [v[0], v[1], v[2] + shift], w)
+            c.setPhysicsEngineParameter(fixedTimeStep=h_f if fine else h_c)
+            self._fine = fine
+        self.periods["alone_fine" if fine else "alone_coarse"] += 1
+        if fine:
+            last = self._substeps - 1
+            for k in range(self._substeps):
+                if s.drag:
+                    self._apply_drag()
+                self._stepSimulation()
+                self.t += s.physics_dt
+                self._observe(sample=k == last)
+        else:
+            if s.drag:
+                self._apply_drag()
+            self._stepSimulation()
+            for _ in range(self._substeps):  # the same clock as the fine steps, to the last bit
+                self.t += s.physics_dt
+            self._observe()
+        return self._read()
 
     def _read(self) -> CellState:
+        if self._detached is not None:
+            d = self._detached
+            return CellState(t=self.t, tcp_x=d["x"], tcp_v=d["v"], motor_pos=d["th"], motor_vel=(0.0, 0.0),
+                             motor_torque=(0.0, 0.0), proximity=None)
         x, xd, th, thd = self._motor_state()
         prox = self._proximity()
         # sensor latency: a queue of readings
