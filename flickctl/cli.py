@@ -208,6 +208,9 @@ def throw(
     plot: Path | None = typer.Option(None, "--plot", help="Draw the side view of the throws as PNG."),
     video: Path | None = typer.Option(None, "--video", help="Render the first trial from pybullet's camera as GIF."),
     yes: bool = typer.Option(False, "--yes", "-y", help="Do not ask before throws estimated at over 10 minutes."),
+    fidelity: str = typer.Option("reference", "--fidelity", help="The plant's fidelity: reference (the ground "
+                                 "truth) or fast (multi-rate stepping, simulation/README.md); recorded with "
+                                 "every result."),
 ) -> None:
     """Throw an object and measure where it lands (apex, range, bucket): with given finger parameters, or planned.
 
@@ -248,7 +251,7 @@ def throw(
             run_throws(profile, object, ai, af, v, backend=backend, seed=seed, trials=trials, noise=not no_noise,
                        noise_file=noise, trace=trace, plot=plot, video=video, on_result=on_result,
                        hardware=hardware, emulate=emulate, realtime=realtime, enter_outcome=enter, bucket=bucket,
-                       height=h, range_=r, stop=stop)
+                       height=h, range_=r, stop=stop, fidelity=fidelity)
     except KeyboardInterrupt:  # the second Ctrl-C: the finished throws are still shown (and plotted by run_throws)
         aborted = True
     finally:
@@ -333,6 +336,9 @@ def batch(
                             "(only the document goes to stdout; progress and notes go to stderr)."),
     as_json: bool = typer.Option(False, "--json", help="Print the report as JSON (same as --format json)."),
     yes: bool = typer.Option(False, "--yes", "-y", help="Do not ask before a campaign estimated at over 10 minutes."),
+    fidelity: str = typer.Option("reference", "--fidelity", help="The plant's fidelity: reference (the ground "
+                                 "truth) or fast (multi-rate stepping, simulation/README.md); recorded with "
+                                 "every result."),
 ) -> None:
     """Run a campaign of throws into the trial store and print its report (the paper's Table I/II layout).
 
@@ -368,7 +374,7 @@ def batch(
         with _ctrl_c("trials") as stop:
             report = run_batch(campaign, resume=resume, store=store, trials=trials, workers=workers, engine=engine,
                                address=address, on_start=on_start, on_trial=on_trial, stop=stop,
-                               replan=replan, on_notice=_notice, profile=profile)
+                               replan=replan, on_notice=_notice, profile=profile, fidelity=fidelity)
     except KeyboardInterrupt:  # the second Ctrl-C: what is committed stays; say how far it got
         if progress.get("bar") is not None:
             progress["bar"].stop()
@@ -663,6 +669,9 @@ def calibrate_collect(
                                  help="placed: the object put on the finger at (α_s, δ_s), the paper's Sec. III-A; "
                                       "scooped: scooped first, then flicked."),
     as_json: bool = typer.Option(False, "--json", help="Print a JSON summary at the end."),
+    fidelity: str = typer.Option("reference", "--fidelity", help="The plant's fidelity: reference (the ground "
+                                 "truth) or fast (multi-rate stepping, simulation/README.md); recorded with "
+                                 "every result."),
 ) -> None:
     """Collect flick data in the plant, appending rows as they finish; resumes a partial file.
 
@@ -677,7 +686,8 @@ def calibrate_collect(
         progress = trial_progress(samples)
     try:
         summary = calibration_collect(profile, out, samples=samples, seed=seed, workers=workers, noise=not no_noise,
-                                      on_row=progress.advance if progress else None, protocol=protocol)
+                                      on_row=progress.advance if progress else None, protocol=protocol,
+                                      fidelity=fidelity)
     finally:
         if progress is not None:
             progress.stop()

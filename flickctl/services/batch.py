@@ -14,7 +14,8 @@ from .planning.service import load_model, model_path
 
 def run_batch(campaign_file=None, *, resume: str | None = None, store=None, trials: int | None = None,
               workers: int = 1, engine: str = "local", address: str | None = None, on_start=None, on_trial=None,
-              stop=lambda: False, replan: bool = False, on_notice=None, profile=None) -> dict:
+              stop=lambda: False, replan: bool = False, on_notice=None, profile=None,
+              fidelity: str = "reference") -> dict:
     """Run a campaign (or resume one) into the trial store and return its report.
 
     A new campaign stores what it was planned with (see :func:`campaign_snapshot`); ``resume`` runs the missing
@@ -27,6 +28,9 @@ def run_batch(campaign_file=None, *, resume: str | None = None, store=None, tria
 
     if engine not in ("local", "ray"):
         raise CampaignError(f"unknown engine {engine!r}; use local or ray", field="--engine")
+    from ..sim.plant import PlantSettings
+
+    PlantSettings.named(fidelity)  # an unknown fidelity fails before anything is planned
     if resume is None and campaign_file is None:
         raise CampaignError("give a campaign file, or --resume ID")
     if replan and resume is None:
@@ -70,7 +74,7 @@ def run_batch(campaign_file=None, *, resume: str | None = None, store=None, tria
         if on_start:
             on_start(cid, st.campaign(cid))
         run_campaign(st, cid, camp, lp, workers=workers, engine=engine, address=address, on_trial=on_trial, stop=stop,
-                     plans=plans)
+                     plans=plans, fidelity=fidelity)
         report = _report(st, cid)
     return report
 

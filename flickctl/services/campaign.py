@@ -215,7 +215,7 @@ def _run_trial(job: dict) -> dict:
     lp = _worker["lp"]
     plant = _worker.get("plant")
     spec = _worker["backend"]
-    settings = PlantSettings(obstacles=not _worker["open_table"])
+    settings = PlantSettings.named(spec.get("fidelity", "reference"), obstacles=not _worker["open_table"])
     if plant is None:
         plant = make_backend(spec["name"], lp, noise=NoiseModel.default(), settings=settings,
                              hardware=spec.get("hardware"), emulate=spec.get("emulate", False))
@@ -257,7 +257,8 @@ def died_result(job: dict, lp: LoadedProfile, backend: str, reason: str, wall_ti
 
 def run_campaign(store, campaign_id: str, camp: Campaign, lp: LoadedProfile, *, workers: int = 1,
                  engine: str = "local", address: str | None = None, on_trial: Callable[[dict], None] | None = None,
-                 stop: Callable[[], bool] = lambda: False, plans: list[dict] | None = None) -> int:
+                 stop: Callable[[], bool] = lambda: False, plans: list[dict] | None = None,
+                 fidelity: str = "reference") -> int:
     """Run the missing trials of a campaign; every finished trial is committed before the next result is taken.
 
     Returns the number of trials run. ``stop()`` is polled between trials (the CLI sets it on Ctrl-C): the trials in
@@ -285,7 +286,7 @@ def run_campaign(store, campaign_id: str, camp: Campaign, lp: LoadedProfile, *, 
         jobs.append({**t, "alpha_i": p["alpha_i"], "alpha_f": p["alpha_f"], "arm_speed": p["arm_speed"],
                      "approach_speed": p.get("approach_speed"), "plan": p["plan"]})
     ran = 0
-    backend = {"name": camp.backend, "emulate": camp.emulate, "hardware": camp.hardware}
+    backend = {"name": camp.backend, "emulate": camp.emulate, "hardware": camp.hardware, "fidelity": fidelity}
     if camp.backend == "hardware" and not camp.emulate:
         workers = 1  # a real cell is one cell, and its operator answers in this terminal
 

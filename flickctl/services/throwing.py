@@ -117,9 +117,16 @@ def throw_once(backend: Backend, lp: LoadedProfile, object_name: str, params: Th
         controller=ctl,
         sim_time_s=state.t,
         wall_time_s=wall,
-        provenance=provenance(profile_hash=lp.hash, seed=seed, backend=backend.name),
+        provenance={**provenance(profile_hash=lp.hash, seed=seed, backend=backend.name),
+                    "fidelity": plant_fidelity(backend)},
         extra={} if backend.timing is None else {"loop_timing": backend.timing.summary()},
     )
+
+
+def plant_fidelity(backend) -> str | None:
+    """The fidelity of the plant behind ``backend`` (``reference`` or ``fast``), None for a real cell."""
+    settings = getattr(backend, "settings", None) or getattr(getattr(backend, "plant", None), "settings", None)
+    return getattr(settings, "fidelity", None)
 
 
 def check_params(lp: LoadedProfile, object_name: str, alpha_i: float, alpha_f: float, arm_speed: float) -> None:
@@ -156,7 +163,7 @@ def run_throws(profile, object_name: str, alpha_i: float | None, alpha_f: float 
                backend: str = "sim", seed: int = 0, trials: int = 1, noise: bool = True, noise_file=None, trace=None,
                plot=None, video=None, on_result=None, hardware=None, emulate: bool = False, realtime: bool = False,
                enter_outcome=None, bucket: str | None = None, height: float | None = None,
-               range_: float | None = None, stop=lambda: False) -> list[dict]:
+               range_: float | None = None, stop=lambda: False, fidelity: str = "reference") -> list[dict]:
     """Throw ``trials`` times with fixed finger parameters; trial k uses seed + k.
 
     Each finished trial is handed to ``on_result`` (and appended to ``trace``) before the next one starts, so an
@@ -168,6 +175,10 @@ def run_throws(profile, object_name: str, alpha_i: float | None, alpha_f: float 
 
     for path, opt in ((trace, "--trace"), (plot, "--plot"), (video, "--video")):
         check_output_file(path, opt)
+    settings = plant_settings(fidelity)
+    if video is not None and fidelity != "reference":
+        raise PlanningError("--video draws the finger, which the fast plant takes out of the simulation after "
+                            "release; use --fidelity reference with --video")
     lp = profile if isinstance(profile, LoadedProfile) else load_profile(profile)
     plan = None
     predicted = None
@@ -200,7 +211,7 @@ def run_throws(profile, object_name: str, alpha_i: float | None, alpha_f: float 
     with_paths: list[dict] = []
     try:
         with make_backend(backend, lp, noise=noise_model, hardware=hardware, emulate=emulate,
-                          realtime=realtime) as be:
+                          realtime=realtime, settings=settings if backend == "sim" or emulate else None) as be:
             for k in range(trials):
                 if stop():
                     break
@@ -264,3 +275,10 @@ def _predicted_path(plan: dict) -> list[tuple[float, float]]:
     path = planned_flight(plan["predicted_height_m"], plan["stationary_range_m"], c, plan["arm_speed_mps"],
                           plan.get("drag_k_per_m", 0.0))
     return [(float(x), float(z)) for x, z in zip(path[:, 1], path[:, 2], strict=True)]
+
+
+def plant_settings(fidelity: str, **kw):
+    """The plant's settings of ``fidelity`` (``--fidelity``: reference or fast, issue 18)."""
+    from ..sim.plant import PlantSettings
+
+    return PlantSettings.named(fidelity, **kw)

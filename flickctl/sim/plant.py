@@ -42,7 +42,7 @@ from .noise import NoiseModel, NoiseSample
 FIDELITIES = ("reference", "fast")
 
 #: a field that says how much of the plant's physics runs, not what it computes where it runs (issue 18): the
-#: flick key leaves these out (``flickctl.calibration.model.plant_fields``)
+#: flick key leaves these out (``flickctl.services.calibration.modelfile.plant_fields``)
 _STEPPING = {"flick_key": False}
 
 
@@ -78,10 +78,16 @@ class PlantSettings:
 
     @classmethod
     def fast(cls, **kw) -> PlantSettings:
-        """Multi-rate stepping: the full solver at 1/4000 s while a contact that decides the outcome is live (the
-        approach and scoop, the flick, the landing); 20 iterations in the quasi-static carry; after release the
-        object flies alone with the bar and the buckets, one step per control period, until it nears them."""
-        return cls(fidelity="fast", quasi_static_iterations=int(os.environ.get("FLICK_QS", "50")), detach_after=0.020, **kw)
+        """Multi-rate stepping: every body at 1/4000 s with the full solver until the object has left the finger
+        for good (no contact for 20 ms, clear of it and moving away); then the finger and the arm leave the
+        simulation and the object flies alone with the bar and the buckets, one step per control period, until it
+        nears one of them, where the 1/4000 s steps resume for the landing.
+
+        The carry keeps the full solver: cutting it to 20 or 50 iterations while the object rests on the blade
+        (``quasi_static_iterations``) moved landings by up to 10 mm and 4 mm on the tuning seeds for no measurable
+        gain in speed (the collision detection under it costs 45-65 us a step whatever the solver does), so it is
+        left out (simulation/README.md, "The fast plant")."""
+        return cls(fidelity="fast", detach_after=0.020, **kw)
 
     @classmethod
     def named(cls, fidelity: str, **kw) -> PlantSettings:

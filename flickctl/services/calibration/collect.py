@@ -73,7 +73,8 @@ def _flick(job: dict) -> dict:
     plant = _worker_state.get("plant")
     if plant is None:
         noise = NoiseModel.default() if _worker_state.get("noise", True) else NoiseModel.none()
-        plant = BulletPlant(lp.world, settings=PlantSettings(obstacles=False), noise=noise)
+        plant = BulletPlant(lp.world, settings=PlantSettings.named(_worker_state.get("fidelity", "reference"),
+                                                                   obstacles=False), noise=noise)
         plant.connect()
         _worker_state["plant"] = plant
     r = throw_once(plant, lp, job["object"], ThrowParams(job["alpha_i"], job["alpha_f"], 0.0), job["seed"],
@@ -94,24 +95,31 @@ def _flick(job: dict) -> dict:
         "drag_k_per_m": "" if o.drag_k_per_m is None else o.drag_k_per_m,
         "outcome": o.outcome,
         "seed": job["seed"],
-        "source": f"sim:{lp.hash[:12]}",
+        # the plant's fidelity after the profile's hash when it is not the reference (issue 18)
+        "source": f"sim:{lp.hash[:12]}" + ("" if plant.settings.fidelity == "reference"
+                                            else f":{plant.settings.fidelity}"),
         "protocol": _worker_state["protocol"],
     }
 
 
-def _init_worker(lp, noise: bool, protocol: str = "placed") -> None:
+def _init_worker(lp, noise: bool, protocol: str = "placed", fidelity: str = "reference") -> None:
     _worker_state.clear()
+    _worker_state["fidelity"] = fidelity
     _worker_state["lp"] = lp
     _worker_state["noise"] = noise
     _worker_state["protocol"] = protocol
 
 
 def collect(lp, out: str | Path, *, samples: int = 440, seed: int = 0, workers: int = 1, noise: bool = True,
-            on_row: Callable[[dict], None] | None = None, protocol: str = "placed") -> dict:
+            on_row: Callable[[dict], None] | None = None, protocol: str = "placed",
+            fidelity: str = "reference") -> dict:
     """Run the missing samples of a collection into ``out`` (appending, one row as each finishes). A file resumes
     only under the protocol its rows were collected with."""
     if protocol not in PROTOCOLS:
         raise FlickctlError(f"unknown protocol {protocol!r}; choose {' or '.join(PROTOCOLS)}", field="--protocol")
+    from ..sim.plant import PlantSettings
+
+    PlantSettings.named(fidelity)  # an unknown fidelity fails before a flick is taken
     out = Path(out)
     done: set[int] = set()
     if out.exists() and out.stat().st_size > 0:
@@ -129,7 +137,7 @@ def collect(lp, out: str | Path, *, samples: int = 440, seed: int = 0, workers: 
     jobs = [j for j in sample_plan(lp.profile, samples, seed, objects) if j["sample"] not in done]
     out.parent.mkdir(parents=True, exist_ok=True)
     if workers <= 1:
-        _init_worker(lp, noise, protocol)
+        _init_worker(lp, noise, protocol, fidelity)
         try:
             for j in jobs:
                 row = _flick(j)
@@ -144,10 +152,10 @@ def collect(lp, out: str | Path, *, samples: int = 440, seed: int = 0, workers: 
         import multiprocessing as mp
 
         ctx = mp.get_context("spawn" if os.name == "nt" else "fork")
-        with ctx.Pool(workers, initializer=_init_worker, initargs=(lp, noise, protocol)) as pool:
+        with ctx.Pool(workers, initializer=_init_worker, initargs=(lp, noise, protocol, fidelity)) as pool:
             for row in pool.imap_unordered(_flick, jobs):
                 append_row(out, row)
                 if on_row:
                     on_row(row)
     return {"planned": samples, "already_done": len(done), "ran": len(jobs), "file": str(out), "columns": COLUMNS,
-            "protocol": protocol}
+            "protocol": protocol, "fidelity": fidelity}

@@ -65,7 +65,13 @@ def plant_fields(*, noise: bool = True) -> dict:
     out: dict = {}
     settings = PlantSettings(obstacles=False)  # as flickctl.services.calibration.collect builds the plant
     for f in dataclasses.fields(settings):
-        out[f"plant.{f.name}"] = _plain(getattr(settings, f.name))
+        # the fidelity and its multi-rate stepping stay out (issue 18): the fast plant runs the reference's step
+        # and solver while the flick's contacts are live, and its free flight is shown equal to the reference's,
+        # throw by throw, by bench/fidelity.py (apex and landing within 3 mm on average, 1 cm at most: below the
+        # ~1 cm scatter of the flicks a model is fitted to); a model collected at either fidelity describes the
+        # same finger. Changing the physics (step, solver, margins, drag) still changes the key.
+        if f.metadata.get("flick_key", True):
+            out[f"plant.{f.name}"] = _plain(getattr(settings, f.name))
     out["plant.control_period"] = CONTROL_PERIOD
     out["plant.air_density"] = AIR_DENSITY
     if noise:

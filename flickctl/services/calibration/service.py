@@ -15,7 +15,7 @@ from ..planning.service import model_path
 
 
 def calibration_collect(profile, out=None, *, samples: int = 440, seed: int = 0, workers: int = 1, noise: bool = True,
-                        on_row=None, protocol: str = "placed") -> dict:
+                        on_row=None, protocol: str = "placed", fidelity: str = "reference") -> dict:
     """Collect (or resume) flick data in the plant; default file calibration/<cell>/flicks.csv."""
     from ...support.paths import check_output_file
     from .collect import collect
@@ -26,7 +26,8 @@ def calibration_collect(profile, out=None, *, samples: int = 440, seed: int = 0,
         raise PlanningError("--samples must be positive")
     # collect appends to the file (resuming a partial one) and makes its missing folders
     check_output_file(out, "--out", parents=True, append=True)
-    return collect(lp, out, samples=samples, seed=seed, workers=workers, noise=noise, on_row=on_row, protocol=protocol)
+    return collect(lp, out, samples=samples, seed=seed, workers=workers, noise=noise, on_row=on_row, protocol=protocol,
+                   fidelity=fidelity)
 
 
 def _dataset(lp: LoadedProfile, path=None) -> Path:
@@ -132,7 +133,7 @@ def calibration_train(profile, data=None, out=None, *, epochs: int = 3000, densi
                "n_val": result.n_val, "best_epoch": result.best_epoch, "epochs_run": result.epochs_run,
                "val_mae_deg": result.val_mae_deg, "density_weighting": density_weighting, "profile_hash": lp.hash,
                "flick_key": key["hash"], "used_by_profile": mine is not None and _same_file(mine, out)}
-    collected = sorted({str(r.get("source") or "")[4:] for r in read_rows(data)
+    collected = sorted({str(r.get("source") or "").split(":")[1] for r in read_rows(data)
                         if str(r.get("source") or "").startswith("sim:")} - {lp.hash[:12]})
     if collected:
         summary["warning"] = (f"flicks of {data} were collected with profile hash {', '.join(collected)}, not this "
