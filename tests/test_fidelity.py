@@ -8,9 +8,9 @@ import math
 import subprocess
 import sys
 
+import pybullet  # noqa: F401 - a core dependency: without it this module errors, it never skips
 import pytest
 
-import pybullet  # noqa: F401 - a core dependency: without it this module errors, it never skips
 from flickctl.api import load_model, run_throws
 from flickctl.calibration.model import flick_key, plant_fields
 from flickctl.controller import ThrowParams

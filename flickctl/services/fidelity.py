@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import math
 import time
+from typing import Any
 
 import numpy as np
 
@@ -23,7 +24,7 @@ def throw_jobs(lp, seeds, model) -> list[dict]:
     from .planning.planner import plan_throw
 
     lo, hi = lp.profile.finger.alpha_i_range
-    plans: dict[tuple[str, str], object] = {}
+    plans: dict[tuple[str, str], Any] = {}
     jobs = []
     for seed in seeds:
         cell = (TABLE2_OBJECTS[(seed // 2) % 7], BUCKETS[seed % 2])

@@ -38,7 +38,6 @@ from ..domain.profile import ObjectSpec, Profile
 from ..errors import BackendError
 from .noise import NoiseModel, NoiseSample
 
-
 FIDELITIES = ("reference", "fast")
 
 #: a field that says how much of the plant's physics runs, not what it computes where it runs (issue 18): the
