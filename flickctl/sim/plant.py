@@ -40,6 +40,10 @@ from .noise import NoiseModel, NoiseSample
 
 FIDELITIES = ("reference", "fast")
 
+#: the gravity the plant's world is given (``reset``: setGravity(0, 0, -9.81)); the fast plant's coarse flight
+#: integrates the same
+GRAVITY = 9.81
+
 #: a field that says how much of the plant's physics runs, not what it computes where it runs (issue 18): the
 #: flick key leaves these out (``flickctl.services.calibration.modelfile.plant_fields``)
 _STEPPING = {"flick_key": False}
@@ -751,6 +755,8 @@ class BulletPlant(Backend):
         self._obstacle_boxes = list(boxes.values())
         com = np.array([*self.obj_spec.com_offset[:2], 0.0])
         self._obj_radius = float(max(np.linalg.norm(np.array(v) - com) for v in self._object_hull(self.obj_spec)))
+        self._obj_mass = float(c.getDynamicsInfo(self.obj, -1)[0])
+        self._v_fine = tuple(self._getBaseVelocity(self.obj)[0])
 
     def _near_obstacle(self) -> bool:
         """Whether the object could touch an obstacle within the next two control periods (its bounding sphere
@@ -769,10 +775,14 @@ class BulletPlant(Backend):
 
     def _step_alone(self) -> CellState:
         """A control period of the object alone: one step of a control period while it is clear of every obstacle,
-        the reference's fine steps near one (the landing). Semi-implicit Euler under gravity puts the discrete path
-        g·t·h/2 below the exact parabola for a step h; the vertical speed is shifted by g·(h_c − h_f)/2 on each
-        change of step, so that the coarse steps continue the fine steps' path instead of dropping below it
-        (checked against the reference by bench/fidelity.py)."""
+        the reference's fine steps near one (the landing).
+
+        A coarse step lands the object where the reference's fine steps would have put it: the fine steps'
+        translation (semi-implicit Euler at ``physics_dt`` under gravity and the drag, the drag from each fine
+        step's own velocity and face orientation, exactly as ``_apply_drag`` computes it) is integrated here, and
+        the one coarse step is given the force that takes it to the same place (``_coarse_flight``). The rotation
+        is pybullet's own (no torque acts on the object alone). Only the drag's orientation within the period is
+        approximated (the face normal turned at the period's angular velocity)."""
         c, s, d = self._client, self.settings, self._detached
         assert d is not None
         # the arm, as its velocity-controlled carriage follows the ramped command (see _detach)
@@ -783,11 +793,12 @@ class BulletPlant(Backend):
         d["x"] += d["v"] * CONTROL_PERIOD
         fine = self._near_obstacle()
         if fine != self._fine:
-            h_c, h_f = self._substeps * s.physics_dt, s.physics_dt
-            shift = 9.81 * (h_c - h_f) / 2 * (-1.0 if fine else 1.0)
-            v, w = self._getBaseVelocity(self.obj)
-            c.resetBaseVelocity(self.obj, [v[0], v[1], v[2] + shift], w)
-            c.setPhysicsEngineParameter(fixedTimeStep=h_f if fine else h_c)
+            if fine:  # back to the fine steps: the body takes the fine path's velocity
+                _, w = self._getBaseVelocity(self.obj)
+                c.resetBaseVelocity(self.obj, list(self._v_fine), w)
+            else:  # the fine path's velocity, carried by _coarse_flight from here on
+                self._v_fine = tuple(self._getBaseVelocity(self.obj)[0])
+            c.setPhysicsEngineParameter(fixedTimeStep=s.physics_dt if fine else self._substeps * s.physics_dt)
             self._fine = fine
         self.periods["alone_fine" if fine else "alone_coarse"] += 1
         if fine:
@@ -799,13 +810,64 @@ class BulletPlant(Backend):
                 self.t += s.physics_dt
                 self._observe(sample=k == last)
         else:
-            if s.drag:
-                self._apply_drag()
+            self._coarse_flight()
             self._stepSimulation()
             for _ in range(self._substeps):  # the same clock as the fine steps, to the last bit
                 self.t += s.physics_dt
             self._observe()
         return self._read()
+
+    def _coarse_flight(self) -> None:
+        """Integrate the fine steps' translation over one control period and apply the force that makes the one
+        coarse step (semi-implicit Euler too: v' = v + H·(g + F/m), x' = x + H·v') end at the same position.
+
+        The body's own velocity then differs from the fine path's by about a·(H − h)/2 (the semi-implicit offset of
+        a step H against a step h under an acceleration a); the fine path's velocity is kept in ``_v_fine`` and
+        given back to the body when the fine steps resume."""
+        s, o = self.settings, self.obj_spec
+        h = s.physics_dt
+        n_sub = self._substeps
+        big_h = n_sub * h
+        pos, q = self._getBasePositionAndOrientation(self.obj)
+        u, w = self._getBaseVelocity(self.obj)
+        m = self._obj_mass
+        vx, vy, vz = self._v_fine
+        x0 = (pos[0], pos[1], pos[2])
+        x, y, z = x0
+        if s.drag:
+            r = self._getMatrixFromQuaternion(q)
+            nx, ny, nz = r[2], r[5], r[8]  # body z axis (face normal) in world
+            wn = math.sqrt(w[0] * w[0] + w[1] * w[1] + w[2] * w[2])
+            if wn > 0.0:  # the normal turns by |w|·h about w each fine step (Rodrigues)
+                kx, ky, kz = w[0] / wn, w[1] / wn, w[2] / wn
+                ca, sa = math.cos(wn * h), math.sin(wn * h)
+        c_drag = 0.5 * AIR_DENSITY * o.drag_coefficient
+        for _ in range(n_sub):
+            ax = ay = 0.0
+            if s.drag:
+                sp = math.sqrt(vx * vx + vy * vy + vz * vz)
+                if sp >= 1e-3:
+                    cos_n = abs(nx * vx + ny * vy + nz * vz) / sp
+                    sin_n = math.sqrt(max(0.0, 1.0 - cos_n * cos_n))
+                    area = cos_n * o.face_area + sin_n * o.footprint_length * o.thickness
+                    k = c_drag * area * sp
+                    ax, ay, az_d = -k * vx / m, -k * vy / m, -k * vz / m
+                else:
+                    az_d = 0.0
+                if wn > 0.0:
+                    kn = kx * nx + ky * ny + kz * nz
+                    cx, cy, cz = ky * nz - kz * ny, kz * nx - kx * nz, kx * ny - ky * nx
+                    nx, ny, nz = (nx * ca + cx * sa + kx * kn * (1 - ca), ny * ca + cy * sa + ky * kn * (1 - ca),
+                                  nz * ca + cz * sa + kz * kn * (1 - ca))
+            else:
+                az_d = 0.0
+            vx, vy, vz = vx + h * ax, vy + h * ay, vz + h * (az_d - GRAVITY)
+            x, y, z = x + h * vx, y + h * vy, z + h * vz
+        self._v_fine = (vx, vy, vz)
+        # the coarse step's end velocity that reaches (x, y, z), and the force that gives it
+        ex, ey, ez = (x - x0[0]) / big_h, (y - x0[1]) / big_h, (z - x0[2]) / big_h
+        f = [m * (ex - u[0]) / big_h, m * (ey - u[1]) / big_h, m * ((ez - u[2]) / big_h + GRAVITY)]
+        self._applyExternalForce(self.obj, -1, f, pos, self._p.WORLD_FRAME)
 
     def _read(self) -> CellState:
         if self._detached is not None:
