@@ -73,6 +73,10 @@ class PlantSettings:
     #: the object flying alone takes one step per control period while farther than this (plus a period's travel)
     #: from the table, the bar and the buckets; the fine step resumes for the landing
     landing_margin: float = field(default=0.01, metadata=_STEPPING)
+    #: the bar and the buckets stay out of the world until the object leaves the finger (or comes within
+    #: ``OBSTACLE_REACH`` of one): the finger cannot reach them, and a body nothing touches changes nothing in
+    #: pybullet's step (the approach, scoop and carry are bit-identical without them) but costs it time
+    defer_obstacles: bool = field(default=False, metadata=_STEPPING)
 
     @classmethod
     def reference(cls, **kw) -> PlantSettings:
@@ -90,7 +94,7 @@ class PlantSettings:
         (``quasi_static_iterations``) moved landings by up to 10 mm and 4 mm on the tuning seeds for no measurable
         gain in speed (the collision detection under it costs 45-65 us a step whatever the solver does), so it is
         left out (simulation/README.md, "The fast plant")."""
-        return cls(fidelity="fast", detach_after=0.020, **kw)
+        return cls(fidelity="fast", detach_after=0.020, defer_obstacles=True, **kw)
 
     @classmethod
     def named(cls, fidelity: str, **kw) -> PlantSettings:
@@ -104,7 +108,7 @@ class PlantSettings:
 
     @property
     def multirate(self) -> bool:
-        return self.quasi_static_iterations > 0 or self.detach_after > 0.0
+        return self.quasi_static_iterations > 0 or self.detach_after > 0.0 or self.defer_obstacles
 
 
 @dataclass
@@ -214,6 +218,9 @@ class BulletPlant(Backend):
         #: control periods stepped in each mode since reset (full solver, quasi-static, object alone coarse/fine)
         self.periods = {"full": 0, "quasi_static": 0, "alone_coarse": 0, "alone_fine": 0}
         self._detached = None  # the finger's and the arm's state once they left the simulation
+        self._obstacles_out: list[list[float]] | None = None  # the deferred obstacles' boxes while out
+        if s.defer_obstacles and s.obstacles:
+            self._defer_obstacles()
         return self._read()
 
     # --- world -------------------------------------------------------------------------------------------------
@@ -227,7 +234,6 @@ class BulletPlant(Backend):
         return body
 
     def _build_static(self) -> None:
-        cell = self.profile.cell
         fr = self.profile.contact.table_friction
         self.table = self._box([2.0, 0.6, 0.05], [0.3, 0, -0.05], friction=fr, rgba=(0.55, 0.45, 0.35, 1))
         self.buckets: dict[int, str] = {}
@@ -235,6 +241,11 @@ class BulletPlant(Backend):
         self._landing_names = {self.table: "table"}
         if not self.settings.obstacles:
             return
+        self._build_obstacles()
+
+    def _build_obstacles(self) -> None:
+        cell = self.profile.cell
+        fr = self.profile.contact.table_friction
         bar = cell.bar
         # the bar as a barrier from the table up to its top: a flight that would pass under a high-jump bar has
         # failed just as one that hits it, and this way the plant says so by contact
@@ -329,9 +340,7 @@ class BulletPlant(Backend):
         for link in (1, 2):
             c.changeDynamics(self.body, link, lateralFriction=contact.finger_friction)
         # the carriage must not collide with anything; the proximal link neither (it sits above the table)
-        for other in [self.table, *([self.bar] if self.bar >= 0 else []), *self.buckets]:
-            c.setCollisionFilterPair(self.body, other, 0, -1, 0)
-            c.setCollisionFilterPair(self.body, other, 1, -1, 0)
+        self._filter_finger([self.table, *([self.bar] if self.bar >= 0 else []), *self.buckets])
         # disable default motors
         c.setJointMotorControlArray(self.body, [1, 2], p.VELOCITY_CONTROL, forces=[0, 0])
         # joint states: carriage at tcp_x0, finger at the start angles
@@ -360,6 +369,12 @@ class BulletPlant(Backend):
         else:  # held in the air (finger-only tests such as the PD step response)
             self._snap_blade()
             self.tcp_height = setup.tcp_height
+
+    def _filter_finger(self, others) -> None:
+        c = self._client
+        for other in others:
+            c.setCollisionFilterPair(self.body, other, 0, -1, 0)
+            c.setCollisionFilterPair(self.body, other, 1, -1, 0)
 
     def _check_pd_stability(self) -> None:
         """The PD runs explicitly at the physics rate: its damping term is stable only while Kd·dt/I < 2 for the
@@ -674,6 +689,8 @@ class BulletPlant(Backend):
             self._physics_step()
             self._observe(sample=k == last)
         self._last_torque = (self._torque_sum[0] / self._substeps, self._torque_sum[1] / self._substeps)
+        if self._obstacles_out is not None and (self.flight.release_t is not None or self._near_deferred()):
+            self._restore_obstacles()
         state = self._read()
         if s.detach_after > 0.0 and self._left_for_good():
             self._detach(state)
@@ -709,6 +726,51 @@ class BulletPlant(Backend):
         dv = math.sqrt(sum((a - b) ** 2 for a, b in zip(vo, vb, strict=True)))
         dw = math.sqrt(sum((a - b) ** 2 for a, b in zip(wo, wb, strict=True)))
         return dv < self.REST_SPEED and dw < self.REST_SPIN
+
+    #: the deferred obstacles come back once the object is within this of one (m); the finger's parts stay within
+    #: ~0.15 m of the fingertip, which stops at the flick point, 0.6 m before the bar (profiles/lab.yaml)
+    OBSTACLE_REACH = 0.10
+
+    def _obstacle_aabbs(self) -> dict[str, list[float]]:
+        """Each obstacle as one box (the union of its bodies' AABBs): the table's, the bar's and each bucket's."""
+        c = self._client
+        boxes: dict[str, list[float]] = {}
+        for body, name in self._landing_names.items():
+            lo, hi = c.getAABB(body)
+            b = boxes.setdefault(name, [*lo, *hi])
+            boxes[name] = [min(b[0], lo[0]), min(b[1], lo[1]), min(b[2], lo[2]),
+                           max(b[3], hi[0]), max(b[4], hi[1]), max(b[5], hi[2])]
+        return boxes
+
+    def _defer_obstacles(self) -> None:
+        """Take the bar and the buckets out of the world (the fast plant, before the object leaves the finger)."""
+        c = self._client
+        self._obstacles_out = [box for name, box in self._obstacle_aabbs().items() if name != "table"]
+        for body in [self.bar, *self.buckets]:
+            c.removeBody(body)
+        self.bar = -1
+        self.buckets = {}
+        self._landing_names = {self.table: "table"}
+
+    def _near_deferred(self) -> bool:
+        pos, _ = self._getBasePositionAndOrientation(self.obj)
+        v, _ = self._getBaseVelocity(self.obj)
+        reach = self.OBSTACLE_REACH + 2.0 * CONTROL_PERIOD * math.sqrt(v[0] * v[0] + v[1] * v[1] + v[2] * v[2])
+        assert self._obstacles_out is not None
+        for b in self._obstacles_out:
+            dx = max(b[0] - pos[0], 0.0, pos[0] - b[3])
+            dy = max(b[1] - pos[1], 0.0, pos[1] - b[4])
+            dz = max(b[2] - pos[2], 0.0, pos[2] - b[5])
+            if dx * dx + dy * dy + dz * dz <= reach * reach:
+                return True
+        return False
+
+    def _restore_obstacles(self) -> None:
+        """Put the bar and the buckets back (the same bodies as the reference builds, under new body ids)."""
+        self._build_obstacles()
+        if self._detached is None:
+            self._filter_finger([self.bar, *self.buckets])
+        self._obstacles_out = None
 
     #: the object counts as gone when no part of it is within this of the finger (m)
     CLEAR_OF_FINGER = 0.01
@@ -746,13 +808,7 @@ class BulletPlant(Backend):
         self._last_torque = (0.0, 0.0)
         self._fine = True
         # the obstacles as boxes: the table's top, the bar, each bucket as one box round its walls and floor
-        boxes: dict[str, list[float]] = {}
-        for body, name in self._landing_names.items():
-            lo, hi = c.getAABB(body)
-            b = boxes.setdefault(name, [*lo, *hi])
-            boxes[name] = [min(b[0], lo[0]), min(b[1], lo[1]), min(b[2], lo[2]),
-                           max(b[3], hi[0]), max(b[4], hi[1]), max(b[5], hi[2])]
-        self._obstacle_boxes = list(boxes.values())
+        self._obstacle_boxes = list(self._obstacle_aabbs().values())
         com = np.array([*self.obj_spec.com_offset[:2], 0.0])
         self._obj_radius = float(max(np.linalg.norm(np.array(v) - com) for v in self._object_hull(self.obj_spec)))
         self._obj_mass = float(c.getDynamicsInfo(self.obj, -1)[0])
