@@ -42,6 +42,8 @@ def main() -> None:
     print(f"speed ratio fast/reference (same run): {res['speed_ratio']:.2f}x   "
           f"real time: reference {rtf['reference']:.2f}x, fast {rtf['fast']:.2f}x "
           f"(wall {res['wall_s']['reference']:.1f} s / {res['wall_s']['fast']:.1f} s)")
+    print(f"CPU-time ratio fast/reference (same run, this process only): {res['cpu_ratio']:.2f}x "
+          f"(CPU {res['cpu_s']['reference']:.1f} s / {res['cpu_s']['fast']:.1f} s)")
     print(f"same outcome kind: {same}/{n} ({100 * same / n:.1f} %)")
     for key in ("apex", "landing"):
         s = res[key]

@@ -48,6 +48,7 @@ def compare(lp, seeds, model, on_throw=None) -> dict:
     plants = {f: BulletPlant(lp.world, settings=PlantSettings.named(f), noise=NoiseModel.default())
               for f in ("reference", "fast")}
     wall = {"reference": 0.0, "fast": 0.0}
+    cpu = {"reference": 0.0, "fast": 0.0}  # this process's CPU time: on a shared machine, free of the others' load
     sim = {"reference": 0.0, "fast": 0.0}
     rows = []
     try:
@@ -56,9 +57,10 @@ def compare(lp, seeds, model, on_throw=None) -> dict:
                                  approach_speed=job["approach_speed"])
             out = {}
             for fid, plant in plants.items():
-                t0 = time.perf_counter()
+                t0, c0 = time.perf_counter(), time.process_time()
                 r = throw_once(plant, lp, job["object"], params, job["seed"], target_bucket=job["bucket"])
                 wall[fid] += time.perf_counter() - t0
+                cpu[fid] += time.process_time() - c0
                 sim[fid] += r.sim_time_s
                 out[fid] = r.outcome
             a, b = out["reference"], out["fast"]
@@ -82,5 +84,6 @@ def compare(lp, seeds, model, on_throw=None) -> dict:
 
     return {"throws": len(rows), "same_outcome": sum(r["same"] for r in rows), "rows": rows,
             "wall_s": wall, "sim_s": sim, "speed_ratio": wall["reference"] / wall["fast"],
+            "cpu_s": cpu, "cpu_ratio": cpu["reference"] / cpu["fast"] if cpu["fast"] else float("nan"),
             "real_time_factor": {f: sim[f] / wall[f] for f in wall}, "apex": stats("apex_diff_m"),
             "landing": stats("landing_diff_m")}
