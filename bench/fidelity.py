@@ -1,11 +1,12 @@
 """Is the fast plant equal to the reference? N seeded throws through both fidelities (issue 18).
 
 Over every Table II object and both buckets (seed mod 14), α_i drawn across the commandable box, α_f and the arm
-speed from the shipped model's plan of the cell (flickctl.services.fidelity). Prints the speed ratio measured in the same
-run (the two plants take turns, throw by throw), both real-time factors, the outcome agreement (same outcome kind per
-throw) and the apex and landing differences (mean, max) where both flew.
+speed from the shipped model's plan of the cell (flickctl.services.fidelity). Prints the speed ratio measured in the
+same run (the two plants take turns, throw by throw; wall time and this process's CPU time), both real-time
+factors, the outcome agreement (same outcome kind per throw) and the apex and landing
+differences (mean, max) where both flew.
 Acceptance (issue 18): >= 5x (goal 10x), >= 99 % same outcome, apex and landing within 3 mm mean and 1 cm max.
-Usage: python bench/fidelity.py [--seeds 5000:5200] [--profile profiles/lab.yaml] [-v]
+Usage: python bench/fidelity.py [--seeds 6000:6200] [--profile profiles/lab.yaml] [-v]
 """
 
 from __future__ import annotations
@@ -19,7 +20,8 @@ from flickctl.services.fidelity import compare
 
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    ap.add_argument("--seeds", default="5000:5200", help="first:end (the acceptance seeds, chosen before measuring)")
+    ap.add_argument("--seeds", default="6000:6200",
+                    help="first:end (the acceptance seeds, chosen before measuring; 5000:5200 are spent)")
     ap.add_argument("--profile", default="profiles/lab.yaml")
     ap.add_argument("-v", "--verbose", action="store_true", help="one line per throw")
     args = ap.parse_args()

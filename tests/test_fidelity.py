@@ -12,13 +12,13 @@ import pybullet  # noqa: F401 - a core dependency: without it this module errors
 import pytest
 
 from flickctl.api import load_model, run_throws
-from flickctl.calibration.model import flick_key, plant_fields
-from flickctl.controller import ThrowParams
-from flickctl.profile import load_profile
-from flickctl.sim.fidelity import compare
+from flickctl.domain.profile import load_profile
+from flickctl.services.calibration.modelfile import flick_key, plant_fields
+from flickctl.services.controller import ThrowParams
+from flickctl.services.fidelity import compare
+from flickctl.services.throwing import throw_once
 from flickctl.sim.noise import NoiseModel
 from flickctl.sim.plant import BulletPlant, PlantSettings
-from flickctl.throw import throw_once
 
 
 @pytest.fixture(scope="module")

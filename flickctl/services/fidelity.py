@@ -40,10 +40,10 @@ def throw_jobs(lp, seeds, model) -> list[dict]:
 
 def compare(lp, seeds, model, on_throw=None) -> dict:
     """Throw every seed's job on both fidelities; the agreement and the speeds (see the module's docstring)."""
-    from .controller import ThrowParams
-    from .throwing import throw_once
     from ..sim.noise import NoiseModel
     from ..sim.plant import BulletPlant, PlantSettings
+    from .controller import ThrowParams
+    from .throwing import throw_once
 
     plants = {f: BulletPlant(lp.world, settings=PlantSettings.named(f), noise=NoiseModel.default())
               for f in ("reference", "fast")}
