@@ -77,3 +77,13 @@ def test_the_coarse_flight_lands_where_the_fine_steps_do(lp, obj, ai, af, v):
     assert a.outcome == b.outcome and a.landing_x_m is not None and a.range_m > 0.5
     assert abs(b.landing_x_m - a.landing_x_m) < 5e-5, (a.landing_x_m, b.landing_x_m)
     assert abs(b.max_height_m - a.max_height_m) < 2e-4, (a.max_height_m, b.max_height_m)
+
+
+def test_an_unknown_fidelity_fails_a_collection_before_any_flick(lp, tmp_path):
+    from flickctl.api import calibration_collect
+    from flickctl.errors import FlickctlError
+
+    out = tmp_path / "flicks.csv"
+    with pytest.raises(FlickctlError, match="unknown fidelity 'rough'; choose one of reference, fast"):
+        calibration_collect(lp, out, samples=1, fidelity="rough")
+    assert not out.exists() or out.stat().st_size == 0

@@ -117,7 +117,7 @@ def collect(lp, out: str | Path, *, samples: int = 440, seed: int = 0, workers: 
     only under the protocol its rows were collected with."""
     if protocol not in PROTOCOLS:
         raise FlickctlError(f"unknown protocol {protocol!r}; choose {' or '.join(PROTOCOLS)}", field="--protocol")
-    from ..sim.plant import PlantSettings
+    from ...sim.plant import PlantSettings
 
     PlantSettings.named(fidelity)  # an unknown fidelity fails before a flick is taken
     out = Path(out)
