@@ -218,5 +218,10 @@ class Backend(abc.ABC):
         """The simulated plant behind this backend, for a camera to film (None on a real cell)."""
         return None
 
+    def fidelity(self) -> str | None:
+        """The fidelity of the simulated plant behind this backend (``reference`` or ``fast``), recorded in every
+        result's provenance; None on a real cell."""
+        return None
+
     def safe_stop(self, reason: str) -> None:  # noqa: B027 - a hook, not abstract: the plant has nothing to stop
         """Stop the arm and put the motors in a safe state."""

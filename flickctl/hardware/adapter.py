@@ -534,6 +534,10 @@ class HardwareBackend(Backend):
         """The emulated cell's plant (None on a real cell)."""
         return None if self.world is None else self.world.plant
 
+    def fidelity(self) -> str | None:
+        """The emulated cell's plant fidelity (None on a real cell)."""
+        return None if self.world is None else self.world.plant.settings.fidelity
+
     def object_in_flight(self) -> bool | None:
         if self.world is not None and self.stopped is None:
             return self.world.object_in_flight()

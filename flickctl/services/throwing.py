@@ -118,15 +118,9 @@ def throw_once(backend: Backend, lp: LoadedProfile, object_name: str, params: Th
         sim_time_s=state.t,
         wall_time_s=wall,
         provenance={**provenance(profile_hash=lp.hash, seed=seed, backend=backend.name),
-                    "fidelity": plant_fidelity(backend)},
+                    "fidelity": backend.fidelity()},
         extra={} if backend.timing is None else {"loop_timing": backend.timing.summary()},
     )
-
-
-def plant_fidelity(backend) -> str | None:
-    """The fidelity of the plant behind ``backend`` (``reference`` or ``fast``), None for a real cell."""
-    settings = getattr(backend, "settings", None) or getattr(getattr(backend, "plant", None), "settings", None)
-    return getattr(settings, "fidelity", None)
 
 
 def check_params(lp: LoadedProfile, object_name: str, alpha_i: float, alpha_f: float, arm_speed: float) -> None:

@@ -556,6 +556,9 @@ class BulletPlant(Backend):
     def simulation(self) -> BulletPlant:
         return self
 
+    def fidelity(self) -> str:
+        return self.settings.fidelity
+
     def _bind_hot_calls(self) -> None:
         """Resolve the per-step client calls once (BulletClient looks each attribute up on every use)."""
         c = self._client
