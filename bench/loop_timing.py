@@ -6,7 +6,8 @@ drivers and one plant step. Prints period p50/p99/max, jitter (p99 − nominal) 
 Goal (hardware issue): p99 jitter <= 0.5 ms and < 0.1 % missed.  Usage: python bench/loop_timing.py [--throws N]
 
 ``--fake-ur N``: instead, N periods of the arm's loop alone through the *real* ur_rtde library against the fake UR
-controller (flickctl/hardware/fake_ur.py, its own process, 2 ms cycles): period p50/p99/max and missed deadlines,
+controller (flickctl/hardware/emulated/fake_ur.py, its own process, 2 ms cycles): period p50/p99/max and missed
+deadlines,
 what a ``command_speed_x`` costs the loop (the call hands speedL to the arm's I/O thread), how many speed targets
 the controller took, how often the loop waited past its period for the controller's cycle. Prints the machine's
 load average: on a shared machine the figures measure the machine as much as the code.
@@ -21,7 +22,7 @@ import numpy as np
 
 from flickctl.domain.profile import load_profile
 from flickctl.hardware.config import load_hardware
-from flickctl.hardware.emulator import EmulatedCell
+from flickctl.hardware.emulated.emulator import EmulatedCell
 from flickctl.services.controller import ThrowParams
 from flickctl.services.throwing import throw_once
 from flickctl.sim.noise import NoiseModel
@@ -33,7 +34,7 @@ def fake_ur(n: int) -> None:
 
     from flickctl.errors import BackendError
     from flickctl.hardware.arm import URArm
-    from flickctl.hardware.fake_ur import FakeURProcess
+    from flickctl.hardware.emulated.fake_ur import FakeURProcess
 
     hw = load_hardware("hardware/cell.yaml")
     print(f"load average {os.getloadavg()[0]:.2f} on {os.cpu_count()} CPUs")
@@ -61,6 +62,7 @@ def fake_ur(n: int) -> None:
             got = sum(round(v, 9) in seen for v in targets)
             tripped = ur.watchdog_tripped
             timeouts = arm.sync_timeouts
+            late = arm.sync_late
     a, c = np.asarray(periods) * 1e3, np.asarray(posts) * 1e6
     missed = int((a > hw.watchdog.deadline_factor * 2.0).sum())
     print(f"periods {n}: p50 {np.percentile(a, 50):.3f} ms  p99 {np.percentile(a, 99):.3f} ms  max {a.max():.3f} ms"
@@ -68,7 +70,8 @@ def fake_ur(n: int) -> None:
     print(f"command_speed_x in the loop: p50 {np.percentile(c, 50):.0f} us  p99 {np.percentile(c, 99):.0f} us  "
           f"max {c.max():.0f} us")
     print(f"speed targets taken by the controller: {got} of {n}; waits past the period for its cycle that timed "
-          f"out: {timeouts}; RTDE watchdog tripped: {tripped}")
+          f"out: {timeouts}; sends late in the controller's cycle (waited a cycle more): {late}; RTDE watchdog "
+          f"tripped: {tripped}")
     if failed:
         print(failed)
 

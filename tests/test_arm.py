@@ -1,21 +1,19 @@
-"""URArm over the emulated UR controller (RTDEStandIn), and over a recording fake of ur_rtde's control interface.
-
-ur_rtde is never needed: the stand-in is injected through URArm's factories, and the missing-extra path is forced by
-hiding ``rtde_control`` in ``sys.modules``.
-"""
+"""URArm over the real ur_rtde library against the fake UR controller (in lockstep: one controller cycle per period,
+so the figures are exact whatever the machine's load), and over a recording fake of ur_rtde's control interface."""
 
 from __future__ import annotations
 
+import dataclasses
 import math
 import sys
-import time
 
 import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from flickctl.errors import BackendError, FlickctlError
-from flickctl.hardware.arm import Arm, ArmState, RTDEStandIn, URArm
+from flickctl.hardware.arm import Arm, ArmState, URArm
+from flickctl.hardware.emulated.ur_link import URLink
 
 F = 500.0
 DT = 1.0 / F
@@ -23,63 +21,76 @@ AXIS_30 = (math.cos(math.radians(30)), math.sin(math.radians(30)), 0.0)
 ORIGIN = (0.4, -0.2, 0.3)
 
 
-def make(stand_in: RTDEStandIn | None = None, **kw) -> tuple[URArm, RTDEStandIn]:
-    s = stand_in or RTDEStandIn(F, axis=kw.get("x_axis", (1.0, 0.0, 0.0)), origin=kw.get("x_origin", (0, 0, 0)))
-    arm = URArm(
-        "10.0.0.2",
-        F,
-        control_factory=lambda host, frequency, *a, **k: s,
-        receive_factory=lambda host, frequency, *a, **k: s,
-        **kw,
-    )
-    arm.connect()
-    arm.prepare()  # the RTDE watchdog is armed per throw (issue 19)
-    return arm, s
+@pytest.fixture
+def links():
+    made: list[tuple[URArm, URLink]] = []
+    yield made
+    for arm, link in made:
+        try:
+            arm.disconnect()
+        except BackendError:
+            pass
+        link.close()
 
 
-def run(arm: URArm, n: int, v: float | None = None, a: float = 5.0) -> list[float]:
-    """n control periods, commanding v (or only kicking the watchdog); returns the reported periods."""
-    periods = []
+@pytest.fixture
+def make(links):
+    def make(prepare: bool = True, **kw) -> tuple[URArm, URLink]:
+        link = URLink(axis=kw.get("x_axis", (1.0, 0.0, 0.0)), origin=kw.get("x_origin", (0, 0, 0)))
+        arm = URArm("10.0.0.2", F, control_factory=link.control_factory, receive_factory=link.receive_factory,
+                    io_thread=False, **kw)
+        links.append((arm, link))
+        arm.connect()
+        if prepare:
+            arm.prepare()  # the RTDE watchdog is armed per throw (issue 19)
+        return arm, link
+
+    return make
+
+
+def run(arm: URArm, link: URLink, n: int, v: float | None = None, a: float = 5.0) -> None:
+    """n control periods, commanding v (or only kicking the watchdog), each followed by one controller cycle."""
     for _ in range(n):
         tok = arm.start_period()
         if v is None:
             arm.kick_watchdog()
         else:
             arm.command_speed_x(v, a)
-        periods.append(arm.wait_period(tok))
-    return periods
+        arm.wait_period(tok)
+        link.cycle_begin()
+        link.cycle_end()
 
 
-def test_urarm_is_an_arm_and_state_is_frozen():
+def test_urarm_is_an_arm_and_state_is_frozen(make):
     arm, _ = make()
     assert isinstance(arm, Arm) and arm.connected and arm.healthy()
     st_ = arm.read()
     assert isinstance(st_, ArmState)
-    with pytest.raises(Exception):
-        st_.x_m = 1.0  # type: ignore[misc]
+    with pytest.raises(dataclasses.FrozenInstanceError):
+        st_.x_m = 1.0
 
 
-def test_speed_command_ramps_at_the_acceleration_limit_then_cruises():
-    arm, s = make()
+def test_speed_command_ramps_at_the_acceleration_limit_then_cruises(make):
+    arm, link = make()
     a, v = 5.0, 1.5  # 0.3 s to reach 1.5 m/s
-    run(arm, 50, v, a)  # 0.1 s
+    t0 = arm.read().t
+    run(arm, link, 50, v, a)  # 0.1 s: 50 controller cycles
     st1 = arm.read()
-    assert st1.t == pytest.approx(0.1)
+    assert st1.t - t0 == pytest.approx(0.1)
     assert st1.v_mps == pytest.approx(a * 0.1, rel=1e-9)
     assert st1.x_m == pytest.approx(0.5 * a * 0.1**2, rel=1e-9)
-    run(arm, 200, v, a)  # to 0.5 s: 0.3 s ramp + 0.2 s cruise
+    run(arm, link, 200, v, a)  # to 0.5 s: 0.3 s ramp + 0.2 s cruise
     st2 = arm.read()
     assert st2.v_mps == pytest.approx(v)
     assert st2.x_m == pytest.approx(0.5 * a * 0.3**2 + v * 0.2, rel=1e-9)
-    # the command is a period-long speedL along the axis
-    xd, acc, t = s.last_speedL
-    assert xd == [v, 0.0, 0.0, 0.0, 0.0, 0.0] and acc == a and t == pytest.approx(DT)
+    assert link.commands_missing == 0
+    assert link.fake.speed_targets[-1][1] == pytest.approx(v)  # every period's speedL was read by its cycle
 
 
-def test_read_projects_onto_a_rotated_axis():
-    arm, s = make(x_axis=AXIS_30, x_origin=ORIGIN)
-    run(arm, 100, 1.0, 10.0)
-    pose, speed = s.getActualTCPPose(), s.getActualTCPSpeed()
+def test_read_projects_onto_a_rotated_axis(make):
+    arm, link = make(x_axis=AXIS_30, x_origin=ORIGIN)
+    run(arm, link, 100, 1.0, 10.0)
+    pose, speed = link._receive.getActualTCPPose(), link._receive.getActualTCPSpeed()
     # the base-frame motion really is along the 30 degree axis, off the origin
     assert pose[1] - ORIGIN[1] == pytest.approx((pose[0] - ORIGIN[0]) * math.tan(math.radians(30)))
     assert speed[0] == pytest.approx(math.cos(math.radians(30))) and speed[1] == pytest.approx(0.5)
@@ -101,99 +112,64 @@ def test_read_projection_of_an_arbitrary_base_pose():
             return 12.5
 
     arm = URArm("h", x_axis=(2.0, 0.0, 0.0), x_origin=(0.5, 0, 0),
-                control_factory=lambda h, f: RTDEStandIn(), receive_factory=lambda h, f: Recv())
+                control_factory=lambda h, f: RecordingControl(), receive_factory=lambda h, f: Recv())
     arm.connect()
     assert arm.read() == ArmState(x_m=0.5, v_mps=0.2, t=12.5)  # axis normalised to (1, 0, 0)
-    arm2 = URArm("h", x_axis=AXIS_30, control_factory=lambda h, f: RTDEStandIn(), receive_factory=lambda h, f: Recv())
+    arm2 = URArm("h", x_axis=AXIS_30, control_factory=lambda h, f: RecordingControl(),
+                 receive_factory=lambda h, f: Recv())
     arm2.connect()
     c, sn = AXIS_30[0], AXIS_30[1]
     assert arm2.read().x_m == pytest.approx(1.0 * c + 2.0 * sn)
     assert arm2.read().v_mps == pytest.approx(0.2 * c - 0.4 * sn)
 
 
-def test_stop_brings_it_to_rest_at_the_deceleration():
-    arm, s = make()
-    run(arm, 250, 1.5, 10.0)  # at 1.5 m/s after 0.15 s
+def test_an_inline_stop_is_ur_rtdes_blocking_speedStop_to_rest_at_the_deceleration(make):
+    # no watchdog: ur_rtde sends nothing while speedStop blocks, so an armed watchdog (20 ms here) would stop the
+    # program in the middle of the stop (why the cell's driver stops with speedL(0) from its I/O thread instead)
+    arm, link = make(prepare=False)
+    run(arm, link, 250, 1.5, 10.0)  # at 1.5 m/s after 0.15 s
     assert arm.read().v_mps == pytest.approx(1.5)
     x_before = arm.read().x_m
-    arm.stop(20.0)  # 75 ms, 56.25 mm to rest
-    run(arm, 30)
-    assert 0 < arm.read().v_mps < 1.5
-    run(arm, 20)
+    arm.stop(20.0)  # the script's stopl(20): ur_rtde returns at rest, 75 ms and 56.25 mm later
     st_ = arm.read()
     assert st_.v_mps == 0.0
-    assert st_.x_m - x_before == pytest.approx(1.5**2 / (2 * 20.0), rel=1e-9)
-    assert not s.watchdog_tripped and arm.healthy()
+    # the controller integrates per 2 ms cycle: the last cycle's partial step is off by at most a*dt^2
+    assert st_.x_m - x_before == pytest.approx(1.5**2 / (2 * 20.0), abs=20.0 * DT**2)
+    assert not link.watchdog_tripped and arm.healthy()
 
 
-def test_watchdog_trips_when_not_kicked():
-    arm, s = make()  # watchdog at frequency / 10 = 50 Hz: 20 ms
-    run(arm, 100, 1.0, 10.0)
-    assert arm.read().v_mps == pytest.approx(1.0)
-    # keep the loop going but stop commanding and kicking (last kick at the start of the last period)
-    for _ in range(8):  # 18 ms since the kick
-        arm.wait_period(arm.start_period())
-    assert not s.watchdog_tripped and arm.read().v_mps == pytest.approx(1.0)
-    for _ in range(2):  # 22 ms
-        arm.wait_period(arm.start_period())
-    assert s.watchdog_tripped
-    assert arm.read().v_mps == 0.0
-    assert s.isConnected()  # the connection stays; the control script has stopped
-    assert not arm.healthy()
-    with pytest.raises(BackendError, match="speedL"):
-        arm.command_speed_x(0.5, 5.0)
-    assert s.reuploadScript() and arm.healthy()
-    arm.command_speed_x(0.5, 5.0)
-
-
-def test_kicking_keeps_the_watchdog_quiet_and_stand_in_factories_reset_it():
-    s = RTDEStandIn(F)
-    arm = URArm("h", F, control_factory=s.control_factory, receive_factory=s.receive_factory)
+def test_no_watchdog_until_prepare(links):
+    link = URLink()
+    arm = URArm("10.0.0.2", F, control_factory=link.control_factory, receive_factory=link.receive_factory,
+                io_thread=False)
+    links.append((arm, link))
     arm.connect()
+    with link._free_running():  # 0.2 s of controller time, no command: no watchdog is armed yet
+        t0 = link.fake.time_s
+        while link.fake.time_s - t0 < 0.2:
+            pass
+    assert not link.watchdog_tripped and arm.healthy()
+    assert link.fake.watchdog_frequency is None
     arm.prepare()
-    run(arm, 200)  # only kicks
-    assert not s.watchdog_tripped
-    s.advance(0.05)
-    assert s.watchdog_tripped and not arm.healthy()
-    arm.disconnect()
-    arm.connect()  # a new RTDEControlInterface uploads the script again
-    assert not s.watchdog_tripped and arm.healthy()
-    s.advance(1.0)  # idle after connect: no watchdog until prepare()
-    assert not s.watchdog_tripped and arm.healthy()
+    assert link.fake.watchdog_frequency == pytest.approx(F / 10)  # the default: ten missed periods
 
 
-def test_disconnect_fault_becomes_backend_error_naming_the_method():
-    arm, s = make()
-    s.disconnect_at(0.099)  # during the 50th period (0.098 .. 0.1 s)
-    run(arm, 50, 1.0, 10.0)
-    assert not arm.healthy()
-    with pytest.raises(BackendError) as exc:
-        arm.command_speed_x(1.0, 10.0)
-    assert "speedL" in str(exc.value) and exc.value.method == "speedL"
-    assert "10.0.0.2" in str(exc.value) and isinstance(exc.value, FlickctlError)
-    with pytest.raises(BackendError, match="initPeriod"):
-        arm.start_period()
-    with pytest.raises(BackendError, match="getActualTCPPose"):
-        arm.read()
-    with pytest.raises(BackendError, match="speedStop"):
-        arm.stop(10.0)
-    # the arm keeps its last command until the controller's watchdog stops it
-    s.advance(0.01)
-    assert s.tcp()[1] == pytest.approx(1.0)
-    s.advance(0.02)
-    assert s.watchdog_tripped and s.tcp()[1] == 0.0
-    with pytest.raises(BackendError, match="stopScript"):
-        arm.disconnect()
-    assert not arm.connected
-    arm.disconnect()  # idempotent
+def test_the_watchdog_stops_the_program_in_controller_time(make):
+    arm, link = make()  # watchdog at frequency / 10 = 50 Hz: 20 ms
+    run(arm, link, 20, 0.3, 10.0)
+    for _ in range(10):  # 20 ms of controller time with no command: not yet
+        link.cycle_begin()
+        link.cycle_end()
+    assert not link.watchdog_tripped
+    link.cycle_begin()
+    link.cycle_end()
+    assert link.watchdog_tripped and not arm.healthy()
+    assert "control script is not running" in arm.health
 
 
-def test_exceptions_from_ur_rtde_become_backend_errors():
-    class Boom(RTDEStandIn):
-        def speedL(self, xd, acceleration=0.25, time=0.0):  # noqa: N802
-            raise RuntimeError("RTDE control script is not running!")
-
-    arm, _ = make(Boom(F))
+def test_exceptions_from_ur_rtde_become_backend_errors(make):
+    arm, link = make()
+    link.refuse("speedL", "RTDE control script is not running!")
     with pytest.raises(BackendError, match=r"speedL failed: RuntimeError: RTDE control script is not running!"):
         arm.command_speed_x(0.1, 1.0)
 
@@ -204,50 +180,7 @@ def test_exceptions_from_ur_rtde_become_backend_errors():
     with pytest.raises(BackendError, match="RTDEControlInterface failed: RuntimeError: Connection refused"):
         bad.connect()
     assert not bad.connected
-
-
-def test_slow_period_is_reported():
-    arm, s = make()
-    s.slow_period_at(0.02, 0.003)
-    periods = run(arm, 20, 0.2, 5.0)
-    slow = [i for i, p in enumerate(periods) if p > DT * 1.01]
-    assert slow == [10]
-    assert periods[10] == pytest.approx(DT + 0.003)
-    assert all(p == pytest.approx(DT) for i, p in enumerate(periods) if i != 10)
-    assert s.now == pytest.approx(20 * DT + 0.003)
-    assert arm.read().t == pytest.approx(20 * DT + 0.003)
-
-
-def test_on_period_hook_and_external_tcp_source():
-    s = RTDEStandIn(F, axis=AXIS_30, origin=ORIGIN)
-    seen: list[tuple[float, float]] = []
-    physics = {"x": 0.0, "v": 0.0}
-
-    def step(dt):  # a toy plant that follows the commanded speed instantly
-        seen.append((dt, s.target_speed_mps))
-        physics["v"] = s.target_speed_mps
-        physics["x"] += physics["v"] * dt
-
-    s.on_period = step
-    s.set_tcp_source(lambda: (physics["x"], physics["v"]))
-    arm, _ = make(s, x_axis=AXIS_30, x_origin=ORIGIN)
-    run(arm, 10, 0.8, 5.0)
-    assert len(seen) == 10 and all(dt == pytest.approx(DT) and v == pytest.approx(0.8) for dt, v in seen)
-    state = arm.read()
-    assert state.x_m == pytest.approx(0.8 * 10 * DT) and state.v_mps == pytest.approx(0.8)
-
-
-def test_realtime_periods_track_the_wall_clock():
-    s = RTDEStandIn(F, realtime=True)
-    arm, _ = make(s)
-    s.slow_period_at(s.now + 0.01, 0.004)
-    t0 = time.perf_counter()
-    periods = run(arm, 25, 0.1, 1.0)
-    wall = time.perf_counter() - t0
-    assert 25 * DT + 0.004 - 1e-4 <= wall < 25 * DT + 0.004 + 0.1  # generous upper bound for loaded machines
-    assert all(p >= DT - 1e-6 for p in periods)  # never short
-    assert any(p >= DT + 0.004 - 1e-5 for p in periods)  # the slow one
-    assert s.last_period_s == periods[-1]
+    assert isinstance(BackendError("x"), FlickctlError)
 
 
 def test_missing_ur_rtde_names_the_extra(monkeypatch):
@@ -263,7 +196,8 @@ def test_missing_ur_rtde_names_the_extra(monkeypatch):
 
 
 def test_commands_need_a_connection_and_disconnect_is_idempotent():
-    arm = URArm("h", control_factory=lambda h, f: RTDEStandIn(), receive_factory=lambda h, f: RTDEStandIn())
+    rec = RecordingControl()
+    arm = URArm("h", control_factory=lambda h, f: rec, receive_factory=lambda h, f: rec)
     with pytest.raises(BackendError, match="not connected"):
         arm.command_speed_x(0.1, 1.0)
     with arm:
@@ -275,11 +209,13 @@ def test_commands_need_a_connection_and_disconnect_is_idempotent():
 
 
 def test_out_of_range_commands_are_refused_before_reaching_the_robot():
-    arm, s = make()
+    rec = RecordingControl()
+    arm = URArm("h", control_factory=lambda h, f: rec, receive_factory=lambda h, f: rec)
+    arm.connect()
     for v, a in [(3.5, 1.0), (math.nan, 1.0), (0.1, 0.0), (0.1, -1.0), (0.1, 200.0)]:
         with pytest.raises(BackendError, match="speedL"):
             arm.command_speed_x(v, a)
-    assert s.last_speedL is None
+    assert [c for c in rec.calls if c[0] == "speedL"] == []
     with pytest.raises(BackendError, match="speedStop"):
         arm.stop(0.0)
     with pytest.raises(BackendError, match="x_axis"):
@@ -324,4 +260,4 @@ def test_command_speed_x_sends_exactly_one_speedL_along_the_axis(v, a, axis, fre
     n = math.hypot(*axis)
     unit = [c / n for c in axis]
     # parallel to the axis, with v's sign
-    assert sum(x * u for x, u in zip(xd[:3], unit)) == pytest.approx(v, rel=1e-9, abs=1e-12)
+    assert sum(x * u for x, u in zip(xd[:3], unit, strict=True)) == pytest.approx(v, rel=1e-9, abs=1e-12)

@@ -15,7 +15,7 @@ from flickctl.errors import BackendError
 from flickctl.hardware import odrive_can as oc
 from flickctl.hardware.cell import check_socketcan_bitrate, socketcan_bitrate
 from flickctl.hardware.config import load_hardware
-from flickctl.hardware.emulator import EmulatedCell, Fault
+from flickctl.hardware.emulated.emulator import EmulatedCell, Fault
 from flickctl.hardware.odrive import SENT_LOG_FRAMES, FingerMotors
 from flickctl.services.controller import ThrowParams
 from flickctl.services.throwing import throw_once
@@ -34,6 +34,9 @@ def test_a_full_transmit_buffer_aborts_the_trial_and_the_store_records_why(tmp_p
         with backend:
             result = throw_once(backend, LP, "disc24", PARAMS, 0)
             t_stop, reason = backend.stopped
+            backend.arm._io.wait_idle(1.0)  # the controller reads what the host sent last
+            cell.rtde.cycle_begin()
+            cell.rtde.cycle_end()
     finally:
         cell.close()
     assert result.outcome.outcome == "aborted"

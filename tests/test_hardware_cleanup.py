@@ -20,7 +20,7 @@ from flickctl.errors import BackendError
 from flickctl.hardware import odrive_can as oc
 from flickctl.hardware.adapter import APPROACH_SPEED_MPS, REDUCED_SPEED_MPS, ConnectError
 from flickctl.hardware.config import load_hardware
-from flickctl.hardware.emulator import BenchCell, EmulatedCell
+from flickctl.hardware.emulated.emulator import BenchCell, EmulatedCell
 from flickctl.services.controller import throw_setup
 
 LP = load_profile("profiles/lab.yaml")
@@ -94,7 +94,7 @@ def test_a_connect_that_fails_last_closes_everything_in_reverse_order(cell, capl
     assert "Transmit buffer full" in info.value.message
     assert calls == ["sensor", "arm", "bus"]
     assert backend.connected is False and open_queues(cell.channel) == 1
-    assert not cell.rtde.isConnected()  # the arm's interfaces were released
+    assert [c[0] for c in cell.rtde.calls].count("disconnect") == 2  # both of the arm's interfaces were released
     # the idle of the undo failed too (the bus still refuses): logged, and named in the error
     assert any("idling the motors failed" in r.getMessage() and "Transmit buffer full" in r.getMessage()
                for r in caplog.records)
@@ -106,27 +106,38 @@ def test_a_connect_that_fails_last_closes_everything_in_reverse_order(cell, capl
 def test_disconnect_stops_the_arm_even_when_idle_raises(cell, caplog, monkeypatch):
     backend = cell.make_backend()
     backend.connect()
-    stops: list[str] = []
-    monkeypatch.setattr(cell.rtde, "speedStop", recorder(stops, "speedStop", cell.rtde.speedStop))
     backend.arm.command_speed_x(0.2, 1.0)
+    backend.arm._io.wait_idle(1.0)
+    n = len(cell.rtde.calls)
     cell.can_tx_error = "Transmit buffer full"
     with caplog.at_level(logging.ERROR, logger=LOGGER):
         backend.disconnect()
-    assert stops == ["speedStop"]
-    assert cell.rtde.target_accel_mps2 == PROFILE.arm.max_acceleration  # speedStop at the profile's limit
+    # the stop: speedL(0) at the profile's deceleration limit (from the I/O thread), then the script stopped
+    after = list(cell.rtde.calls)[n:]
+    assert ("speedL", [0.0] * 6, PROFILE.arm.max_acceleration, CONTROL_PERIOD) in after
+    assert [c[0] for c in after].index("speedL") < [c[0] for c in after].index("stopScript")
     assert any(r.levelno == logging.ERROR and "idling the motors failed" in r.getMessage()
                and "Transmit buffer full" in r.getMessage() for r in caplog.records)
     assert backend.connected is False
     assert open_queues(cell.channel) == 1  # and the bus was still closed
 
 
-def test_disconnect_idles_the_motors_even_when_the_arm_stop_raises(cell, caplog):
+def refuse_arm_stop(backend, monkeypatch) -> None:
+    """The arm's stop fails as ur_rtde reports a stopped script (the driver's stop with its I/O thread only hands
+    speedL(0) to that thread, so the failure is put on the driver's call itself)."""
+    def stop(decel):
+        raise BackendError("UR arm at 192.0.2.1: speedL failed: RTDE control script is not running!")
+
+    monkeypatch.setattr(backend.arm, "stop", stop)
+
+
+def test_disconnect_idles_the_motors_even_when_the_arm_stop_raises(cell, caplog, monkeypatch):
     backend = cell.make_backend()
     backend.connect()
     backend.motors.enable()
     cell._drain_commands()
     assert all(a.state == oc.AxisState.CLOSED_LOOP_CONTROL for a in cell.axes.values())
-    cell.rtde.refuse("speedStop", "RTDE control script is not running!")
+    refuse_arm_stop(backend, monkeypatch)
     with caplog.at_level(logging.ERROR, logger=LOGGER):
         backend.disconnect()
     cell._drain_commands()
@@ -136,20 +147,20 @@ def test_disconnect_idles_the_motors_even_when_the_arm_stop_raises(cell, caplog)
     assert backend.connected is False and open_queues(cell.channel) == 1
 
 
-def test_the_safe_stop_idles_the_motors_even_when_the_arm_stop_raises(cell, caplog):
+def test_the_safe_stop_idles_the_motors_even_when_the_arm_stop_raises(cell, caplog, monkeypatch):
     backend = cell.make_backend()
     try:
         backend.connect()
         backend.motors.enable()
         cell._drain_commands()
-        cell.rtde.refuse("speedStop", "RTDE control script is not running!")
+        refuse_arm_stop(backend, monkeypatch)
         with caplog.at_level(logging.ERROR, logger=LOGGER):
             backend.safe_stop("test")
         cell._drain_commands()
         assert all(a.state == oc.AxisState.IDLE for a in cell.axes.values())
         assert any("stopping the arm failed" in r.getMessage() for r in caplog.records)
     finally:
-        cell.rtde.refuse("speedStop", None)
+        monkeypatch.undo()
         backend.disconnect()
 
 
@@ -173,17 +184,18 @@ def test_the_move_to_the_start_past_its_deadline_stops_the_arm_and_raises(bench_
     bench = bench_factory(finger_at=SETUP.start_motor_pos, arm_x0=RUN_UP_X - 0.02)
     bench.rtde.stalled = True  # commands are taken, the arm does not move
     backend = bench.make_backend()
-    stops: list[str] = []
-    monkeypatch.setattr(bench.rtde, "speedStop", recorder(stops, "speedStop", bench.rtde.speedStop))
     deadline = backend.move_deadline(0.02)
     with backend:
-        t0 = bench.rtde.now
         with pytest.raises(BackendError) as info:
             backend.reset(SETUP)
-        elapsed = bench.rtde.now - t0
+        elapsed = len(bench.arm_speeds) * CONTROL_PERIOD  # the bench's periods (the controller's clock also ran
+        # free while ur_rtde's setWatchdog waited for it)
         assert "did not reach the run-up point" in info.value.message and "deadline" in info.value.message
         assert deadline <= elapsed <= deadline + 5 * CONTROL_PERIOD  # gave up at the deadline, not before or long after
-        assert stops == ["speedStop"] and bench.rtde.target_speed_mps == 0.0
+        backend.arm._io.wait_idle(1.0)
+        bench.period()  # the controller reads the stop: speedL(0) at the profile's deceleration
+        assert bench.rtde.target_speed_mps == 0.0
+        assert bench.rtde.target_accel_mps2 == PROFILE.arm.max_acceleration
         # it never went on from where the arm stood: no run-up was commanded
         assert max(abs(v) for v in bench.arm_speeds) <= APPROACH_SPEED_MPS + 1e-12
         bench._on_period(0.0)
@@ -199,23 +211,25 @@ def test_reset_ramps_the_finger_from_its_measured_pose_within_the_speed_limit(be
         state = backend.reset(SETUP)
     sp = bench.setpoints
     # closed loop came on at the measured pose: the last setpoint before the enable frame is where the finger was
-    for m, r in zip(HW.motors, rest):
+    for m, r in zip(HW.motors, rest, strict=True):
         rx = bench.axes[m.node_id].received
         enable = next(i for i, f in enumerate(rx) if isinstance(f, oc.SetAxisState)
                       and f.requested_state == oc.AxisState.CLOSED_LOOP_CONTROL)
         before = [f for f in rx[:enable] if isinstance(f, oc.SetInputPos)]
         assert m.angle_from_turns(before[-1].input_pos_turns) == pytest.approx(r, abs=1e-5)
     # the first period in closed loop is one ramp step away from there
-    assert max(abs(a - b) for a, b in zip(sp[0], rest)) <= backend.finger_ramp_speed * CONTROL_PERIOD + 1e-5
+    first_step = max(abs(a - b) for a, b in zip(sp[0], rest, strict=True))
+    assert first_step <= backend.finger_ramp_speed * CONTROL_PERIOD + 1e-5
     assert sp[-1] == pytest.approx(start, abs=1e-5)
     kin = FiveBarKinematics.from_finger(PROFILE.finger)
     edges = [kin.edge(*p) for p in sp]
-    for p0, p1, e0, e1 in zip(sp, sp[1:], edges, edges[1:]):
-        for a0, a1 in zip(p0, p1):  # each motor within the port's velocity limit
+    for p0, p1, e0, e1 in zip(sp, sp[1:], edges, edges[1:], strict=False):
+        for a0, a1 in zip(p0, p1, strict=True):  # each motor within the port's velocity limit
             assert abs(a1 - a0) <= HW.limits.motor_velocity * CONTROL_PERIOD + 1e-6
         # the blade's edge within the reduced speed (the setpoints are float32 turns on the wire: 1e-6 rad slack)
         assert math.hypot(e1[0] - e0[0], e1[1] - e0[1]) / CONTROL_PERIOD <= REDUCED_SPEED_MPS * (1 + 1e-3)
-    ramp_periods = max(abs(s - r) for s, r in zip(start, rest)) / (backend.finger_ramp_speed * CONTROL_PERIOD)
+    ramp_periods = (max(abs(s - r) for s, r in zip(start, rest, strict=True))
+                    / (backend.finger_ramp_speed * CONTROL_PERIOD))
     reached = next(i for i, p in enumerate(sp) if p == pytest.approx(start, abs=1e-5))
     assert reached >= ramp_periods - 1  # a ramp, not a jump
     # the arm stood still while the finger ramped, then moved no faster than its pace and the approach speed
@@ -266,10 +280,17 @@ def test_a_port_that_fails_to_close_is_logged_not_raised(caplog):
 
 
 def test_a_health_check_that_raises_is_logged_and_unhealthy(caplog, monkeypatch):
-    from flickctl.hardware.arm import RTDEStandIn, URArm
+    from flickctl.hardware.arm import URArm
 
-    rtde = RTDEStandIn()
-    arm = URArm("10.0.0.2", control_factory=rtde.control_factory, receive_factory=rtde.receive_factory)
+    class Interface:  # answers like ur_rtde does when all is well
+        def isConnected(self):  # noqa: N802
+            return True
+
+        def isProgramRunning(self):  # noqa: N802
+            return True
+
+    rtde = Interface()
+    arm = URArm("10.0.0.2", control_factory=lambda h, f: rtde, receive_factory=lambda h, f: rtde)
     arm.connect()
 
     def broken():

@@ -10,7 +10,6 @@ from pathlib import Path
 
 # python-can and pyserial are test dependencies (the emulated cell): missing, this module errors, it never skips
 import can  # noqa: F401
-import pytest
 import serial  # noqa: F401
 
 from flickctl.cli import main

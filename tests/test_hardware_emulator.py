@@ -13,7 +13,7 @@ from flickctl.domain.port import CONTROL_PERIOD
 from flickctl.domain.profile import load_profile
 from flickctl.hardware import odrive_can as oc
 from flickctl.hardware.config import load_hardware
-from flickctl.hardware.emulator import EmulatedCell, Fault
+from flickctl.hardware.emulated.emulator import EmulatedCell, Fault
 from flickctl.services.controller import ThrowParams
 from flickctl.services.throwing import throw_once
 from flickctl.sim.noise import NoiseModel
@@ -32,6 +32,13 @@ def hw():
     return load_hardware("hardware/cell.yaml")
 
 
+def settle_arm(backend, cell) -> None:
+    """The arm's controller reads what the host sent last: the I/O thread's call returns, one controller cycle."""
+    backend.arm._io.wait_idle(1.0)
+    cell.rtde.cycle_begin()
+    cell.rtde.cycle_end()
+
+
 def emulated_throw(lp, hw, faults=(), seed=0, params=PARAMS):
     cell = EmulatedCell(lp.profile, hw, noise=NoiseModel.default(), faults=tuple(faults))
     backend = cell.make_backend()
@@ -39,6 +46,16 @@ def emulated_throw(lp, hw, faults=(), seed=0, params=PARAMS):
         with backend:
             result = throw_once(backend, lp, "disc24", params, seed)
             cell._drain_commands()  # let the emulated devices take what the host sent last
+            if cell.rtde.link_up:
+                settle_arm(backend, cell)
+                cell.arm_after = {"target_speed": cell.rtde.target_speed_mps,
+                                  "last_target": cell.rtde.fake.speed_targets[-1][1]}
+            else:  # the cable is cut: only the controller's own clock goes on, 5 cycles
+                fake = cell.rtde.fake
+                for _ in range(5):
+                    fake.cycle_begin()
+                    fake.cycle_end()
+                cell.arm_after = {"watchdog_tripped": fake.watchdog_tripped, "running": fake.program_running}
             return result, backend, cell
     finally:
         cell.close()
@@ -78,11 +95,9 @@ def test_a_fault_stops_the_cell_within_five_periods(lp, hw, fault, words):
     # stops itself by its RTDE watchdog, within the same budget
     assert all(a.state == oc.AxisState.IDLE for a in cell.axes.values())
     if fault.kind == "rtde_disconnect":
-        cell.rtde.on_period = None  # the emulated world is closed; only the arm controller's clock goes on
-        for _ in range(5):
-            cell.rtde.advance(CONTROL_PERIOD)
-        assert cell.rtde.watchdog_tripped
-    assert cell.rtde.target_speed_mps == 0.0
+        assert cell.arm_after == {"watchdog_tripped": True, "running": False}
+    else:
+        assert cell.arm_after == {"target_speed": 0.0, "last_target": 0.0}
 
 
 def test_too_many_slow_periods_stop_the_cell(lp, hw):
@@ -118,6 +133,7 @@ def test_ctrl_c_stops_the_arm_and_idles_the_motors(lp, hw):
             cell._drain_commands()
             assert backend.stopped is not None and "Ctrl-C" in backend.stopped[1]
             assert all(a.state == oc.AxisState.IDLE for a in cell.axes.values())
+            settle_arm(backend, cell)
             assert cell.rtde.target_speed_mps == 0.0
     finally:
         cell.close()

@@ -126,7 +126,7 @@ def test_every_frame_and_speed_is_inside_the_limits(setpoint, kp, kd, v, tcp_x):
     alpha, delta = (float(x) for x in KIN.config_from_motors(*th))
     assert f.alpha_limits[0] - 1e-6 <= alpha <= f.alpha_limits[1] + 1e-6
     assert f.delta_limits[0] - 1e-6 <= delta <= f.delta_limits[1] + 1e-6
-    for pg, vg in zip(gains.get("pos_gain", []), gains.get("vel_gain", [])):
+    for pg, vg in zip(gains.get("pos_gain", []), gains.get("vel_gain", []), strict=True):
         kp_s, kd_s = oc.pd_from_odrive_gains(pg, vg)
         assert kp_s <= lim.kp_max * (1 + 1e-6) and kd_s <= lim.kd_max * (1 + 1e-6)
     (speed, accel), = arm.speeds
@@ -136,7 +136,7 @@ def test_every_frame_and_speed_is_inside_the_limits(setpoint, kp, kd, v, tcp_x):
     assert speed >= -math.sqrt(2 * a * max(0.0, tcp_x - lim.tcp_x[0])) - 1e-12
     assert accel <= a
     assert sent.arm_velocity == speed  # the port returns what it really sent
-    if any(abs(x - y) > 1e-9 for x, y in zip(sent.setpoint, setpoint)) or sent.kp != kp or speed != v:
+    if any(abs(x - y) > 1e-9 for x, y in zip(sent.setpoint, setpoint, strict=True)) or sent.kp != kp or speed != v:
         assert be.clips  # ...and logs every clip
 
 

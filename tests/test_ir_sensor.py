@@ -7,7 +7,7 @@ bytes to cross the pseudo-terminal.
 from __future__ import annotations
 
 import ast
-import binascii
+import itertools
 import os
 import subprocess
 import sys
@@ -21,7 +21,8 @@ from hypothesis import strategies as st
 
 from flickctl.errors import BackendError
 from flickctl.hardware import ir_sensor as irs
-from flickctl.hardware.ir_sensor import EmulatedIRSensor, FrameParser, IRFrame, IRSensor
+from flickctl.hardware.emulated.ir_sensor import EmulatedIRSensor
+from flickctl.hardware.ir_sensor import FrameParser, IRFrame, IRSensor
 
 MODULE_PATH = Path(irs.__file__).resolve()
 PACKAGE_ROOT = MODULE_PATH.parents[2]
@@ -38,10 +39,21 @@ def test_crc_check_value():
     assert irs.crc16_ccitt(b"") == 0xFFFF
 
 
+def _crc16_ccitt_false_by_definition(data: bytes) -> int:
+    """The catalogue's definition bit by bit (poly 0x1021, init 0xFFFF, MSB first, no xorout): the reference the
+    driver's binascii.crc_hqx(data, 0xFFFF) is checked against."""
+    reg = 0xFFFF
+    for byte in data:
+        reg ^= byte << 8
+        for _ in range(8):
+            reg = ((reg << 1) ^ 0x1021) & 0xFFFF if reg & 0x8000 else (reg << 1) & 0xFFFF
+    return reg
+
+
 @given(st.binary(max_size=64))
-def test_crc_matches_stdlib_crc_hqx(data):
-    # binascii.crc_hqx is the same polynomial, MSB first, no xorout; seeded with 0xFFFF it is CCITT-FALSE.
-    assert irs.crc16_ccitt(data) == binascii.crc_hqx(data, 0xFFFF)
+def test_crc_matches_the_definition(data):
+    assert irs.crc16_ccitt(data) == _crc16_ccitt_false_by_definition(data)
+    assert _crc16_ccitt_false_by_definition(b"123456789") == 0x29B1
 
 
 # Hand-worked frame: seq 7, 5.12 mm = 512 units = 0x0200 (LE 00 02), flags in_window = 0x01, reserved 00.
@@ -117,7 +129,7 @@ def test_decode_rejects_bad_frames():
 def test_frames_are_frozen():
     frame = irs.decode_frame(HAND_FRAME)
     with pytest.raises(FrozenInstanceError):
-        frame.seq = 1  # type: ignore[misc]
+        frame.seq = 1
 
 
 distances = st.one_of(st.none(), st.floats(0.0, irs.DISTANCE_MAX_M))
@@ -152,12 +164,12 @@ def test_sequence_delta():
 
 
 def _frames_for(seqs, dists):
-    return [irs.encode_frame(s, d) for s, d in zip(seqs, dists)]
+    return [irs.encode_frame(s, d) for s, d in zip(seqs, dists, strict=True)]
 
 
 def _chunks(data: bytes, cuts: list[int]) -> list[bytes]:
     points = sorted({c % (len(data) + 1) for c in cuts} | {0, len(data)})
-    return [data[a:b] for a, b in zip(points, points[1:])]
+    return [data[a:b] for a, b in itertools.pairwise(points)]
 
 
 @settings(max_examples=150, deadline=None)
@@ -457,7 +469,9 @@ def test_stale_after_must_be_positive():
 
 
 def test_module_imports_stdlib_and_flickctl_errors_only():
-    allowed = {"__future__", "errno", "logging", "os", "struct", "time", "dataclasses", "typing", "collections", "flickctl", "tty",
+    allowed = {"__future__", "binascii", "errno", "logging", "os", "struct", "time", "dataclasses", "typing",
+               "collections",
+               "flickctl", "tty",
                "serial"}
     lazy = {"tty", "serial"}
     tree = ast.parse(MODULE_PATH.read_text(encoding="utf-8"))

@@ -334,7 +334,7 @@ def test_decode_dispatch_all_directions():
 def test_messages_are_frozen():
     hb = oc.Heartbeat(0, 0, AxisState.IDLE, ProcedureResult.SUCCESS, False)
     with pytest.raises(FrozenInstanceError):
-        hb.axis_state = AxisState.CLOSED_LOOP_CONTROL  # type: ignore[misc]
+        hb.axis_state = AxisState.CLOSED_LOOP_CONTROL
 
 
 # --------------------------------------------------------------------------------------------------------------------
@@ -478,7 +478,7 @@ SHARED = {"Heartbeat", "Set_Axis_State", "Get_Encoder_Estimates", "Set_Controlle
 
 def _parse_dbc(text: str):
     messages: dict[int, dict] = {}
-    current = None
+    current: dict | None = None
     for line in text.splitlines():
         if m := _BO.match(line):
             current = {"name": m[2], "dlc": int(m[3]), "signals": {}}

@@ -1,5 +1,5 @@
 """The arm driver against a protocol-level UR (issue 19): the *real* ur_rtde 1.6.5 library over loopback, talking to
-:mod:`flickctl.hardware.fake_ur`, which models the controller's cycle and ur_rtde's control script.
+:mod:`flickctl.hardware.emulated.fake_ur`, which models the controller's cycle and ur_rtde's control script.
 
 Each test starts its own fake controller (its own process and loopback address, so tests run in parallel). Real
 time: ur_rtde paces its loop on the wall clock, and the fake cycles every 2 ms of wall time.
@@ -19,8 +19,8 @@ from flickctl.hardware import odrive_can as oc
 from flickctl.hardware.adapter import HardwareBackend
 from flickctl.hardware.arm import URArm
 from flickctl.hardware.config import load_hardware
-from flickctl.hardware.emulator import BenchCell
-from flickctl.hardware.fake_ur import FakeURProcess
+from flickctl.hardware.emulated.emulator import BenchCell
+from flickctl.hardware.emulated.fake_ur import FakeURProcess
 from flickctl.hardware.ir_sensor import IRSensor
 from flickctl.services.controller import throw_setup
 

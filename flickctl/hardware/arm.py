@@ -1,10 +1,9 @@
-"""The arm that carries the finger: a small :class:`Arm` interface, a UR driver over ur_rtde, and an emulated UR.
+"""The arm that carries the finger: a small :class:`Arm` interface and a UR driver over ur_rtde.
 
 The controller only needs a 1-D arm: the TCP moves along the flick frame's +x (toward the buckets) at up to
 ~1.5 m/s, commanded by velocity every control period (500 Hz). :class:`Arm` is that interface, so another arm can be
-added without touching the controller. :class:`URArm` implements it over ur_rtde; :class:`RTDEStandIn` is an emulated
-UR controller with the same method names and signatures as ur_rtde's ``RTDEControlInterface`` +
-``RTDEReceiveInterface`` (for the methods used here), so :class:`URArm` can drive it unchanged (tests, cell emulator).
+added without touching the controller. :class:`URArm` implements it over ur_rtde. The emulated cell and the tests
+drive it through the real ur_rtde against a fake controller (:mod:`flickctl.hardware.emulated.fake_ur`).
 
 ur_rtde Python API used (signatures from ur_rtde's pybind11 bindings ``src/rtde_python_bindings.cpp`` and header
 ``include/ur_rtde/rtde_control_interface.h``, as stored from public copies of the ur_rtde repository, e.g.
@@ -29,8 +28,8 @@ same ``initPeriod`` / ``speedL`` / ``waitPeriod`` / ``speedStop`` / ``stopScript
         isConnected() -> bool,  reconnect() -> bool,  disconnect() -> None
 
 Checked against the real ur_rtde 1.6.5 library and its embedded control script, over loopback against
-:mod:`flickctl.hardware.fake_ur` (tests/test_ur_fake.py): ``speedL`` is command 10 (realtime: read once per 2 ms
-cycle, last write wins), ``kickWatchdog`` writes NO_CMD (0), ``speedStop`` is command 15 (the script runs
+:mod:`flickctl.hardware.emulated.fake_ur` (tests/test_ur_fake.py): ``speedL`` is command 10 (realtime: read once per
+2 ms cycle, last write wins), ``kickWatchdog`` writes NO_CMD (0), ``speedStop`` is command 15 (the script runs
 ``stopl(a)``; ur_rtde returns when the script signals done, i.e. at rest), ``setWatchdog`` is command 35
 (``rtde_set_watchdog("input_int_register_0", f, "stop")``: every data package ur_rtde sends feeds it). Failures
 return ``False`` (script not running, runtime state stopped) or raise ``RuntimeError`` (both become
@@ -57,7 +56,6 @@ __all__ = [
     "Arm",
     "ArmState",
     "URArm",
-    "RTDEStandIn",
     "UR_TOOL_SPEED_MAX_MPS",
     "UR_TOOL_ACCEL_MAX_MPS2",
 ]
@@ -208,7 +206,7 @@ class URArm(Arm):
 
     ``control_factory`` / ``receive_factory`` replace ``rtde_control.RTDEControlInterface`` /
     ``rtde_receive.RTDEReceiveInterface`` (same call signature: ``(hostname, frequency, ...)``), e.g. with an
-    :class:`RTDEStandIn`. With both given, ur_rtde is not imported at all.
+    :class:`flickctl.hardware.emulated.ur_link.URLink`'s.
 
     ``watchdog_min_frequency`` [Hz] is the RTDE watchdog set on connect (default: ``frequency / 10``, i.e. ten missed
     periods stop the arm). Every ur_rtde failure, raised or returned as ``False``, becomes a :class:`BackendError`
@@ -230,6 +228,7 @@ class URArm(Arm):
         sync_wait_periods: float | None = None,
         stall_s: float | None = None,
         hold_after_periods: int | None = None,
+        kick_after_periods: float | None = None,
     ):
         if not (isinstance(frequency, (int, float)) and math.isfinite(frequency) and frequency > 0):
             raise BackendError(f"must be a positive number of Hz, got {frequency!r}", field="frequency")
@@ -248,12 +247,14 @@ class URArm(Arm):
         self._control_factory = control_factory
         self._receive_factory = receive_factory
         # the real ur_rtde blocks inside speedL/speedStop (it waits for the script, and reconnects inside the call
-        # on a lost link): its control calls run in their own thread. The stand-in (virtual clock) runs inline.
+        # on a lost link): its control calls run in their own thread. io_thread=False runs them inline (a recording
+        # fake of the interface in a unit test).
         self.io_thread = (control_factory is None) if io_thread is None else bool(io_thread)
         self.hold_decel_mps2 = float(hold_decel_mps2)  # the idle hold's deceleration (see IDLE_HOLD_PERIODS)
         self.sync_wait_periods = SYNC_WAIT_PERIODS if sync_wait_periods is None else float(sync_wait_periods)
         self.stall_s = IO_STALL_S if stall_s is None else float(stall_s)
         self.hold_after_periods = IDLE_HOLD_PERIODS if hold_after_periods is None else int(hold_after_periods)
+        self.kick_after_periods = KICK_AFTER_PERIODS if kick_after_periods is None else float(kick_after_periods)
         self._io: _ControlIO | None = None
         self._c: Any = None
         self._r: Any = None
@@ -262,6 +263,7 @@ class URArm(Arm):
         self.watchdog_armed_hz: float | None = None  # the RTDE watchdog set by the last prepare()
         self._ts_arrival: tuple[float, float] = (-1.0, 0.0)  # a controller timestamp and when it was first seen
         self.sync_timeouts = 0
+        self.sync_late = 0  # sends that may have come too late for the next cycle's read (waited a cycle more)
 
     # -- errors -----------------------------------------------------------------------------------------------------
 
@@ -424,10 +426,7 @@ class URArm(Arm):
         previous one was read would replace it. This phase-locks the loop to the controller's cycle."""
         if not isinstance(token, _Period):
             raise self._error("waitPeriod", f"token {token!r} does not come from start_period()")
-        result = self._call(self._c, "waitPeriod", token.ur_token)
-        # ur_rtde's waitPeriod returns None; the stand-in reports the (virtual) period it took
-        if isinstance(result, (int, float)) and not isinstance(result, bool):
-            return float(result)
+        self._call(self._c, "waitPeriod", token.ur_token)
         if self._io is not None:
             self._sync(time.perf_counter() + self.sync_wait_periods * self.period_s)
         return time.perf_counter() - token.wall_start
@@ -445,6 +444,7 @@ class URArm(Arm):
             return
         seen_ts, seen_wall = self._ts_arrival
         late = not (seen_ts == before and sent - seen_wall < SYNC_LATE_S)
+        self.sync_late += late
         need = before + (2 if late else 1) * CONTROLLER_CYCLE_S - 1e-6
         while True:
             now = time.perf_counter()
@@ -487,7 +487,7 @@ class URArm(Arm):
         self._control("speedL", xd, a, self.period_s)
 
     def stop(self, decel_mps2: float) -> None:
-        """Bring the TCP to rest at ``decel_mps2``. Inline (the stand-in): ``speedStop(a)``. With the I/O thread:
+        """Bring the TCP to rest at ``decel_mps2``. Inline (no I/O thread): ``speedStop(a)``. With the I/O thread:
         ``speedL(0, a)`` every period from the I/O thread until the next command, which returns at once and keeps
         feeding the RTDE watchdog. Not ``speedStop``: ur_rtde's ``speedStop`` returns only at rest (the script runs
         ``stopl(a)``, about v/a: 375 ms from 1.5 m/s at 4 m/s^2) and sends nothing meanwhile, so an armed watchdog
@@ -513,8 +513,14 @@ class URArm(Arm):
         """Before a throw: a control script stopped since (by its watchdog, ``stopScript`` or the pendant) is
         uploaded again and waited for, then the RTDE watchdog is armed for this throw's loop."""
         if self._io is not None:
+            self._io.pause()  # no idle hold or kick from here until the watchdog is armed again (below)
             self._io.wait_idle(PREPARE_TIMEOUT_S)
-            self._io.reraise()
+            stale, self._io.error = self._io.error, None
+            if stale is not None:
+                # a call that failed since the last throw's loop ended (its idle hold: e.g. the watchdog stopped
+                # the script): that throw is over; this one starts from a checked state (the script uploaded again
+                # if it is not running, the watchdog set, each failing here if the link is gone)
+                logger.warning("UR arm at %s: since the last throw: %s; preparing again", self.host, stale.reason)
         # the control interface is not thread-safe: with the I/O thread, every control call goes through it
         call = self._call_via_io if self._io is not None else (lambda m, *a: self._call(self._c, m, *a))
         running = getattr(self._c, "isProgramRunning", None)
@@ -584,6 +590,14 @@ feeds the RTDE watchdog, so idle time between throws never trips it. A dead host
 watchdog stops the arm within its 1/f."""
 
 
+KICK_AFTER_PERIODS = 1.5
+"""Once the watchdog is armed, after this many periods without a call the I/O thread kicks the watchdog (every such
+gap until the next command or the idle hold): a late loop or the idle hold's start (3 periods, checked every half
+period) would otherwise leave the RTDE watchdog (8 ms at 125 Hz) unfed for most of its 1/f. Not sooner: a kick writes
+NO_CMD, so the last ``speedL`` must have been read by a controller cycle (2 ms) before it (1 ms left for the
+network). A kick changes no motion (the script's speed thread keeps its target)."""
+
+
 class _ControlIO:
     """The control interface's calls in their own thread, with a queue of one: the newest command replaces one not
     yet sent (a speed target is only worth its period), a stop replaces anything. The loop never waits for ur_rtde:
@@ -604,6 +618,8 @@ class _ControlIO:
         self.armed = False
         self.calls = 0
         self.holds = 0
+        self.kicks = 0
+        self._last_done = time.perf_counter()
         self.holding: float | None = None  # a stop in progress (its deceleration), see hold()
         self.ts_before_last: float | None = None  # the controller's timestamp just before the last call went out
         self.sent_at = 0.0
@@ -628,6 +644,12 @@ class _ControlIO:
         if self.error is not None:
             err, self.error = self.error, None
             raise err
+
+    def pause(self) -> None:
+        """Send nothing by itself (no idle hold, no kick) until :attr:`armed` is set again."""
+        with self._cv:
+            self.armed = False
+            self.holding = None
 
     def hold(self, decel_mps2: float) -> None:
         """From now until the next command: ``speedL(0, decel)`` every period (a stop that feeds the watchdog)."""
@@ -671,15 +693,23 @@ class _ControlIO:
         while True:
             with self._cv:
                 while self._slot is None and not self._closing:
-                    self._cv.wait(period)
-                    silent_s = time.perf_counter() - self._last_post
-                    if self._slot is None and not self._closing and (self.holding is not None or (
-                            self.armed and silent_s > self.arm.hold_after_periods * period)):
+                    self._cv.wait(period / 2)
+                    now = time.perf_counter()
+                    silent_s = now - self._last_post
+                    if self._slot is not None or self._closing:
+                        break
+                    if self.holding is not None or (self.armed and silent_s > self.arm.hold_after_periods * period):
+                        if now - self._last_done < period:
+                            continue  # the hold sends once a period
                         # a stop in progress, or the loop has ended or hangs: bring the arm to rest and hold it
                         # there, feeding the watchdog
                         decel = self.holding if self.holding is not None else self.hold_decel_mps2
                         self._slot = ("speedL", ([0.0] * 6, decel, period))
                         self.holds += 1
+                    elif self.armed and now - max(self._last_post, self._last_done) > \
+                            self.arm.kick_after_periods * period:
+                        self._slot = ("kickWatchdog", ())  # see KICK_AFTER_PERIODS
+                        self.kicks += 1
                 if self._slot is None:
                     return  # closing, nothing left to send
                 method, args = self._slot
@@ -700,334 +730,6 @@ class _ControlIO:
             finally:
                 with self._cv:
                     self._current = None
+                    self._last_done = time.perf_counter()
                     self.calls += 1
                     self._cv.notify_all()
-
-
-# --------------------------------------------------------------------------------------------------------------------
-# emulated UR controller
-
-
-class RTDEStandIn:
-    """An emulated UR controller: one object with ur_rtde's ``RTDEControlInterface`` + ``RTDEReceiveInterface``
-    method names and signatures (for the methods :class:`URArm` uses), moving a 1-D TCP along ``axis``.
-
-    * The TCP sits at ``origin + x * axis`` (base frame) with zero orientation; ``speedL`` sets a target speed (the
-      component of ``xd[:3]`` along ``axis``) that is reached at the commanded acceleration and held until the next
-      command, ``speedStop`` or a watchdog trip (like ur_rtde's control script, which keeps re-issuing ``speedl``).
-    * Virtual clock (default): ``initPeriod()`` returns the virtual time; ``waitPeriod(t0)`` steps the TCP, advances the
-      clock to ``t0 + 1/frequency``, calls ``on_period(dt)`` and returns the period it took (also ``last_period_s``).
-      ``realtime=True``: ``waitPeriod`` sleeps until ``t0 + period`` on ``time.perf_counter`` (spinning the last
-      ~0.2 ms) and the virtual time is wall time since construction.
-    * ``set_tcp_source(fn)``: take the TCP ``(x, v)`` from ``fn()`` (e.g. the cell emulator's physics) instead of
-      integrating; the emulator reads the commands from :attr:`target_speed_mps` / :attr:`target_accel_mps2`.
-    * Watchdog (after ``setWatchdog``): not kicked within ``1/min_frequency`` of virtual time -> the TCP stops dead,
-      ``watchdog_tripped`` is set and the control script counts as stopped (``isProgramRunning()`` False, motion
-      commands and kicks return False) until ``reuploadScript()``. ``isConnected()`` stays True.
-    * Faults: ``disconnect_at(t)`` (from virtual time t every call returns False, ``isConnected()`` False; the TCP
-      keeps its last command, as a real arm does until its watchdog trips), ``slow_period_at(t, extra_s)`` (the first
-      period starting at or after t takes ``extra_s`` longer, and says so).
-    * :meth:`advance` steps virtual time without a client (to watch what the arm does after a disconnect).
-    * ``refuse(method, reason)``: from then on the ur_rtde call ``method`` raises ``RuntimeError(reason)``, as ur_rtde
-      does (``"RTDEControlInterface"`` / ``"RTDEReceiveInterface"``: the constructors, i.e. the arm refuses a
-      connect; also ``speedL``, ``speedStop``, ``stopScript``, ``kickWatchdog``, ``disconnect``,
-      ``getActualTCPPose``); ``refuse(method, None)`` lifts it.
-    * ``stalled = True``: commands are accepted but the TCP does not move (a blocked joint, a hold the control script
-      does not report), in integrating mode.
-
-    Use it as ``URArm(host, control_factory=s.control_factory, receive_factory=s.receive_factory)`` (which also
-    "uploads the script" on each connect) or with factories returning the instance directly.
-    """
-
-    SPIN_S = 0.0002
-    """The last part of a realtime period is busy-waited instead of slept, for accuracy."""
-
-    def __init__(
-        self,
-        frequency: float = 500.0,
-        *,
-        axis: Sequence[float] = (1.0, 0.0, 0.0),
-        origin: Sequence[float] = (0.0, 0.0, 0.0),
-        x0: float = 0.0,
-        realtime: bool = False,
-        on_period: Callable[[float], None] | None = None,
-    ):
-        if not (math.isfinite(frequency) and frequency > 0):
-            raise ValueError(f"frequency must be positive, got {frequency!r}")
-        self.frequency = float(frequency)
-        self.axis: Vec3 = _unit("axis", axis)
-        self.origin: Vec3 = _vec3("origin", origin)
-        self.realtime = bool(realtime)
-        self.on_period = on_period
-
-        self._x = float(x0)
-        self._v = 0.0
-        self.target_speed_mps = 0.0
-        self.target_accel_mps2 = 1.0
-        self.last_speedL: tuple[list[float], float, float] | None = None
-        self._tcp_source: Callable[[], tuple[float, float]] | None = None
-
-        self._epoch = time.perf_counter()
-        self._time = 0.0
-        self.last_period_s = 0.0
-        self.periods = 0
-
-        self._client_connected = True
-        self.script_running = True
-        self._disconnect_t: float | None = None
-        self._slow: list[tuple[float, float]] = []
-
-        self._wd_timeout: float | None = None
-        self._wd_last_kick = 0.0
-        self.watchdog_tripped = False
-
-        self._refused: dict[str, str] = {}
-        self.stalled = False
-
-    # -- emulator side ----------------------------------------------------------------------------------------------
-
-    @property
-    def now(self) -> float:
-        """Virtual time [s] (wall time since construction in realtime mode)."""
-        return time.perf_counter() - self._epoch if self.realtime else self._time
-
-    def tcp(self) -> tuple[float, float]:
-        """The TCP's ``(x, v)`` along the axis (from the external source when one is set)."""
-        if self._tcp_source is not None:
-            x, v = self._tcp_source()
-            return float(x), float(v)
-        return self._x, self._v
-
-    def set_tcp_source(self, source: Callable[[], tuple[float, float]] | None) -> None:
-        """Follow ``source() -> (x, v)`` for the TCP; ``None`` goes back to integrating from its last value."""
-        if source is None and self._tcp_source is not None:
-            self._x, self._v = self.tcp()
-        self._tcp_source = source
-
-    def disconnect_at(self, t: float) -> None:
-        self._disconnect_t = float(t)
-
-    def slow_period_at(self, t: float, extra_s: float) -> None:
-        self._slow.append((float(t), float(extra_s)))
-        self._slow.sort()
-
-    REFUSABLE = ("RTDEControlInterface", "RTDEReceiveInterface", "speedL", "speedStop", "stopScript", "kickWatchdog",
-                 "disconnect", "getActualTCPPose")
-
-    def refuse(self, method: str, reason: str | None = "refused by the emulated controller") -> None:
-        """Make the ur_rtde call ``method`` raise ``RuntimeError(reason)`` from now on (``reason=None``: no longer)."""
-        if method not in self.REFUSABLE:
-            raise ValueError(f"cannot refuse {method!r}; one of {', '.join(self.REFUSABLE)}")
-        if reason is None:
-            self._refused.pop(method, None)
-        else:
-            self._refused[method] = reason
-
-    def _check_refused(self, method: str) -> None:
-        if self._refused and method in self._refused:
-            raise RuntimeError(self._refused[method])
-
-    def advance(self, dt: float) -> None:
-        """Step the emulated controller by ``dt`` [s] of virtual time, whatever the connection."""
-        self._step(float(dt))
-
-    @property
-    def _fault_disconnected(self) -> bool:
-        return self._disconnect_t is not None and self.now >= self._disconnect_t
-
-    @property
-    def _online(self) -> bool:
-        return self._client_connected and not self._fault_disconnected
-
-    def _step(self, dt: float) -> None:
-        if dt > 0 and self._tcp_source is None:
-            self._integrate(dt)
-        self._time += dt
-        self._check_watchdog()
-        if self.on_period is not None and dt > 0:
-            self.on_period(dt)
-
-    def _integrate(self, dt: float) -> None:
-        if self.stalled:
-            self._v = 0.0
-            return
-        v0, target, a = self._v, self.target_speed_mps, self.target_accel_mps2
-        gap = target - v0
-        t_reach = abs(gap) / a if a > 0 else math.inf
-        if t_reach >= dt:
-            v1 = v0 + math.copysign(a * dt, gap)
-            self._x += 0.5 * (v0 + v1) * dt
-            self._v = v1
-        else:
-            self._x += 0.5 * (v0 + target) * t_reach + target * (dt - t_reach)
-            self._v = target
-
-    def _check_watchdog(self) -> None:
-        if self._wd_timeout is None or self.watchdog_tripped:
-            return
-        if self.now - self._wd_last_kick > self._wd_timeout + 1e-9:
-            self.watchdog_tripped = True
-            self._halt()
-
-    def _halt(self) -> None:
-        """The control script stops: the TCP stops dead."""
-        self.script_running = False
-        self.target_speed_mps = 0.0
-        self._v = 0.0
-
-    # -- ur_rtde constructors ---------------------------------------------------------------------------------------
-
-    def control_factory(
-        self, hostname: str, frequency: float = -1.0, flags: int = 1, ur_cap_port: int = 50002, rt_priority: int = 0
-    ) -> RTDEStandIn:
-        """Like ``RTDEControlInterface(...)``: connects and uploads the control script; returns this stand-in."""
-        self._check_refused("RTDEControlInterface")
-        if self._fault_disconnected:
-            raise RuntimeError(f"could not connect to the robot at {hostname}")
-        if frequency > 0:
-            self.frequency = float(frequency)
-        self._client_connected = True
-        self.script_running = True
-        self.watchdog_tripped = False
-        self._wd_timeout = None
-        return self
-
-    def receive_factory(
-        self,
-        hostname: str,
-        frequency: float = -1.0,
-        variables: Sequence[str] = (),
-        verbose: bool = False,
-        use_upper_range_registers: bool = False,
-        rt_priority: int = 0,
-    ) -> RTDEStandIn:
-        """Like ``RTDEReceiveInterface(...)``; returns this stand-in."""
-        self._check_refused("RTDEReceiveInterface")
-        if self._fault_disconnected:
-            raise RuntimeError(f"could not connect to the robot at {hostname}")
-        self._client_connected = True
-        return self
-
-    # -- RTDEControlInterface ---------------------------------------------------------------------------------------
-
-    def isConnected(self) -> bool:  # noqa: N802 - ur_rtde's names
-        return self._online
-
-    def reconnect(self) -> bool:
-        if self._fault_disconnected:
-            return False
-        self._client_connected = True
-        return True
-
-    def disconnect(self) -> None:
-        self._check_refused("disconnect")
-        self._client_connected = False
-
-    def isProgramRunning(self) -> bool:  # noqa: N802
-        return self._online and self.script_running
-
-    def stopScript(self) -> None | bool:  # noqa: N802
-        self._check_refused("stopScript")
-        if not self._online:
-            return False
-        self._halt()
-        return None
-
-    def reuploadScript(self) -> bool:  # noqa: N802
-        if not self._online:
-            return False
-        self.script_running = True
-        self.watchdog_tripped = False
-        self._wd_last_kick = self.now
-        return True
-
-    def setWatchdog(self, min_frequency: float = 10.0) -> bool:  # noqa: N802
-        if not self._online or not (math.isfinite(min_frequency) and min_frequency > 0):
-            return False
-        self._wd_timeout = 1.0 / float(min_frequency)
-        self._wd_last_kick = self.now
-        self.watchdog_tripped = False
-        return True
-
-    def kickWatchdog(self) -> bool:  # noqa: N802
-        self._check_refused("kickWatchdog")
-        if not self._online or not self.script_running:
-            return False
-        self._wd_last_kick = self.now
-        return True
-
-    def speedL(self, xd: Sequence[float], acceleration: float = 0.25, time: float = 0.0) -> bool:  # noqa: N802
-        self._check_refused("speedL")
-        xd = [float(c) for c in xd]
-        if len(xd) != 6:
-            raise TypeError(f"speedL: xd must have 6 elements, got {len(xd)}")
-        if not self._online or not self.script_running:
-            return False
-        if not all(math.isfinite(c) for c in xd) or not (math.isfinite(acceleration) and acceleration > 0):
-            return False
-        self.last_speedL = (xd, float(acceleration), float(time))
-        self._wd_last_kick = self.now  # every command feeds the RTDE watchdog (it watches input_int_register_0)
-        self.target_speed_mps = _dot(xd, self.axis)
-        self.target_accel_mps2 = float(acceleration)
-        return True
-
-    def speedStop(self, a: float = 10.0) -> bool:  # noqa: N802
-        self._check_refused("speedStop")
-        if not self._online:
-            return False
-        if not (math.isfinite(a) and a > 0):
-            return False
-        self._wd_last_kick = self.now
-        self.target_speed_mps = 0.0
-        self.target_accel_mps2 = float(a)
-        return True
-
-    def initPeriod(self) -> float | bool:  # noqa: N802
-        if not self._online:
-            return False
-        return self.now
-
-    def waitPeriod(self, t_cycle_start: float) -> float | bool:  # noqa: N802
-        """Wait out the period begun at ``t_cycle_start``; returns how long it took (ur_rtde returns None)."""
-        if not self._online:
-            return False
-        t0 = float(t_cycle_start)
-        period = 1.0 / self.frequency
-        extra = 0.0
-        if self._slow and self.now >= self._slow[0][0] - 1e-12:
-            extra = self._slow.pop(0)[1]
-        if self.realtime:
-            deadline = self._epoch + t0 + period + extra
-            while True:
-                left = deadline - time.perf_counter()
-                if left <= 0:
-                    break
-                if left > self.SPIN_S:
-                    time.sleep(left - self.SPIN_S)
-            new_time = time.perf_counter() - self._epoch
-        else:
-            new_time = max(self._time, t0 + period) + extra
-        self.last_period_s = new_time - t0
-        self.periods += 1
-        self._step(new_time - self._time)
-        return self.last_period_s
-
-    # -- RTDEReceiveInterface ---------------------------------------------------------------------------------------
-
-    def getActualTCPPose(self) -> list[float] | bool:  # noqa: N802
-        self._check_refused("getActualTCPPose")
-        if not self._online:
-            return False
-        x, _ = self.tcp()
-        return [self.origin[i] + x * self.axis[i] for i in range(3)] + [0.0, 0.0, 0.0]
-
-    def getActualTCPSpeed(self) -> list[float] | bool:  # noqa: N802
-        if not self._online:
-            return False
-        _, v = self.tcp()
-        return [v * self.axis[i] for i in range(3)] + [0.0, 0.0, 0.0]
-
-    def getTimestamp(self) -> float | bool:  # noqa: N802
-        if not self._online:
-            return False
-        return self.now

@@ -59,7 +59,7 @@ def open_backend(profile: Profile, hw: HardwareConfig, *, emulate: bool = False,
     _require("can", "python-can")
     _require("serial", "pyserial")
     if emulate:
-        from .emulator import EmulatedCell
+        from .emulated.emulator import EmulatedCell
 
         cell = EmulatedCell(profile, hw, noise=noise, settings=settings, realtime=realtime, faults=faults)
         backend = cell.make_backend()

@@ -1,9 +1,12 @@
 """An emulated cell: the real drivers talk to emulated devices that are driven by the pybullet plant.
 
 - two ODrive axes answering CAN Simple (firmware 0.6) on a python-can ``virtual`` bus;
-- the UR controller as :class:`~flickctl.hardware.arm.RTDEStandIn` (ur_rtde's method signatures), whose
-  ``waitPeriod`` steps the plant one control period (virtual clock) or paces it in real time;
-- the IR sensor as :class:`~flickctl.hardware.ir_sensor.EmulatedIRSensor` on a pseudo-terminal.
+- the UR controller as the fake controller of :mod:`.fake_ur` (its own process, on a loopback address), driven by
+  the *real* ur_rtde library (:mod:`.ur_link`); the plant drives its TCP. On the virtual clock (the default) the
+  controller runs one 2 ms cycle per control period in lockstep with the plant (read the command, plant step,
+  publish the TCP), so a throw does not depend on the machine's scheduling; ``realtime=True`` lets it cycle on the
+  wall clock as a cell does and paces the loop with ur_rtde's own ``waitPeriod``;
+- the IR sensor as :class:`~flickctl.hardware.emulated.ir_sensor.EmulatedIRSensor` on a pseudo-terminal.
 
 So :class:`~flickctl.hardware.adapter.HardwareBackend`, its CAN/RTDE/serial drivers, the frame encoders and the
 safety logic run exactly as on a cell; only the far ends of the wires are emulated. Faults can be injected (frame
@@ -13,8 +16,8 @@ starts each throw at its start state (the run-up of a real arm to the approach s
 (the finger's ramp to its start pose, the arm's move to the run-up point).
 
 Test options: ``cell.rtde.refuse(method, reason)`` (the arm refuses a connect or a call), ``cell.rtde.stalled`` (the
-arm does not move), ``cell.can_tx_error = "reason"`` (every host send on the CAN bus raises python-can's
-``CanOperationError``, as a full transmit buffer or a bus without ACK does).
+arm does not move), ``cell.rtde.fake`` (the fake controller), ``cell.can_tx_error = "reason"`` (every host send on
+the CAN bus raises python-can's ``CanOperationError``, as a full transmit buffer or a bus without ACK does).
 """
 
 from __future__ import annotations
@@ -22,12 +25,15 @@ from __future__ import annotations
 import functools
 import itertools
 import math
+import time
 from dataclasses import dataclass
+from typing import Any
 
-from ..domain.port import CellState, Command
-from ..domain.profile import Profile
-from . import odrive_can as oc
-from .config import HardwareConfig, Motor
+from flickctl.domain.port import CONTROL_PERIOD, CellState, Command
+from flickctl.domain.profile import Profile
+from flickctl.errors import BackendError
+from flickctl.hardware import odrive_can as oc
+from flickctl.hardware.config import HardwareConfig, Motor
 
 _channels = itertools.count()
 
@@ -66,8 +72,10 @@ class Fault:
     kinds: ``frame_loss`` (no telemetry from ``node`` for ``periods``; node None = both), ``frame_delay`` (telemetry
     held back ``delay`` periods for ``periods``), ``motor_error`` (``node``'s heartbeat reports an axis error from
     then on), ``sensor_dropout`` (the sensor stops sending), ``rtde_disconnect`` (the arm controller drops the
-    connection), ``slow_period`` (one period takes ``extra_s`` longer), ``can_tx_error`` (from then on every host send
-    on the CAN bus raises python-can's ``CanOperationError("Transmit buffer full")``).
+    connection), ``rtde_freeze`` (the arm controller stops cycling: its sockets stay open, no data packages, its
+    timestamp stops; :meth:`EmulatedCell.unfreeze` lets it go on), ``slow_period`` (one period takes ``extra_s``
+    longer), ``can_tx_error`` (from then on every host send on the CAN bus raises python-can's
+    ``CanOperationError("Transmit buffer full")``).
     """
 
     kind: str
@@ -77,8 +85,8 @@ class Fault:
     delay: int = 3
     extra_s: float = 0.01
 
-    KINDS = ("frame_loss", "frame_delay", "motor_error", "sensor_dropout", "rtde_disconnect", "slow_period",
-             "can_tx_error")
+    KINDS = ("frame_loss", "frame_delay", "motor_error", "sensor_dropout", "rtde_disconnect", "rtde_freeze",
+             "slow_period", "can_tx_error")
 
     def __post_init__(self):
         if self.kind not in self.KINDS:
@@ -166,9 +174,9 @@ class EmulatedCell(_TxSwitch):
                  faults: tuple[Fault, ...] = ()):
         import can
 
-        from ..sim.plant import BulletPlant
-        from .arm import RTDEStandIn
-        from .ir_sensor import EmulatedIRSensor
+        from flickctl.hardware.emulated.ir_sensor import EmulatedIRSensor
+        from flickctl.hardware.emulated.ur_link import URLink
+        from flickctl.sim.plant import BulletPlant
 
         self.profile = profile
         self.hw = hw
@@ -179,22 +187,24 @@ class EmulatedCell(_TxSwitch):
         self.axes = {m.node_id: EmulatedAxis(m) for m in hw.motors}
         for ax in self.axes.values():
             ax.watchdog_timeout_s = hw.watchdog.odrive_timeout
-        self.rtde = RTDEStandIn(hw.arm.frequency, axis=hw.arm.x_axis, origin=hw.arm.x_origin, realtime=realtime,
-                                on_period=self._on_period)
-        self.rtde.set_tcp_source(self._tcp)
-        if realtime:
-            # pace like a real-time control loop on a dedicated core: busy-wait the whole period (a sleep on this
-            # 2-core VM overshoots by up to ~3 ms about once in 700 periods)
-            self.rtde.SPIN_S = 1.0 / hw.arm.frequency
         s = profile.finger.sensor
         self.sensor = EmulatedIRSensor(window=(s.window_min, s.window_max))
+        try:
+            self.rtde = URLink(axis=hw.arm.x_axis, origin=hw.arm.x_origin, external_tcp=True, lockstep=not realtime)
+        except BaseException:
+            self.sensor.close()
+            self.device_bus.shutdown()
+            raise
         self.faults = tuple(faults)
         self.realtime = realtime
         self.flight = self.plant.flight
         self._state: CellState | None = None
         self._held: list[tuple[int, int, bytes]] = []  # (release period, arb, data) of delayed frames
         self._period = 0
-        self._t0_rtde = 0.0
+        self._slow: list[float] = []
+        self._wall0 = time.perf_counter()
+        self._rt_speed = 0.0
+        self.frozen = False  # an rtde_freeze fault has frozen the arm's controller
 
     # -- wiring the real drivers ---------------------------------------------------------------------------------
     def host_bus(self):
@@ -203,10 +213,22 @@ class EmulatedCell(_TxSwitch):
     def make_backend(self):
         return _drivers_on(self, world=self)
 
+    def unfreeze(self) -> None:
+        """The arm's controller cycles again after an ``rtde_freeze`` fault."""
+        if self.frozen:
+            self.rtde.fake.unfreeze()
+            self.frozen = False
+
     def close(self) -> None:
         self.plant.disconnect()
         self.sensor.close()
         self.device_bus.shutdown()
+        self.rtde.close()
+
+    @property
+    def now(self) -> float:
+        """The cell's clock [s]: controller time on the virtual clock, wall time in real time."""
+        return time.perf_counter() - self._wall0 if self.realtime else self.rtde.now
 
     # -- the world -------------------------------------------------------------------------------------------------
     def reset(self, setup) -> None:
@@ -215,23 +237,20 @@ class EmulatedCell(_TxSwitch):
         self.flight = self.plant.flight
         self._period = 0
         self._held = []
-        self._t0_rtde = self.rtde.now
+        self._slow = sorted(f.at for f in self.faults if f.kind == "slow_period")
         self.sensor.paused = False
-        for f in self.faults:
-            if f.kind == "rtde_disconnect":
-                self.rtde.disconnect_at(self._t0_rtde + f.at)
-            elif f.kind == "slow_period":
-                self.rtde.slow_period_at(self._t0_rtde + f.at, f.extra_s)
         self._drain_commands()
+        # the arm is where the plant starts it: the controller reports that position before the host's first read
+        # (in real time the package that carries it comes up to a cycle later; without the wait, the first period
+        # of a throw read the previous throw's end, or the controller's initial pose)
+        self._rt_speed = 0.0
+        if not self.rtde.place_tcp(self._state.tcp_x, self._state.tcp_v):
+            raise BackendError("the emulated UR controller's start pose did not reach ur_rtde's receive interface "
+                               "(the link is down, or the machine is too loaded)")
         self._emit(self._state)
 
     def object_in_flight(self):
         return self.plant.object_in_flight()
-
-    def _tcp(self) -> tuple[float, float]:
-        if self._state is None:
-            return 0.0, 0.0
-        return self._state.tcp_x, self._state.tcp_v
 
     def _drain_commands(self) -> None:
         while True:
@@ -245,10 +264,45 @@ class EmulatedCell(_TxSwitch):
             if axis is not None:
                 axis.handle(msg.arbitration_id, bytes(msg.data))
 
-    def _on_period(self, dt: float) -> None:
-        """One control period of the devices: take the host's frames, step the plant, answer with telemetry."""
-        if self._state is None:
-            return
+    def period(self) -> float:
+        """One control period of the devices, after the host's period: the arm controller reads the host's command,
+        the CAN devices take the host's frames, the plant steps, the controller publishes the plant's TCP and the
+        devices answer with telemetry. Returns how long the period took [s] (virtual: one controller cycle, plus a
+        ``slow_period`` fault's extra)."""
+        dt = self.plant.period
+        extra = 0.0
+        t = self._period * self.plant.period
+        if self._state is not None and self._slow and self._slow[0] <= t + 1e-12:
+            at = self._slow.pop(0)
+            extra = next(f.extra_s for f in self.faults if f.kind == "slow_period" and f.at == at)
+            if self.realtime:
+                time.sleep(extra)
+        if self._state is not None and self.rtde.link_up and any(True for _ in self._active("rtde_disconnect")):
+            self.rtde.drop_link()
+        if self._state is not None and not self.frozen and any(True for _ in self._active("rtde_freeze")):
+            self.rtde.fake.freeze()
+            self.frozen = True
+        if self.realtime:
+            speed = self._rt_speed  # what the controller commanded as of the last period's end (see below)
+        else:
+            speed, _ = self.rtde.cycle_begin()
+        if self._state is None:  # no throw set up yet: the arm's controller cycles, the plant stands
+            if not self.realtime:
+                self.rtde.cycle_end()
+            return dt + extra
+        self._on_period(dt, speed)
+        x, v = self._state.tcp_x, self._state.tcp_v
+        if self.realtime:
+            # one round trip to the controller's process per period: publish the plant's TCP and take the speed
+            # the controller commands now, for the next period's plant step
+            self._rt_speed = float(self.rtde.fake.set_tcp(x, v))
+        else:
+            self.rtde.cycle_end(x, v)
+        return dt + extra
+
+    def _on_period(self, dt: float, arm_speed: float) -> None:
+        """The devices' side of a period: take the host's frames, step the plant, answer with telemetry."""
+        assert self._state is not None
         self._drain_commands()
         for ax in self.axes.values():
             ax.tick(dt)
@@ -259,7 +313,7 @@ class EmulatedCell(_TxSwitch):
         else:  # an idle axis gives no torque
             kp, kd = 0.0, 0.0
             setpoint = self._state.motor_pos
-        self.plant.send(Command(self.rtde.target_speed_mps, setpoint, kp, kd))
+        self.plant.send(Command(arm_speed, setpoint, kp, kd))
         self._state = self.plant.step()
         self._period += 1
         self._emit(self._state)
@@ -301,10 +355,11 @@ class EmulatedCell(_TxSwitch):
 class BenchCell(_TxSwitch):
     """The cell's devices with no plant behind them, for the real-cell path of the backend (``make_backend()`` gives
     a backend without a world): what a real cell does before a throw and the emulated world skips, i.e. the
-    finger's ramp to the start pose and the arm's move to the run-up point. On the virtual clock, each RTDE period
-    (the stand-in's ``waitPeriod``) the devices take the host's frames, move, and answer with telemetry:
+    finger's ramp to the start pose and the arm's move to the run-up point. On the virtual clock, each control
+    period (:meth:`period`, after the host's) the devices take the host's frames, move, and answer with telemetry:
 
-    * the arm: :class:`~flickctl.hardware.arm.RTDEStandIn` integrating its speed commands, from ``arm_x0``;
+    * the arm: the fake UR controller through the real ur_rtde (:mod:`.ur_link`), in lockstep, integrating its
+      speed commands from ``arm_x0``;
     * each ODrive axis rests at its angle in ``finger_at`` while idle; in closed loop it follows its setpoint at up
       to the velocity limit of its Set_Limits frame (ODrive clamps the position loop's velocity command to
       ``vel_limit``): a kinematic model, no dynamics;
@@ -317,8 +372,8 @@ class BenchCell(_TxSwitch):
     def __init__(self, profile: Profile, hw: HardwareConfig, *, finger_at: tuple[float, float], arm_x0: float = 0.0):
         import can
 
-        from .arm import RTDEStandIn
-        from .ir_sensor import EmulatedIRSensor
+        from flickctl.hardware.emulated.ir_sensor import EmulatedIRSensor
+        from flickctl.hardware.emulated.ur_link import URLink
 
         self.profile = profile
         self.hw = hw
@@ -329,10 +384,15 @@ class BenchCell(_TxSwitch):
         for ax in self.axes.values():
             ax.watchdog_timeout_s = hw.watchdog.odrive_timeout
         self.angles = {m.node_id: float(a) for m, a in zip(hw.motors, finger_at, strict=True)}
-        self.rtde = RTDEStandIn(hw.arm.frequency, axis=hw.arm.x_axis, origin=hw.arm.x_origin, x0=arm_x0,
-                                on_period=self._on_period)
         s = profile.finger.sensor
         self.sensor = EmulatedIRSensor(window=(s.window_min, s.window_max))
+        try:
+            self.rtde = URLink(axis=hw.arm.x_axis, origin=hw.arm.x_origin, x0=arm_x0)
+        except BaseException:
+            self.sensor.close()
+            self.device_bus.shutdown()
+            raise
+        self.realtime = False
         self.setpoints: list[tuple[float, float]] = []
         self.arm_speeds: list[float] = []
         self._emit()
@@ -346,8 +406,21 @@ class BenchCell(_TxSwitch):
     def close(self) -> None:
         self.sensor.close()
         self.device_bus.shutdown()
+        self.rtde.close()
 
-    def _on_period(self, dt: float) -> None:
+    @property
+    def now(self) -> float:
+        return self.rtde.now
+
+    def period(self) -> float:
+        """One period of the devices after the host's: the arm's controller cycles (integrating its TCP), the
+        drives move, every device answers."""
+        speed, _ = self.rtde.cycle_begin()
+        self._on_period(CONTROL_PERIOD, speed)
+        self.rtde.cycle_end()
+        return CONTROL_PERIOD
+
+    def _on_period(self, dt: float, arm_speed: float | None = None) -> None:
         while (msg := self.device_bus.recv(timeout=0.0)) is not None:
             if msg.is_remote_frame:
                 continue
@@ -364,7 +437,8 @@ class BenchCell(_TxSwitch):
                 node = ax.motor.node_id
                 gap = ax.setpoint_angle() - self.angles[node]
                 self.angles[node] += math.copysign(min(abs(gap), ax.vel_limit_rad_s * dt), gap)
-        self.arm_speeds.append(self.rtde.target_speed_mps)
+        if arm_speed is not None:
+            self.arm_speeds.append(arm_speed)
         self._emit()
 
     def _emit(self) -> None:
@@ -374,18 +448,59 @@ class BenchCell(_TxSwitch):
         self.sensor.emit(None)
 
 
+VIRTUAL_STALL_S = 0.25
+"""On the virtual clock: a ur_rtde control call still running after this long [s] of wall time counts as stalled
+(ur_rtde's reconnect inside a call on a cut link takes about 2 s)."""
+VIRTUAL_HOLD_AFTER_PERIODS = 100
+"""On the virtual clock: the I/O thread's idle hold starts after this many silent periods' worth of wall time."""
+
+
+@functools.cache
+def _cell_arm_type():
+    from flickctl.hardware.arm import URArm
+
+    class CellArm(URArm):
+        """The production UR driver, with its I/O thread as on a cell, over the real ur_rtde to the cell's fake
+        controller. After each of the host's periods the cell's devices run theirs (the cell's ``period()``).
+        On the virtual clock the period is not waited out on the wall clock (ur_rtde's ``waitPeriod`` sleeps): the
+        period's command is handed to ur_rtde, then the controller cycles once in lockstep with the plant."""
+
+        cell: Any
+
+        def wait_period(self, token: object) -> float:
+            if self.cell.realtime:
+                # the devices' side of the period runs inside it (as a cell's devices run while the host waits),
+                # then the rest of the period is waited out: the period measured is everything the loop costs
+                self.cell.period()
+                return super().wait_period(token)
+            if self._io is not None:
+                self._io.wait_idle(self.stall_s)  # the period's command is on its way to the controller
+            return float(self.cell.period())
+
+    return CellArm
+
+
 def _drivers_on(cell, world):
-    """The production drivers (URArm, IRSensor, HardwareBackend) wired to an emulated cell's devices: its RTDE
-    stand-in, its IR sensor's port and its virtual CAN bus. ``world``: the plant the backend drives (None for a
-    cell with no plant behind it)."""
-    from .adapter import HardwareBackend
-    from .arm import URArm
-    from .ir_sensor import IRSensor
+    """The production drivers (URArm, IRSensor, HardwareBackend) wired to an emulated cell's devices: its fake UR
+    controller through the real ur_rtde, its IR sensor's port and its virtual CAN bus. ``world``: the plant the
+    backend drives (None for a cell with no plant behind it)."""
+    from flickctl.hardware.adapter import HardwareBackend
+    from flickctl.hardware.ir_sensor import IRSensor
 
     a = cell.hw.arm
-    arm = URArm(a.host, frequency=a.frequency, x_axis=a.x_axis, x_origin=a.x_origin,
-                watchdog_min_frequency=a.watchdog_frequency,
-                control_factory=cell.rtde.control_factory, receive_factory=cell.rtde.receive_factory)
+    # On the virtual clock the driver's wall-clock guards are widened: a control call "stalled" after 8 ms and the
+    # idle hold after 3 silent periods measure the machine's scheduling, not the emulated cell (a loaded 2-core box
+    # deschedules a thread that long now and then). The guards on controller time (the timestamp watch, the RTDE
+    # watchdog) stay as on a cell; they are exact in lockstep.
+    virtual = not getattr(cell, "realtime", False)
+    arm = _cell_arm_type()(a.host, frequency=a.frequency, x_axis=a.x_axis, x_origin=a.x_origin,
+                           watchdog_min_frequency=a.watchdog_frequency, io_thread=True,
+                           hold_decel_mps2=cell.profile.arm.max_acceleration,
+                           stall_s=VIRTUAL_STALL_S if virtual else None,
+                           hold_after_periods=VIRTUAL_HOLD_AFTER_PERIODS if virtual else None,
+                           kick_after_periods=math.inf if virtual else None,  # lockstep: a command every cycle
+                           control_factory=cell.rtde.control_factory, receive_factory=cell.rtde.receive_factory)
+    arm.cell = cell
     sensor = IRSensor(cell.sensor.port, baudrate=cell.hw.sensor.baudrate, stale_after_s=cell.hw.sensor.stale_after,
-                      clock=lambda: cell.rtde.now)
+                      clock=lambda: cell.now)
     return HardwareBackend(cell.profile, cell.hw, bus_factory=cell.host_bus, arm=arm, sensor=sensor, world=world)

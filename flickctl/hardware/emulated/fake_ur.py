@@ -37,8 +37,17 @@ The model of ur_rtde's control script (``rtde_control.script``, as embedded in t
   host; the controller keeps cycling, so its watchdog trips), :meth:`restore_link`.
 
 The TCP moves along ``axis`` from ``origin`` (base frame, zero orientation), integrating the commanded speed at
-the commanded acceleration, unless :meth:`set_tcp_source` hands it to an outside model (e.g. the cell emulator's
-plant), which then reads :attr:`commanded_speed` / :attr:`commanded_accel`.
+the commanded acceleration, unless ``external_tcp=True`` hands it to an outside model (the emulated cell's plant),
+which reads :attr:`commanded_speed` / :attr:`commanded_accel` and sets the TCP with :meth:`set_tcp`. ``stalled``:
+the TCP does not move (a blocked joint), in integrating mode.
+
+Two clocks. Free-running (the default): a cycle every 2 ms of wall time, in the controller's own thread, as a real
+controller runs whatever the host does. ``lockstep=True``: the controller cycles only when told to, one cycle per
+:meth:`cycle_begin` + :meth:`cycle_end` pair (the emulated cell runs one per control period, with the plant's step
+in between), so controller time is one 2 ms cycle per host period whatever the machine's scheduling; while a call
+of the host waits for the controller (ur_rtde's constructor, ``setWatchdog``, ``stopScript``, ...), the host lets it
+run free for that long (:meth:`free_run`). Between lockstep cycles controller time stands still, but the data
+packages keep coming every 2 ms with the same timestamp: ur_rtde drops and reconnects a link silent for long.
 
 ur_rtde takes a hostname and fixed ports, so each fake listens on its own loopback address (127.0.0.2, 127.0.0.3,
 ... : Linux routes all of 127.0.0.0/8 to the loopback interface), which lets tests run in parallel.
@@ -54,7 +63,7 @@ import socket
 import struct
 import threading
 import time
-from collections.abc import Callable, Sequence
+from collections.abc import Sequence
 from dataclasses import dataclass, field
 from typing import Any
 
@@ -171,14 +180,18 @@ class FakeURController:
     """
 
     def __init__(self, *, axis: Sequence[float] = (1.0, 0.0, 0.0), origin: Sequence[float] = (0.0, 0.0, 0.0),
-                 x0: float = 0.0, host: str | None = None, realtime: bool = True):
+                 x0: float = 0.0, host: str | None = None, lockstep: bool = False, external_tcp: bool = False):
         n = math.sqrt(sum(float(c) ** 2 for c in axis))
         self.axis = tuple(float(c) / n for c in axis)
         self.origin = tuple(float(c) for c in origin)
-        self.realtime = realtime
+        self.lockstep = bool(lockstep)
+        self.external_tcp = bool(external_tcp)
+        self.stalled = False
+        self._free = 0  # free_run(True) minus free_run(False): > 0 lets a lockstep controller cycle on its own
         self._lock = threading.RLock()
+        self._cycle_lock = threading.Lock()  # one cycle at a time (the cycle thread or a lockstep step)
+        self._in_cycle = False
         self._x, self._v = float(x0), 0.0
-        self._tcp_source: Callable[[], tuple[float, float]] | None = None
         self.time_s = 0.0
         self.cycles = 0
         # registers written by the host (last write wins) and the script's outputs
@@ -200,6 +213,7 @@ class FakeURController:
         # RTDE watchdog
         self._wd_period: float | None = None
         self._wd_last = 0.0
+        self._wd_last_wall = 0.0
         self._wd_last_updates = 0
         self.watchdog_tripped = False
         self.watchdog_frequency: float | None = None
@@ -296,13 +310,23 @@ class FakeURController:
 
     @property
     def tcp(self) -> tuple[float, float]:
-        if self._tcp_source is not None:
-            x, v = self._tcp_source()
-            return float(x), float(v)
         return self._x, self._v
 
-    def set_tcp_source(self, source: Callable[[], tuple[float, float]] | None) -> None:
-        self._tcp_source = source
+    def set_tcp(self, x: float, v: float) -> float:
+        """Put the TCP at ``x`` [m] along the axis, moving at ``v`` [m/s] (what the outside model says it does);
+        returns :attr:`commanded_speed` (so that an outside model needs one round trip per step)."""
+        with self._lock:
+            self._x, self._v = float(x), float(v)
+            return self.commanded_speed
+
+    def set_stalled(self, stalled: bool) -> None:
+        self.stalled = bool(stalled)
+
+    def free_run(self, on: bool) -> None:
+        """In lockstep: let the controller cycle on its own clock (``on``) while the host waits for it, or stop
+        doing so (calls nest)."""
+        with self._lock:
+            self._free = max(0, self._free + (1 if on else -1))
 
     @property
     def commanded_speed(self) -> float:
@@ -335,32 +359,99 @@ class FakeURController:
                 next_t = now
             if self.frozen:
                 continue
-            self.step()
+            with self._cycle_lock:
+                if self._in_cycle:  # between a lockstep cycle's two halves
+                    continue
+                if self.lockstep and self._free == 0:
+                    self._publish()  # controller time stands still, the link stays alive (ur_rtde reconnects
+                    continue  # after a while without data)
+                self._begin(wall=time.perf_counter())
+                self._end()
 
     def step(self) -> None:
-        """One controller cycle (called by the cycle thread; tests on virtual time may call it themselves)."""
+        """One controller cycle (the cycle thread's; tests on virtual time may call it themselves)."""
+        with self._cycle_lock:
+            self._begin()
+            self._end()
+
+    def cycle_begin(self, inputs_expected: int | None = None, wait_s: float = 0.005) -> list:
+        """Lockstep: the first half of one controller cycle: take the host's inputs, run the watchdog and the
+        script. Returns ``[commanded_speed, commanded_accel, time_s, program_running, inputs_received]`` for the
+        outside model to step with; :meth:`cycle_end` finishes the cycle. A frozen controller does not cycle (the
+        time stays). ``inputs_expected``: the host has sent data packages up to this count of
+        :attr:`inputs_received`, so wait (up to ``wait_s``) until they have all arrived: the host's sends and this
+        request race over two channels."""
+        if inputs_expected is not None:
+            deadline = time.perf_counter() + wait_s
+            while time.perf_counter() < deadline:
+                arrived = False
+                for c in list(self._clients):
+                    self._poll_inputs(c)
+                    arrived = arrived or self._in_reg0_updates >= inputs_expected
+                if arrived or not self._clients:
+                    break
+                time.sleep(0.00005)
+        with self._cycle_lock:
+            if not self.frozen:
+                self._begin()
+                self._in_cycle = True
+            return [self.commanded_speed, self.commanded_accel, self.time_s, self.program_running,
+                    self._in_reg0_updates]
+
+    def cycle_end(self, x: float | None = None, v: float | None = None) -> float:
+        """Lockstep: the second half: the TCP is at ``(x, v)`` (the outside model's step; None: integrate), the
+        data packages go out. Returns the controller time they carry."""
+        with self._cycle_lock:
+            if x is not None and v is not None:
+                self.set_tcp(x, v)
+            if self._in_cycle:
+                self._in_cycle = False
+                self._end()
+            return self.time_s
+
+    def _begin(self, wall: float | None = None) -> None:
+        """The first half of a cycle; ``wall``: the wall time of a free-running cycle (None: a lockstep cycle)."""
         for c in list(self._clients):
             self._poll_inputs(c)
         with self._lock:
             self.time_s = (self.cycles + 1) * CYCLE_S
             self.cycles += 1
-            self._check_watchdog()
+            self._check_watchdog(wall)
             if self.program_running:
                 self._script_cycle()
+            self._take_target(CYCLE_S)
+
+    @property
+    def inputs_received(self) -> int:
+        """How many data packages writing the command register the host has sent (every ur_rtde command sends one)."""
+        return self._in_reg0_updates
+
+    def _end(self) -> None:
+        with self._lock:
             self._move(CYCLE_S)
+        self._publish()
+
+    def _publish(self) -> None:
+        with self._lock:
             clients = [c for c in self._clients if c.started and c.outputs is not None
                        and self.cycles % c.divider == 0]
             packages = [(c, self._data_package(c)) for c in clients]
         for c, pkg in packages:
             self._send(c, pkg)
 
-    def _check_watchdog(self) -> None:
+    def _check_watchdog(self, wall: float | None) -> None:
+        """The RTDE watchdog, in controller time. A free-running cycle (``wall`` given) also needs the silence in
+        wall time: controller time is meant to be wall time there, but this process can be descheduled, and the
+        cycles it then catches up on in a burst would all see the inputs that arrived meanwhile in the first one and
+        none in the rest, a silence the host never had (a real controller is not descheduled)."""
         if self._wd_period is None or not self.program_running:
             return
         if self._in_reg0_updates != self._wd_last_updates:
             self._wd_last_updates = self._in_reg0_updates
             self._wd_last = self.time_s
-        elif self.time_s - self._wd_last > self._wd_period + 1e-9:
+            self._wd_last_wall = time.perf_counter()
+        elif self.time_s - self._wd_last > self._wd_period + 1e-9 and (
+                wall is None or wall - self._wd_last_wall > self._wd_period):
             logger.info("fake UR %s: RTDE watchdog: no input for %.1f ms, program stopped", self.host,
                         (self.time_s - self._wd_last) * 1e3)
             self.watchdog_tripped = True
@@ -409,6 +500,7 @@ class FakeURController:
                 self._wd_period = 1.0 / d[0]
                 self.watchdog_frequency = d[0]
                 self._wd_last = self.time_s
+                self._wd_last_wall = time.perf_counter()
                 self._wd_last_updates = self._in_reg0_updates
             self._out_int0 = 2
         elif cmd == STOP_SCRIPT:
@@ -420,19 +512,25 @@ class FakeURController:
             logger.warning("fake UR %s: command %d is not modelled; signalled done", self.host, cmd)
             self._out_int0 = 2
 
+    def _take_target(self, dt: float) -> None:
+        """The speed thread: once ``speedl(target, a, t)`` has run its ``t``, it takes the newest target."""
+        if self._speed_on and self._held_left <= 1e-12:
+            target, a, t = self._pending
+            self._held = (target, a)
+            self._held_left = max(t, dt)
+
     def _move(self, dt: float) -> None:
         if self._speed_on:
-            if self._held_left <= 1e-12:  # speedl(target, a, t) returned: the thread takes the newest target
-                target, a, t = self._pending
-                self._held = (target, a)
-                self._held_left = max(t, dt)
             self._held_left -= dt
             target, a = self._held
         elif self._blocking_stop is not None:
             target, a = 0.0, self._blocking_stop
         else:
             target, a = 0.0, self._braking or PROGRAM_STOP_DECEL_MPS2
-        if self._tcp_source is not None:
+        if self.external_tcp:
+            return
+        if self.stalled:
+            self._v = 0.0
             return
         v0 = self._v
         gap = target - v0
@@ -716,8 +814,10 @@ class FakeURController:
 # deadlocks against them. A real controller is another machine; here it is another process, driven over a pipe.
 
 _QUERIES = ("host", "time_s", "cycles", "program_running", "watchdog_tripped", "watchdog_frequency", "speed_targets",
-            "commands_seen", "scripts_received", "tcp", "frozen", "link_up", "commanded_speed", "commanded_accel")
-_ACTIONS = ("freeze", "unfreeze", "drop_link", "restore_link", "set_tcp", "text_message")
+            "commands_seen", "scripts_received", "tcp", "frozen", "link_up", "commanded_speed", "commanded_accel",
+            "stalled", "inputs_received")
+_ACTIONS = ("freeze", "unfreeze", "drop_link", "restore_link", "set_tcp", "text_message", "cycle_begin", "cycle_end",
+            "free_run", "set_stalled")
 
 
 def _serve(kwargs: dict) -> None:
@@ -726,11 +826,6 @@ def _serve(kwargs: dict) -> None:
     import sys
 
     ur = FakeURController(**kwargs)
-
-    def set_tcp(x: float, v: float) -> None:
-        with ur._lock:
-            ur._x, ur._v = float(x), float(v)
-
     out = sys.stdout
     out.write(json.dumps(["ready", ur.host]) + "\n")
     out.flush()
@@ -746,7 +841,7 @@ def _serve(kwargs: dict) -> None:
                         value = list(value) if isinstance(value, list) else value
                     answer = ["ok", value]
                 elif op == "call" and name in _ACTIONS:
-                    fn = set_tcp if name == "set_tcp" else getattr(ur, name)
+                    fn = getattr(ur, name)
                     answer = ["ok", fn(*args)]
                 else:
                     answer = ["error", f"unknown request {op} {name}"]
@@ -761,7 +856,8 @@ def _serve(kwargs: dict) -> None:
 class FakeURProcess:
     """A :class:`FakeURController` in a child process (see above why). Read its state as attributes
     (``ur.speed_targets``, ``ur.program_running``, ``ur.time_s``, ...) and inject faults with ``ur.freeze()``,
-    ``ur.drop_link()``, ``ur.restore_link()``, ``ur.set_tcp(x, v)``. ``with FakeURProcess() as ur:`` closes it."""
+    ``ur.drop_link()``, ``ur.restore_link()``, ``ur.set_tcp(x, v)``; run a lockstep cycle with ``ur.cycle_begin()``
+    and ``ur.cycle_end(x, v)``. ``with FakeURProcess() as ur:`` closes it."""
 
     def __init__(self, **kwargs):
         import json
@@ -769,7 +865,7 @@ class FakeURProcess:
         import sys
 
         self._json = json
-        self._proc = subprocess.Popen([sys.executable, "-m", "flickctl.hardware.fake_ur", json.dumps(kwargs)],
+        self._proc = subprocess.Popen([sys.executable, "-m", "flickctl.hardware.emulated.fake_ur", json.dumps(kwargs)],
                                       stdin=subprocess.PIPE, stdout=subprocess.PIPE, text=True, bufsize=1)
         line = self._proc.stdout.readline()
         if not line:
