@@ -119,7 +119,7 @@ def test_a_frozen_controller_trips_within_5_periods_on_the_way_to_the_start():
         backend.connect()
         with pytest.raises(BackendError) as err:
             backend.reset(SETUP)
-        assert calls["frozen_at"] is not None, "the approach ended before the freeze"
+        assert calls["frozen_at"] is not None, f"the approach ended before the freeze: {err.value.reason}"
         assert FROZEN in err.value.reason
         assert calls["n"] - calls["frozen_at"] <= 5, f"{calls['n'] - calls['frozen_at']} periods after the freeze"
         assert motors_idle(bench)

@@ -38,14 +38,17 @@ WAITS_FOR_CONTROLLER = frozenset({"setWatchdog", "reuploadScript", "stopScript",
 FREE_RUN_TAIL_S = 0.006
 """After such a call, the controller runs free 3 cycles more: ur_rtde writes NO_CMD just before the call returns,
 and the script must read it before the next lockstep cycle reads the first command of the loop."""
-RECEIVE_WAIT_S = 0.05
-"""How long a lockstep cycle waits for ur_rtde's receive thread to take the cycle's data package."""
+RECEIVE_WAIT_S = 1.0
+"""How long a lockstep cycle waits at most for ur_rtde's receive thread to take the cycle's data package (it returns
+as soon as it has; 50 ms was exceeded three periods running under a full test run on 2 loaded cores, and the
+host's timestamp watch then saw a frozen controller)."""
 PLACE_WAIT_S = 0.5
 """How long placing the TCP waits for ur_rtde to report it (one 2 ms cycle, on a loaded machine much longer)."""
 ONE_PACKAGE = frozenset({"speedL", "kickWatchdog"})
 """ur_rtde calls that write the command register with one data package (realtime commands; ``True``: it was sent)."""
-COMMAND_WAIT_S = 0.005
-"""How long a lockstep cycle waits for the period's command to arrive at the controller (see cycle_begin)."""
+COMMAND_WAIT_S = 0.5
+"""How long a lockstep cycle waits at most for the packages the host sent that period to arrive at the controller
+(see cycle_begin; it returns as soon as they have)."""
 
 
 class _Interface:
@@ -192,7 +195,7 @@ class URLink:
         # register once per cycle, so it must see them all, the last one winning (they travel over a TCP stream
         # and arrive spread over a few milliseconds: waiting for the first one only let a later one land in the
         # next cycle instead, where a real controller would have read it in this one)
-        expected = None if self._inputs is None else self._inputs + max(1, self._sent)
+        expected = None if self._inputs is None or self._sent == 0 else self._inputs + self._sent
         self._sent = 0
         speed, accel, t, _running, inputs = self.fake.cycle_begin(expected, COMMAND_WAIT_S)
         if expected is not None and inputs < expected:
