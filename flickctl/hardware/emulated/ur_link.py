@@ -98,6 +98,8 @@ class URLink:
         self._refused: dict[str, str] = {}
         self.calls: collections.deque[tuple] = collections.deque(maxlen=2000)  # the ur_rtde calls made, newest last
         self._receive: Any = None
+        self._control: Any = None
+        self._running = True  # the program's state as of the last lockstep cycle
         self._free = 0
         self.link_up = True
         self.now = 0.0  # controller time [s] of the last lockstep cycle
@@ -117,6 +119,7 @@ class URLink:
         self._check_refused("RTDEControlInterface")
         with self._free_running():
             iface = rtde_control.RTDEControlInterface(self.host, frequency, *args)
+        self._control = iface
         return _Interface(self, iface)
 
     def receive_factory(self, hostname: str, frequency: float = -1.0, *args: Any) -> _Interface:
@@ -197,7 +200,8 @@ class URLink:
         # next cycle instead, where a real controller would have read it in this one)
         expected = None if self._inputs is None or self._sent == 0 else self._inputs + self._sent
         self._sent = 0
-        speed, accel, t, _running, inputs = self.fake.cycle_begin(expected, COMMAND_WAIT_S)
+        speed, accel, t, running, inputs = self.fake.cycle_begin(expected, COMMAND_WAIT_S)
+        self._running = bool(running)
         if expected is not None and inputs < expected:
             self.commands_missing += 1
         self._inputs = inputs
@@ -218,6 +222,19 @@ class URLink:
         while time.perf_counter() < deadline:
             try:
                 if float(r.getTimestamp()) >= t - 1e-9:
+                    break
+            except RuntimeError:
+                return
+            time.sleep(0.00002)
+        # the control interface reads the same packages on a connection (and a thread) of its own: when the
+        # program's state changed this cycle (the watchdog stopped it), wait until it has seen that too, or
+        # isProgramRunning() answers from the cycle before
+        c = self._control
+        if c is None:
+            return
+        while time.perf_counter() < deadline:
+            try:
+                if bool(c.isProgramRunning()) == self._running:
                     return
             except RuntimeError:
                 return
