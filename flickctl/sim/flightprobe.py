@@ -1,0 +1,166 @@
+"""What a throw's flight does between the flick command and the bar, measured in the plant (issue 16, item 3; the
+attitude at the bar for issue 12's bar clearance).
+
+A probe is a throw (``flickctl.controller.run_throw``) with an ``on_step`` hook that reads the plant through its
+existing read-only accessors (``object_pose``, ``flight``) and the controller's log. Nothing in the plant changes.
+Per throw it records:
+
+- the flick command: time, fingertip x and the arm's measured speed then;
+- the release (the plant's last finger contact): time after the command and where the object's centre of mass was,
+  both relative to the flick point;
+- the object's attitude where its centre of mass crosses the bar's x: the world-z components of its three body axes
+  (third row of its rotation matrix), from which :func:`depth_below` gives how far the body reaches below its centre
+  of mass for any object's geometry.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from ..controller import ThrowParams, run_throw
+from ..outcome import measure
+
+
+@dataclass
+class Probe:
+    object: str
+    seed: int
+    alpha_i_deg: float
+    alpha_f_deg: float
+    arm_speed_mps: float
+    outcome: str
+    flick_t: float | None = None
+    flick_tip_x: float | None = None
+    flick_arm_speed: float | None = None
+    release_dt: float | None = None  # release time − flick command time [s]
+    release_x: float | None = None  # COM x at release, flick frame [m]
+    release_z: float | None = None
+    tip_x_at_release: float | None = None  # the fingertip's x at release [m]
+    bar_axes_z: tuple[float, float, float] | None = None  # world-z of the body x, y, z axes at the bar crossing
+    bar_z: float | None = None  # COM height at the bar crossing [m]
+    apex: float | None = None
+    landing_x: float | None = None
+    samples: list = field(default_factory=list, repr=False)
+
+
+def depth_below(obj, axes_z) -> float:
+    """How far the object's body reaches below its centre of mass [m] for an attitude whose body x, y, z axes have
+    world-z components ``axes_z``: the support function of the (unchamfered) disc or box in −z, less the centre of
+    mass's own offset from the geometric centre. A disc of radius r and half thickness h: r·sqrt(1 − n_z²) + h·|n_z|
+    (n_z the face normal's z); a box: Σ half-extent_i·|axis_i,z|."""
+    ax, ay, az = (float(v) for v in axes_z)
+    h = obj.thickness / 2
+    if obj.shape == "disc":
+        r = obj.diameter / 2
+        d = r * math.sqrt(max(0.0, 1.0 - az * az)) + h * abs(az)
+    else:
+        d = obj.length / 2 * abs(ax) + obj.width / 2 * abs(ay) + h * abs(az)
+    # the centre of mass sits com_offset from the geometric centre (in the body's x-y plane); the worst case of its
+    # unknown direction (a disc is put down turned any way) lowers the reach by at most |offset|·sqrt(1 − n_z²)
+    off = math.hypot(*obj.com_offset)
+    return d + off * math.sqrt(max(0.0, 1.0 - az * az))
+
+
+def axes_z(q) -> tuple[float, float, float]:
+    """World-z components of the body x, y, z axes for the quaternion ``q`` = (x, y, z, w) (pybullet's order): the
+    third row of its rotation matrix."""
+    x, y, z, w = (float(v) for v in q)
+    return 2 * (x * z - w * y), 2 * (y * z + w * x), 1 - 2 * (x * x + y * y)
+
+
+def probe_throw(plant, lp, object_name: str, alpha_i: float, alpha_f: float, arm_speed: float, seed: int,
+                bar_x: float | None = None) -> Probe:
+    """One probed throw on a connected plant (see the module's docstring)."""
+    profile = lp.profile
+    bx = profile.cell.bar.x if bar_x is None else bar_x
+    rec: dict = {}
+
+    def hook(backend, state):
+        f = backend.flight
+        if f.release_t is None:
+            rec.pop("bar", None)
+            return
+        if "release" not in rec or rec["release"][0] != f.release_t:
+            rec["release"] = (f.release_t, f.samples[0][1] if f.samples else None,
+                              f.samples[0][3] if f.samples else None, state.tcp_x)
+        if "bar" not in rec and f.landing_t is None:
+            pos, q = backend.object_pose()
+            if pos[0] >= bx:
+                rec["bar"] = (axes_z(q), pos[2])
+
+    ctl, _ = run_throw(plant, profile, object_name, ThrowParams(alpha_i, alpha_f, arm_speed), seed=seed,
+                       on_step=hook)
+    out = measure(profile, ctl.state.value, plant.flight)
+    p = Probe(object_name, seed, math.degrees(alpha_i), math.degrees(alpha_f), arm_speed, out.outcome,
+              apex=out.max_height_m, landing_x=out.landing_x_m, samples=list(out.path))
+    ft = ctl.log.events.get("flick")
+    if ft is not None:
+        p.flick_t = ft
+        row = next((r for r in ctl.log.rows if r.t >= ft), None)
+        p.flick_tip_x = None if row is None else row.tip_x
+        p.flick_arm_speed = ctl.flick_arm_speed
+    if "release" in rec and ft is not None:
+        rt, rx, rz, _ = rec["release"]
+        p.release_dt, p.release_x, p.release_z = rt - ft, rx, rz
+        row = next((r for r in ctl.log.rows if r.t >= rt - 1e-9), None)
+        p.tip_x_at_release = None if row is None else row.tip_x
+    if "bar" in rec:
+        p.bar_axes_z, p.bar_z = rec["bar"]
+    return p
+
+
+def summarise(probes: list[Probe]) -> dict:
+    """Mean and spread of the release delay and the release point's shift, by arm speed."""
+    out: dict = {}
+    for v in sorted({round(p.arm_speed_mps, 2) for p in probes}):
+        ps = [p for p in probes if round(p.arm_speed_mps, 2) == v and p.release_dt is not None]
+        if not ps:
+            continue
+        dt = np.array([p.release_dt for p in ps])
+        x = np.array([p.release_x for p in ps])
+        out[v] = {"n": len(ps), "release_dt_mean": float(dt.mean()), "release_dt_std": float(dt.std()),
+                  "release_x_mean": float(x.mean()), "release_x_std": float(x.std())}
+    return out
+
+
+def pitch(q) -> float:
+    """The object's pitch in the flight plane [rad]: the angle of its face normal (body z) from world z, positive
+    toward +x (atan2 of the normal's x and z components)."""
+    x, y, z, w = (float(v) for v in q)
+    nx, nz = 2 * (x * z + w * y), 1 - 2 * (x * x + y * y)
+    return math.atan2(nx, nz)
+
+
+def tumble_flick(plant, lp, object_name: str, alpha_i: float, alpha_f: float, seed: int,
+                 window: float = 0.25) -> tuple[float, float, float] | None:
+    """A placed calibration flick (arm still, ``run_placed_flick``) with the object's pitch sampled every control
+    period for ``window`` seconds after release. Returns (pitch at release θ0 [rad], pitch rate ω [rad/s], residual
+    RMS of the straight-line fit θ0 + ω·t [rad]) or None when it did not fly. A flat object in free flight turns at
+    a constant rate (no torque but drag's, small over 0.25 s), so two numbers describe its attitude along the flight."""
+    from ..controller import run_placed_flick
+
+    ts: list[float] = []
+    th: list[float] = []
+
+    def hook(backend, state):
+        f = backend.flight
+        if f.release_t is None:
+            ts.clear()
+            th.clear()
+            return
+        if f.landing_t is not None or state.t - f.release_t > window:
+            return
+        _, q = backend.object_pose()
+        ts.append(state.t - f.release_t)
+        th.append(pitch(q))
+
+    run_placed_flick(plant, lp.profile, object_name, ThrowParams(alpha_i, alpha_f, 0.0), seed=seed, on_step=hook)
+    if len(ts) < 10:
+        return None
+    t, a = np.asarray(ts), np.unwrap(np.asarray(th))
+    w, a0 = np.polyfit(t, a, 1)
+    res = a - (a0 + w * t)
+    return float(a0), float(w), float(np.sqrt(np.mean(res * res)))
