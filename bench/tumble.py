@@ -2,7 +2,7 @@
 
 Placed calibration flicks (arm still, default noise) on a grid of commands for each object named; each row is the
 object's pitch at release θ0 and its pitch rate ω, fitted over the first 0.25 s of free flight
-(``flickctl.sim.flightprobe.tumble_flick``). The planner (``flickctl.odds.TumbleModel``) fits ω and θ0 over the
+(``flickctl.services.flightprobe.tumble_flick``). The planner (``flickctl.odds.TumbleModel``) fits ω and θ0 over the
 command and the mass from these rows and predicts the attitude where the flight passes the bar.
 Usage: python bench/tumble.py [--objects disc24,pcb1,...] [--seed 4100] [--out calibration/lab/tumble.csv]
 """
@@ -14,8 +14,8 @@ import csv
 import math
 from pathlib import Path
 
-from flickctl.profile import load_profile
-from flickctl.sim.flightprobe import tumble_flick
+from flickctl.domain.profile import load_profile
+from flickctl.services.flightprobe import tumble_flick
 from flickctl.sim.noise import NoiseModel
 from flickctl.sim.plant import BulletPlant, PlantSettings
 

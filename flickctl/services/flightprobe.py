@@ -20,8 +20,8 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from ..controller import ThrowParams, run_throw
-from ..outcome import measure
+from .controller import ThrowParams, run_throw
+from ..domain.outcome import measure
 
 
 @dataclass
@@ -140,7 +140,7 @@ def tumble_flick(plant, lp, object_name: str, alpha_i: float, alpha_f: float, se
     period for ``window`` seconds after release. Returns (pitch at release θ0 [rad], pitch rate ω [rad/s], residual
     RMS of the straight-line fit θ0 + ω·t [rad]) or None when it did not fly. A flat object in free flight turns at
     a constant rate (no torque but drag's, small over 0.25 s), so two numbers describe its attitude along the flight."""
-    from ..controller import run_placed_flick
+    from .controller import run_placed_flick
 
     ts: list[float] = []
     th: list[float] = []
