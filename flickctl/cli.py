@@ -160,6 +160,10 @@ def plan(
                                                                    "cm/s'; a bare number is m/s."),
     profile: Path | None = ProfileOpt,
     no_drag: bool = typer.Option(False, "--no-drag", help="Step 2 without air drag: the paper's v_arm·T."),
+    planner: str = typer.Option("flickctl", "--planner", help="flickctl (the highest odds), paper (the paper's two "
+                                "steps) or model (the calibrated look-up)."),
+    explain: bool = typer.Option(False, "--explain", help="With --planner flickctl: print the five best commands "
+                                 "with their odds."),
     as_json: bool = typer.Option(False, "--json", help="Print one JSON object instead of a table."),
 ) -> None:
     """Plan a throw: apex, flight time, arm speed, landing point and bar clearance (the two-step planner).
@@ -171,8 +175,11 @@ def plan(
     h = _quantity_option(height, "length", "--height")
     r = _quantity_option(range_, "length", "--range")
     v = _quantity_option(arm_speed, "speed", "--arm-speed")
-    result = make_plan(profile, object, bucket=bucket, height=h, range_=r, arm_speed=v, drag=not no_drag)
+    result = make_plan(profile, object, bucket=bucket, height=h, range_=r, arm_speed=v, drag=not no_drag,
+                       planner=planner)
     _show(result, as_json, "print_plan")
+    if explain and not as_json:
+        _show(result, False, "print_candidates")
 
 
 @app.command()
@@ -211,6 +218,8 @@ def throw(
     fidelity: str = typer.Option("reference", "--fidelity", help="The plant's fidelity: reference (the ground "
                                  "truth) or fast (multi-rate stepping, simulation/README.md); recorded with "
                                  "every result."),
+    planner: str = typer.Option("flickctl", "--planner", help="With a target: flickctl (the highest odds), paper "
+                                "(the paper's two steps) or model (the calibrated look-up)."),
 ) -> None:
     """Throw an object and measure where it lands (apex, range, bucket): with given finger parameters, or planned.
 
@@ -251,7 +260,7 @@ def throw(
             run_throws(profile, object, ai, af, v, backend=backend, seed=seed, trials=trials, noise=not no_noise,
                        noise_file=noise, trace=trace, plot=plot, video=video, on_result=on_result,
                        hardware=hardware, emulate=emulate, realtime=realtime, enter_outcome=enter, bucket=bucket,
-                       height=h, range_=r, stop=stop, fidelity=fidelity)
+                       height=h, range_=r, stop=stop, fidelity=fidelity, planner=planner)
     except KeyboardInterrupt:  # the second Ctrl-C: the finished throws are still shown (and plotted by run_throws)
         aborted = True
     finally:
@@ -339,6 +348,8 @@ def batch(
     fidelity: str = typer.Option("reference", "--fidelity", help="The plant's fidelity: reference (the ground "
                                  "truth) or fast (multi-rate stepping, simulation/README.md); recorded with "
                                  "every result."),
+    planner: str | None = typer.Option(None, "--planner", help="flickctl, paper or model (overrides the campaign "
+                                       "file's; new campaigns)."),
 ) -> None:
     """Run a campaign of throws into the trial store and print its report (the paper's Table I/II layout).
 
@@ -374,7 +385,7 @@ def batch(
         with _ctrl_c("trials") as stop:
             report = run_batch(campaign, resume=resume, store=store, trials=trials, workers=workers, engine=engine,
                                address=address, on_start=on_start, on_trial=on_trial, stop=stop,
-                               replan=replan, on_notice=_notice, profile=profile, fidelity=fidelity)
+                               replan=replan, on_notice=_notice, profile=profile, fidelity=fidelity, planner=planner)
     except KeyboardInterrupt:  # the second Ctrl-C: what is committed stays; say how far it got
         if progress.get("bar") is not None:
             progress["bar"].stop()

@@ -91,6 +91,9 @@ def print_plan(plan: dict) -> None:
     ]
     if plan.get("enters_bucket") is not None:
         rows.append(("enters the bucket", "", _fmt(plan["enters_bucket"])))
+    if plan.get("p_success") is not None:
+        rows.append(("approach speed (m/s)", "", _fmt(plan.get("approach_speed_mps"))))
+        rows.append(("P(success)", "", f"{plan['p_success']:.3f}"))
     for row in rows:
         t.add_row(*row)
     console.print(t)
@@ -104,6 +107,24 @@ def print_plan(plan: dict) -> None:
         console.print(Text("note: ", style="yellow") + Text(first))
         for line in rest:
             console.print(Text("      " + line))
+
+
+def print_candidates(plan: dict) -> None:
+    """``plan --explain``: the best commands the flickctl planner found, with their odds (best first)."""
+    cands = plan.get("candidates") or []
+    if not cands:
+        _say("no candidates: --explain lists the odds of planner flickctl's bucket plans", style="dim")
+        return
+    t = _table(title="the best commands (planner flickctl)")
+    for col in ("alpha_i", "alpha_f", "arm m/s", "approach m/s", "P(success)", "P(scoop)", "P(bar)", "P(land)",
+                "landing m", "bar gap m"):
+        t.add_column(col, justify="right")
+    for c in cands:
+        t.add_row(f"{c['alpha_i_deg']:.2f}", f"{c['alpha_f_deg']:.2f}", f"{c['arm_speed_mps']:.3f}",
+                  f"{c['approach_speed_mps']:.2f}", f"{c['p_success']:.3f}", f"{c['p_scoop']:.3f}",
+                  f"{c['p_clear']:.3f}", f"{c['p_land']:.3f}", f"{c['predicted_landing_m']:.3f}",
+                  "-" if c["bar_clearance_m"] is None else f"{c['bar_clearance_m']:.3f}")
+    console.print(t)
 
 
 def print_profile(desc: dict) -> None:

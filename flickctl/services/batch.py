@@ -15,7 +15,7 @@ from .planning.service import load_model, model_path
 def run_batch(campaign_file=None, *, resume: str | None = None, store=None, trials: int | None = None,
               workers: int = 1, engine: str = "local", address: str | None = None, on_start=None, on_trial=None,
               stop=lambda: False, replan: bool = False, on_notice=None, profile=None,
-              fidelity: str = "reference") -> dict:
+              fidelity: str = "reference", planner: str | None = None) -> dict:
     """Run a campaign (or resume one) into the trial store and return its report.
 
     A new campaign stores what it was planned with (see :func:`campaign_snapshot`); ``resume`` runs the missing
@@ -50,6 +50,13 @@ def run_batch(campaign_file=None, *, resume: str | None = None, store=None, tria
         from .campaign import cell_plans
 
         camp, lp, text = load_campaign(campaign_file, trials, profile=profile)
+        if planner is not None:  # --planner overrides the file's (a new campaign; stored with it)
+            from .planning.service import PLANNERS
+
+            if planner not in PLANNERS:
+                raise CampaignError(f"unknown planner {planner!r}; use one of {', '.join(PLANNERS)}",
+                                    field="--planner")
+            camp = camp.model_copy(update={"planner": planner})
         needs_model = any(c.alpha_i is None for c in camp.cells)
         model = load_model(lp, required=True) if needs_model else None
         plans = cell_plans(camp, lp, model)

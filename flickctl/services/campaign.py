@@ -106,7 +106,9 @@ class Campaign(BaseModel):
                                  "hardware/cell.yaml).")
     trials: int = Field(gt=0, description="Trials per cell.")
     base_seed: int = Field(0, ge=0, description="Trial k uses seed base_seed + k.")
-    planner: Literal["model"] = Field("model", description="Planner variant: the learned step 1 + ballistic step 2.")
+    planner: Literal["flickctl", "paper", "model"] = Field(
+        "flickctl", description="Planner: flickctl (the command with the highest odds of landing in the bucket), "
+        "paper (the paper's two steps, Sec. IV-C, the baseline) or model (the calibrated look-up cascade).")
     open_table: bool = Field(False, description="Throw on the open table (no bar or buckets).")
     paper_table: Literal["table1", "table2"] | None = Field(None, description="Paper table to compare with.")
     cells: list[Cell] = Field(min_length=1, description="Object × target cells.")
@@ -177,7 +179,7 @@ def cell_plans(camp: Campaign, lp: LoadedProfile, model=None) -> list[dict]:
             model = load_model(lp, required=True)
         try:
             plan = make_plan(lp, c.object, bucket=c.bucket, height=c.height, range_=c.range, arm_speed=c.arm_speed,
-                             model=model)
+                             model=model, planner=camp.planner)
         except PlanningError as e:  # name the campaign's field, not the command line's
             field = {"--height": "height", "--range": "range", "--arm-speed": "arm_speed"}.get(e.field or "")
             raise PlanningError(e.reason, file=e.file, field=f"cells[{i}]" + (f".{field}" if field else "")) from None

@@ -157,7 +157,8 @@ def run_throws(profile, object_name: str, alpha_i: float | None, alpha_f: float 
                backend: str = "sim", seed: int = 0, trials: int = 1, noise: bool = True, noise_file=None, trace=None,
                plot=None, video=None, on_result=None, hardware=None, emulate: bool = False, realtime: bool = False,
                enter_outcome=None, bucket: str | None = None, height: float | None = None,
-               range_: float | None = None, stop=lambda: False, fidelity: str = "reference") -> list[dict]:
+               range_: float | None = None, stop=lambda: False, fidelity: str = "reference",
+               planner: str = "flickctl") -> list[dict]:
     """Throw ``trials`` times with fixed finger parameters; trial k uses seed + k.
 
     Each finished trial is handed to ``on_result`` (and appended to ``trace``) before the next one starts, so an
@@ -180,7 +181,7 @@ def run_throws(profile, object_name: str, alpha_i: float | None, alpha_f: float 
         if alpha_i is not None or alpha_f is not None:
             raise PlanningError("give either --alpha-i/--alpha-f or a target (--bucket, or --height/--range)")
         plan = make_plan(lp, object_name, bucket=bucket, height=height, range_=range_, arm_speed=arm_speed,
-                         require_model=True)
+                         require_model=True, planner=planner)
         if plan["alpha_i_deg"] is None:
             raise PlanningError("the planner gave no finger parameters")
         alpha_i, alpha_f = planned_angles(lp, plan)

@@ -4,7 +4,7 @@ profile: ../lab.yaml
 backend: sim
 trials: 5
 base_seed: 1000
-planner: model
+planner: flickctl
 open_table: true
 paper_table: table1
 cells:

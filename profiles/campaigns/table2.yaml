@@ -4,7 +4,7 @@ profile: ../lab.yaml
 backend: sim
 trials: 10
 base_seed: 2000
-planner: model
+planner: flickctl
 paper_table: table2
 cells:
   - {object: disc24, bucket: bucket1}

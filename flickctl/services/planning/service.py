@@ -14,6 +14,10 @@ from ...support.provenance import provenance
 from .planner import plan_throw
 
 
+#: the planners a plan, a throw or a campaign can name (issue 16)
+PLANNERS = ("flickctl", "paper", "model")
+
+
 def model_path(lp: LoadedProfile) -> Path | None:
     """The profile's finger model file (planner.model, relative to the profile's folder), or None."""
     m = lp.profile.planner.model
@@ -40,16 +44,32 @@ def load_model(lp: LoadedProfile, *, required: bool = False):
 
 def make_plan(profile: str | os.PathLike | LoadedProfile | None, object_name: str, *, bucket: str | None = None,
               height: float | None = None, range_: float | None = None, arm_speed: float | None = None,
-              model=None, require_model: bool = False, drag: bool = True) -> dict:
-    """Plan a throw (see :func:`flickctl.services.planning.planner.plan_throw`) and return it as a JSON-ready dict."""
+              model=None, require_model: bool = False, drag: bool = True, planner: str = "flickctl") -> dict:
+    """Plan a throw and return it as a JSON-ready dict. ``planner``: ``flickctl`` (the default: the command with
+    the highest odds, :func:`.odds.plan_odds`), ``paper`` (the paper's two steps, :func:`.paper.plan_paper`) or
+    ``model`` (the calibrated look-up cascade, :func:`.planner.plan_throw`)."""
     lp = profile if isinstance(profile, LoadedProfile) else load_profile(profile)
     if bucket is not None and (range_ is not None and height is None):
         raise PlanningError("with --bucket, --range needs --height too")
+    if planner not in PLANNERS:
+        raise PlanningError(f"unknown planner {planner!r}; use one of {', '.join(PLANNERS)}", field="--planner")
     if model is None:
-        model = load_model(lp, required=require_model)
+        model = load_model(lp, required=require_model or planner != "model")
     try:
-        plan = plan_throw(lp.profile, object_name, bucket=bucket, height=height, range_=range_, arm_speed=arm_speed,
-                          model=model, drag=drag)
+        if planner == "paper":
+            from .paper import plan_paper
+
+            plan = plan_paper(lp.profile, object_name, model=model, bucket=bucket, height=height, range_=range_,
+                              arm_speed=arm_speed)
+        elif planner == "flickctl" and model is not None:
+            from .odds import odds_models, plan_odds
+
+            tumble, scoop = odds_models(lp)
+            plan = plan_odds(lp.profile, object_name, bucket=bucket, height=height, range_=range_,
+                             arm_speed=arm_speed, model=model, tumble=tumble, scoop=scoop)
+        else:
+            plan = plan_throw(lp.profile, object_name, bucket=bucket, height=height, range_=range_,
+                              arm_speed=arm_speed, model=model, drag=drag)
     except ProfileError as e:  # an unknown object or bucket: name the profile it is not in
         if e.file is not None:
             raise

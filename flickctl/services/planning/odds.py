@@ -1,0 +1,598 @@
+"""The odds of a throw (issue 16): the probability that a command puts the object in the bucket, and the search for
+the command that maximises it (``planner: flickctl``).
+
+P(success) = P(scoop) · P(clears the bar) · P(lands inside the opening), each from a model of its own:
+
+- :class:`ScoopModel`: measured scoop outcomes (the scoop map, ``calibration/<cell>/scoop.csv``, and every campaign
+  trial in a store) by object (else its shape class, else all) × approach speed × α_i; a Beta posterior per cell.
+- :class:`TumbleModel`: the object's attitude along the flight, measured in placed flicks
+  (``calibration/<cell>/tumble.csv``, ``bench/tumble.py``): pitch at release θ0 and pitch rate ω, each a linear fit
+  in (α_i, α_f, mass), per object when it was measured, else pooled; also the release delay τ after the command.
+- :class:`ForwardModel`: the flight of a command for an object at an arm speed, with a mean and a spread. Its mean is
+  the calibration flicks' local fit (``CalibrationFlights``: apex, stationary range, c, drag area factor), then
+  (item 3) the arm's motion from the command to the release: the fingertip is at the flick point when the command
+  goes out but the flight starts τ later, so a moving arm carries it v·τ further (and gives it v); and (item 4) the
+  object's own drag: the calibration flicks flew the 70 × 16 mm training discs, so the flight of an object whose
+  drag k = ½ρ·Cd·A·φ/m differs is corrected by the first-order drag displacement of k_object − k_calibration
+  (a light, large-faced object flies shorter); an off-centre centre of mass lowers how far the body reaches below it
+  by at most the offset (``depth_below``) and widens the tumble's spread. Its spread: the local fit's residuals, the
+  noise model's effect on the release (``SPREAD``), and the tumble fit's residuals.
+
+The search (:func:`best_commands`) evaluates a 1° grid of (α_i, α_f) over the commandable box, each at the arm speed
+that centres its landing on the bucket and at arm speeds around it, for every approach speed the scoop data covers;
+then refines the best on a 0.25° grid. Results are cached per (model, profile, object, bucket), so a warm plan is a
+look-up.
+"""
+
+from __future__ import annotations
+
+import csv
+import math
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from ...domain import ballistics
+from ...domain.ballistics import AIR_DENSITY, G
+
+SQRT2 = math.sqrt(2.0)
+DRAG_SCALE = 1.0  # the first-order drag model as it stands (0.5 and 0 were tried on the development trials: pcb1 closer, the carton 8-15 cm short)
+
+
+def _phi(x):
+    """Standard normal CDF, vectorised (erf from math via numpy's frompyfunc is slow; this is Abramowitz-Stegun
+    7.1.26, |error| < 1.5e-7)."""
+    x = np.asarray(x, dtype=float)
+    z = np.abs(x) / SQRT2
+    t = 1.0 / (1.0 + 0.3275911 * z)
+    y = 1.0 - (((((1.061405429 * t - 1.453152027) * t) + 1.421413741) * t - 0.284496736) * t + 0.254829592) * t \
+        * np.exp(-z * z)
+    return 0.5 * (1.0 + np.sign(x) * y)
+
+
+#: the spread a throw adds to the calibration flicks' own (the noise model's effect on the release, the scoop's
+#: placement on the blade, the arm's speed tracking), as standard deviations. Measured on development campaigns
+#: (the Table II campaign at seeds 2000-2139 in the lab cell and on the 0.60 m bar cell; never the bench seeds):
+#: landing residuals of the forward model against the thrown trials (notes: odds-figures.md)
+SPREAD = {
+    "apex_m": 0.006,  # apex of a thrown flight about the calibration flicks' local fit
+    "land_m": 0.020,  # landing point at the arm still
+    "land_per_mps": 0.010,  # extra landing spread per m/s of arm speed (release timing × v)
+    "pitch_deg": 12.0,  # the attitude at the bar about the tumble fit (release timing, scoop placement)
+}
+
+
+# ---------------------------------------------------------------------------------------------------------------
+@dataclass
+class ScoopModel:
+    """Scoop outcomes: counts (scooped, trials) per (object, shape class, approach speed [m/s], α_i [deg]).
+
+    P(scoop) for an object at an approach speed and α_i is the posterior mean of a Beta whose prior is the object's
+    shape class at that speed (strength ``prior_n`` trials; the class's pooled rate), updated with the object's own
+    counts within ±5° of α_i (weight falling linearly to 0 at 5°). With no data at a speed the speed is not offered."""
+
+    rows: list[tuple[str, str, float, float, int, int]] = field(default_factory=list)
+    prior_n: float = 4.0
+
+    @classmethod
+    def load(cls, path, profile=None) -> ScoopModel:
+        m = cls()
+        p = Path(path)
+        if p.is_file():
+            with p.open(newline="") as f:
+                for r in csv.DictReader(f):
+                    m.rows.append((r["object"], r["shape"], float(r["approach_speed_mps"]), float(r["alpha_i_deg"]),
+                                   int(r["scooped"]), int(r["trials"])))
+        return m
+
+    def add_trials(self, profile, trials) -> None:
+        """Add campaign trials (store rows' results): scooped unless the outcome is scoop_failed or dropped."""
+        for t in trials:
+            res = t.get("result") or {}
+            name = t.get("object") or res.get("object")
+            if name not in profile.objects or res.get("outcome") in (None, "aborted"):
+                continue
+            v, ai = res.get("approach_speed_mps"), res.get("alpha_i_deg")
+            if v is None or ai is None:
+                continue
+            ok = res["outcome"] not in ("scoop_failed", "dropped")
+            self.rows.append((name, profile.object(name).shape, round(float(v), 2), float(ai), int(ok), 1))
+
+    def speeds(self, obj_name: str, shape: str) -> list[float]:
+        s = sorted({r[2] for r in self.rows if r[0] == obj_name} or {r[2] for r in self.rows if r[1] == shape})
+        return s
+
+    def p(self, obj_name: str, shape: str, speed: float, alpha_i_deg) -> tuple[np.ndarray, np.ndarray]:
+        """(posterior mean, posterior std) of P(scoop) for each α_i in ``alpha_i_deg``."""
+        a = np.atleast_1d(np.asarray(alpha_i_deg, dtype=float))
+        cls = [r for r in self.rows if r[1] == shape and abs(r[2] - speed) < 1e-6]
+        if not cls:
+            cls = [r for r in self.rows if abs(r[2] - speed) < 1e-6]
+        k0 = sum(r[4] for r in cls)
+        n0 = sum(r[5] for r in cls)
+        p0 = (k0 + 1.0) / (n0 + 2.0)
+        alpha = np.full(a.shape, self.prior_n * p0)
+        beta = np.full(a.shape, self.prior_n * (1.0 - p0))
+        for r in self.rows:
+            if r[0] != obj_name or abs(r[2] - speed) > 1e-6:
+                continue
+            w = np.clip(1.0 - np.abs(a - r[3]) / 5.0, 0.0, 1.0)
+            alpha = alpha + w * r[4]
+            beta = beta + w * (r[5] - r[4])
+        n = alpha + beta
+        mean = alpha / n
+        return mean, np.sqrt(mean * (1.0 - mean) / (n + 1.0))
+
+
+# ---------------------------------------------------------------------------------------------------------------
+@dataclass
+class _Lin:
+    """y = c0 + c1·α_i + c2·α_f + c3·m (α in degrees, m in grams) with its residual std."""
+
+    coef: np.ndarray
+    std: float
+
+    @classmethod
+    def fit(cls, X: np.ndarray, y: np.ndarray) -> _Lin:
+        A = np.column_stack([np.ones(len(X)), X])
+        ridge = 1e-6 * np.eye(A.shape[1])
+        ridge[0, 0] = 0.0
+        coef = np.linalg.solve(A.T @ A + ridge, A.T @ y)
+        res = y - A @ coef
+        dof = max(1, len(y) - A.shape[1])
+        return cls(coef, float(math.sqrt(float(res @ res) / dof)))
+
+    def __call__(self, ai_deg, af_deg, m_g):
+        return self.coef[0] + self.coef[1] * ai_deg + self.coef[2] * af_deg + self.coef[3] * m_g
+
+
+@dataclass
+class TumbleModel:
+    """Pitch at release θ0, pitch rate ω and release delay τ as linear fits in (α_i, α_f, mass), per object measured
+    (≥ 6 flicks), else pooled over every measured object (its std widened by the spread between objects)."""
+
+    per_object: dict[str, dict[str, _Lin]] = field(default_factory=dict)
+    pooled: dict[str, _Lin] | None = None
+    between: dict[str, float] = field(default_factory=dict)
+
+    @classmethod
+    def load(cls, path) -> TumbleModel | None:
+        p = Path(path)
+        if not p.is_file():
+            return None
+        rows = list(csv.DictReader(p.open(newline="")))
+        if len(rows) < 8:
+            return None
+
+        def arrays(rs):
+            X = np.array([[float(r["alpha_i_deg"]), float(r["alpha_f_deg"]), 1e3 * float(r["mass_kg"])] for r in rs])
+            th0 = np.radians([float(r["pitch0_deg"]) for r in rs])
+            w = np.radians([float(r["pitch_rate_dps"]) for r in rs])
+            # τ: the command to where the stationary flight passes the flick point (x = 0): the release delay less
+            # the time the released object takes from x = 0 to where it left the finger
+            tau = np.array([float(r["release_dt_s"]) - float(r["release_x_m"]) / max(0.1, float(r["vx_mps"]))
+                            for r in rs])
+            return X, {"pitch0": th0, "rate": w, "tau": tau}
+
+        m = cls()
+        X, ys = arrays(rows)
+        m.pooled = {k: _Lin.fit(X, y) for k, y in ys.items()}
+        names = sorted({r["object"] for r in rows})
+        offs: dict[str, list[float]] = {k: [] for k in ys}
+        for n in names:
+            rs = [r for r in rows if r["object"] == n]
+            if len(rs) < 6:
+                continue
+            Xn, yn = arrays(rs)
+            m.per_object[n] = {k: _Lin.fit(Xn, y) for k, y in yn.items()}
+            for k, y in yn.items():
+                offs[k].append(float(np.mean(y - m.pooled[k](Xn[:, 0], Xn[:, 1], Xn[:, 2]))))
+        m.between = {k: float(np.std(v)) if len(v) > 1 else 0.0 for k, v in offs.items()}
+        return m
+
+    def predict(self, name: str, ai_deg, af_deg, m_g) -> tuple[dict[str, np.ndarray], dict[str, float]]:
+        """({pitch0, rate, tau} arrays, {their stds})."""
+        fits = self.per_object.get(name)
+        if fits is not None:
+            return ({k: f(ai_deg, af_deg, m_g) for k, f in fits.items()}, {k: f.std for k, f in fits.items()})
+        assert self.pooled is not None
+        return ({k: f(ai_deg, af_deg, m_g) for k, f in self.pooled.items()},
+                {k: math.hypot(f.std, self.between.get(k, 0.0)) for k, f in self.pooled.items()})
+
+
+# ---------------------------------------------------------------------------------------------------------------
+def object_k(obj, phi) -> np.ndarray:
+    """The object's quadratic drag constant k = ½ρ·Cd·φ·(face + side)/m [1/m] at the drag area factor φ."""
+    side = obj.footprint_length * obj.thickness
+    return 0.5 * AIR_DENSITY * obj.drag_coefficient * np.asarray(phi) * (obj.face_area + side) / obj.mass
+
+
+def depth_and_reach(obj, theta):
+    """How far the body reaches below its centre of mass, and along x either side of it, at pitch θ (a rectangle
+    of the object's length along x and its thickness, turned by θ in the flight plane); an off-centre centre of mass
+    adds up to its offset (direction unknown) to both."""
+    a, h = obj.footprint_length / 2, obj.thickness / 2
+    s, c = np.abs(np.sin(theta)), np.abs(np.cos(theta))
+    off = math.hypot(*obj.com_offset)
+    return a * s + h * c + off * s, a * c + h * s + off * c
+
+
+@dataclass
+class Flights:
+    """Forward model output for N candidates: arrays of length N (m, s, m/s)."""
+
+    alpha_i: np.ndarray
+    alpha_f: np.ndarray
+    arm_speed: np.ndarray
+    approach_speed: np.ndarray
+    apex: np.ndarray
+    landing: np.ndarray
+    clearance: np.ndarray
+    sigma_land: np.ndarray
+    sigma_z: np.ndarray
+    p_scoop: np.ndarray
+    p_clear: np.ndarray
+    p_land: np.ndarray
+    stationary_range: np.ndarray
+    c: np.ndarray
+    k: np.ndarray
+    tau: np.ndarray
+
+    @property
+    def p_success(self) -> np.ndarray:
+        return self.p_scoop * self.p_clear * self.p_land
+
+    def take(self, idx) -> Flights:
+        return Flights(**{k: np.asarray(v)[idx] for k, v in self.__dict__.items()})
+
+
+class ForwardModel:
+    """Flights of commands for one object: see the module's docstring."""
+
+    SAMPLES = 56
+
+    def __init__(self, profile, obj_name: str, flights, *, tumble: TumbleModel | None, scoop: ScoopModel | None):
+        self.profile = profile
+        self.name = obj_name
+        self.obj = profile.object(obj_name)
+        self.flights = flights
+        self.tumble = tumble
+        self.scoop = scoop
+        trained = [o for o in profile.objects.values() if o.trained] or [self.obj]
+        self.cal_obj = trained[0]  # the calibration flicks' object geometry (the training discs share it)
+
+    def stationary(self, ai: np.ndarray, af: np.ndarray):
+        """(apex, range, c, φ) of the calibration flicks' local fit for each command; φ 2/π when not stored."""
+        f = self.flights.forward_batch(self.obj.mass, ai, af, cols=(3, 4, 5, 6))
+        if f is None:
+            f3 = self.flights.forward_batch(self.obj.mass, ai, af, cols=(3, 4, 5))
+            if f3 is None:
+                raise ValueError("the finger model carries no calibration flights with c")
+            f = np.column_stack([f3, np.full(len(ai), 2.0 / math.pi)])
+        return f[:, 0], f[:, 1], f[:, 2], np.clip(f[:, 3], 0.0, 1.0)
+
+    def paths(self, H, R, c, phi, v, tau):
+        """Sampled paths (t, x, z), shape (N, S): the stationary calibrated flight, the arm's v·(t + τ), and the
+        first-order drag displacement of this object at this launch less the calibration disc's at the stationary one."""
+        H, R, c, phi, v, tau = (np.asarray(a, dtype=float) for a in (H, R, c, phi, v, tau))
+        c = np.minimum(c, H - 0.01)
+        T = np.sqrt(2.0 * (H - c) / G) + np.sqrt(2.0 * H / G)
+        vx0 = R / T
+        vz0 = np.sqrt(2.0 * G * (H - c))
+        s = np.linspace(0.0, 1.25, self.SAMPLES)
+        t = T[:, None] * s[None, :]
+        x = (vx0 + v)[:, None] * t + (v * tau)[:, None]
+        z = c[:, None] + vz0[:, None] * t - 0.5 * G * t * t
+        k_obj = object_k(self.obj, phi)
+        # the calibration flight at this mass was flown by a training disc of this mass: its k at the same φ
+        co = self.cal_obj
+        k_cal = 0.5 * AIR_DENSITY * co.drag_coefficient * phi * (co.face_area + co.footprint_length * co.thickness) \
+            / self.obj.mass
+        dx1, dz1 = _drag_unit(vx0 + v, vz0, t)
+        dx0, dz0 = _drag_unit(vx0, vz0, t)
+        k_obj = k_cal + DRAG_SCALE * (k_obj - k_cal)
+        x = x + k_obj[:, None] * dx1 - k_cal[:, None] * dx0
+        z = z + k_obj[:, None] * dz1 - k_cal[:, None] * dz0
+        return t, x, z, k_obj
+
+    def evaluate(self, ai, af, v, approach, *, arm_max: float | None = None) -> Flights:
+        """The odds of each candidate (α_i, α_f [rad], arm speed, approach speed [m/s]) into ``self.bucket``."""
+        p = self.profile
+        ai, af, v, approach = np.broadcast_arrays(*(np.asarray(a, dtype=float) for a in (ai, af, v, approach)))
+        H, R, c, phi = self.stationary(ai, af)
+        ai_d, af_d, m_g = np.degrees(ai), np.degrees(af), 1e3 * self.obj.mass
+        if self.tumble is not None:
+            tm, ts = self.tumble.predict(self.name, ai_d, af_d, m_g)
+            tau, th0, w = tm["tau"], tm["pitch0"], tm["rate"]
+            s_rate = ts["rate"]
+        else:
+            tau, th0, w, s_rate = np.full(ai.shape, 0.025), None, None, 0.0
+        t, x, z, k = self.paths(H, R, c, phi, v, tau)
+        b = self._bucket
+        # landing: where the path comes down through the rim plane
+        land = _crossing(x, z, b.rim_height)
+        sig_land = np.sqrt(SPREAD["land_m"] ** 2 + (SPREAD["land_per_mps"] * v) ** 2 + 0.0125 ** 2)
+        half = b.opening_diameter / 2
+        p_land = _phi((b.range + half - land) / sig_land) - _phi((b.range - half - land) / sig_land)
+        # the bar: the body's lowest point where it is over the bar's x-span, at the attitude the tumble model gives
+        bar = p.cell.bar
+        sig_z = np.full(ai.shape, math.hypot(SPREAD["apex_m"], 0.002))
+        p_clear = np.ones(ai.shape)
+        clear = np.full(ai.shape, np.inf)
+        if p.cell.bar is not None:
+            # Gauss-Hermite over the attitude's spread (3 points): the phase at the bar is uncertain by the pitch
+            # spread plus the rate's over the time to the bar
+            t_bar = np.clip(_time_at(t, x, bar.x), 0.0, None)
+            sig_th = np.radians(SPREAD["pitch_deg"]) + s_rate * t_bar
+            nodes = ((-math.sqrt(3.0), 1 / 6), (0.0, 2 / 3), (math.sqrt(3.0), 1 / 6))
+            p_clear = np.zeros(ai.shape)
+            clear = None
+            # the body over the bar: a dense window of samples round the time the centre of mass is at the bar
+            a_max = math.hypot(self.obj.footprint_length / 2, self.obj.thickness / 2) + math.hypot(*self.obj.com_offset)
+            vx_bar = np.maximum(0.2, np.gradient(x, axis=1).max(axis=1) / np.maximum(t[:, 1] - t[:, 0], 1e-9))
+            half_w = (bar.thickness / 2 + a_max) / vx_bar
+            tw = t_bar[:, None] + half_w[:, None] * np.linspace(-1.0, 1.0, 15)[None, :]
+            xw = _interp_rows(tw, t, x)
+            zw = _interp_rows(tw, t, z)
+            short = x.max(axis=1) < bar.x - bar.thickness / 2
+            for u, wgt in nodes:
+                if th0 is None:
+                    m = _bar_margin_radius(xw, zw, bar, self.obj.half_size)
+                else:
+                    theta = th0[:, None] + w[:, None] * tw + (u * sig_th)[:, None]
+                    m = _bar_margin(xw, zw, theta, bar, self.obj)
+                m = np.where(short, -np.inf, m)
+                p_clear = p_clear + wgt * _phi(np.clip(m / sig_z, -40, 40))
+                clear = m if u == 0.0 else clear
+        if self.scoop is not None:
+            ps = np.ones(ai.shape)
+            for sp in np.unique(approach):
+                sel = approach == sp
+                ps[sel] = self.scoop.p(self.name, self.obj.shape, float(sp), ai_d[sel])[0]
+        else:
+            ps = np.ones(ai.shape)
+        ok = (v >= 0.0) & (v <= (arm_max if arm_max is not None else p.arm.max_speed) + 1e-9)
+        return Flights(ai, af, v, approach, H, land, clear, sig_land, sig_z, ps, p_clear, np.where(ok, p_land, 0.0),
+                       R, c, k, tau)
+
+    def centre_speed(self, ai, af, approach=None) -> np.ndarray:
+        """The arm speed that centres each command's landing on the bucket (two secant steps on v; landing is
+        nearly linear in v)."""
+        p = self.profile
+        v0 = np.zeros(len(ai))
+        v1 = np.full(len(ai), 1.0)
+        b = self._bucket
+        a = np.full(len(ai), p.arm.approach_speed if approach is None else approach)
+        for _ in range(2):
+            l0 = self._landing(ai, af, v0)
+            l1 = self._landing(ai, af, v1)
+            slope = np.where(np.abs(l1 - l0) > 1e-6, (l1 - l0) / (v1 - v0), 0.6)
+            v_new = v1 + (b.range - l1) / slope
+            v0, v1 = v1, v_new
+        del a
+        return v1
+
+    def _landing(self, ai, af, v):
+        H, R, c, phi = self._stat_cache(ai, af)
+        tau = self._tau(ai, af)
+        _, x, z, _ = self.paths(H, R, c, phi, v, tau)
+        return _crossing(x, z, self._bucket.rim_height)
+
+    def _tau(self, ai, af):
+        if self.tumble is None:
+            return np.full(len(ai), 0.025)
+        return self.tumble.predict(self.name, np.degrees(ai), np.degrees(af), 1e3 * self.obj.mass)[0]["tau"]
+
+    def _stat_cache(self, ai, af):
+        return self.stationary(ai, af)
+
+    def for_bucket(self, bucket: str) -> ForwardModel:
+        self._bucket = self.profile.cell.bucket(bucket)
+        return self
+
+
+def _drag_unit(vx0, vz0, t):
+    """First-order displacement (δx, δz) per unit k of quadratic drag along the vacuum flights launched at
+    (vx0, vz0): −∫∫|u|·u along each path (cumulative trapezoid over the rows of ``t``, each uniform)."""
+    ux = np.broadcast_to(np.asarray(vx0, dtype=float)[:, None], t.shape)
+    uz = np.asarray(vz0, dtype=float)[:, None] - G * t
+    sp = np.hypot(ux, uz)
+    ax, az = -sp * ux, -sp * uz
+    h = (t[:, 1] - t[:, 0])[:, None]
+    out = []
+    for a in (ax, az):
+        vel = np.zeros_like(a)
+        vel[:, 1:] = np.cumsum(0.5 * h * (a[:, 1:] + a[:, :-1]), axis=1)
+        d = np.zeros_like(a)
+        d[:, 1:] = np.cumsum(0.5 * h * (vel[:, 1:] + vel[:, :-1]), axis=1)
+        out.append(d)
+    return out[0], out[1]
+
+
+def _crossing(x, z, level: float) -> np.ndarray:
+    """x where each path (row) comes down through z = ``level`` after its apex (the last sample if it never does)."""
+    n, s = z.shape
+    apex = np.argmax(z, axis=1)
+    below = (z < level) & (np.arange(s)[None, :] > apex[:, None])
+    j = np.where(below.any(axis=1), np.argmax(below, axis=1), s - 1)
+    j = np.maximum(j, 1)
+    r = np.arange(n)
+    z0, z1, x0, x1 = z[r, j - 1], z[r, j], x[r, j - 1], x[r, j]
+    frac = np.clip((z0 - level) / np.where(z0 != z1, z0 - z1, 1.0), 0.0, 1.0)
+    return x0 + frac * (x1 - x0)
+
+
+def _interp_rows(tq, t, y):
+    """Linear interpolation of each row of ``y`` (sampled at the uniform row of ``t``) at the times ``tq``."""
+    t0 = t[:, :1]
+    h = (t[:, 1] - t[:, 0])[:, None]
+    u = np.clip((tq - t0) / h, 0.0, t.shape[1] - 1.000001)
+    j = np.floor(u).astype(int)
+    f = u - j
+    r = np.arange(len(t))[:, None]
+    return y[r, j] * (1.0 - f) + y[r, np.minimum(j + 1, t.shape[1] - 1)] * f
+
+
+def _time_at(t, x, x_level: float) -> np.ndarray:
+    """The time each path (row) first reaches x = ``x_level`` (x rises along every flight)."""
+    n, s = x.shape
+    ahead = x >= x_level
+    j = np.where(ahead.any(axis=1), np.argmax(ahead, axis=1), s - 1)
+    j = np.maximum(j, 1)
+    r = np.arange(n)
+    x0, x1 = x[r, j - 1], x[r, j]
+    frac = np.clip((x_level - x0) / np.where(x1 != x0, x1 - x0, 1.0), 0.0, 1.0)
+    return t[r, j - 1] + frac * (t[r, j] - t[r, j - 1])
+
+
+def _bar_margin(x, z, theta, bar, obj) -> np.ndarray:
+    """Smallest gap [m] between the body and the bar's top over the samples whose body overlaps the bar's x-span
+    (the body as its rectangle's bounding box at the pitch of each sample; −inf for a flight that falls short)."""
+    depth, reach = depth_and_reach(obj, theta)
+    over = np.abs(x - bar.x) <= bar.thickness / 2 + reach
+    gap = np.where(over, z - depth - bar.height, np.inf)
+    return gap.min(axis=1)
+
+
+def _bar_margin_radius(x, z, bar, radius: float) -> np.ndarray:
+    over = np.abs(x - bar.x) <= bar.thickness / 2 + radius
+    gap = np.where(over, z - radius - bar.height, np.inf)
+    return gap.min(axis=1)
+
+
+# ---------------------------------------------------------------------------------------------------------------
+#: arm speeds tried round the one that centres the landing [m/s]: off-centre landings in exchange for a later, higher
+#: pass over the bar (slower) or an earlier one (faster)
+SPEED_OFFSETS = (-0.06, -0.03, 0.0, 0.03, 0.06)
+_CACHE: dict = {}
+
+
+def odds_models(lp) -> tuple[TumbleModel | None, ScoopModel]:
+    """The tumble and scoop data of a loaded profile's cell: ``calibration/<name>/`` beside the profile's finger
+    model (the lab's, for a cell that shares it), read once."""
+    from .service import model_path
+
+    mp = model_path(lp)
+    folder = mp.parent if mp is not None else Path(lp.path).parent
+    key = ("data", str(folder))
+    if key not in _CACHE:
+        _CACHE[key] = (TumbleModel.load(folder / "tumble.csv"), ScoopModel.load(folder / "scoop.csv"))
+    return _CACHE[key]
+
+
+def best_commands(profile, obj_name: str, bucket: str, model, *, tumble: TumbleModel | None, scoop: ScoopModel,
+                  top: int = 5, step_deg: float = 1.0) -> Flights:
+    """The ``top`` candidates with the highest P(success) into ``bucket``, best first (see the module's docstring).
+    Cached per (model, profile, object, bucket)."""
+    key = ("best", getattr(model, "hash", id(model)), id(profile), obj_name, bucket, id(tumble), id(scoop), top)
+    hit = _CACHE.get(key)
+    if hit is not None:
+        return hit
+    fm = ForwardModel(profile, obj_name, model.flights, tumble=tumble, scoop=scoop).for_bucket(bucket)
+    f = profile.finger
+    (lo, hi), (lo_f, hi_f) = f.alpha_i_range, f.alpha_f_range
+    st = math.radians(step_deg)
+    gi = np.arange(lo, hi + 1e-9, st)
+    gf = np.arange(lo_f, hi_f + 1e-9, st)
+    ii, ff = (a.ravel() for a in np.meshgrid(gi, gf, indexing="ij"))
+    speeds = scoop.speeds(obj_name, fm.obj.shape) or [profile.arm.approach_speed]
+
+    def candidates(ai, af):
+        vc = fm.centre_speed(ai, af)
+        n = len(ai)
+        A = np.concatenate([np.repeat(ai, len(SPEED_OFFSETS))] * len(speeds))
+        F = np.concatenate([np.repeat(af, len(SPEED_OFFSETS))] * len(speeds))
+        V = np.concatenate([(vc[:, None] + np.array(SPEED_OFFSETS)[None, :]).ravel()] * len(speeds))
+        S = np.repeat(np.array(speeds, dtype=float), n * len(SPEED_OFFSETS))
+        return fm.evaluate(A, F, V, S)
+
+    coarse = candidates(ii, ff)
+    score = coarse.p_success - 1e-4 * np.abs(coarse.landing - fm._bucket.range)  # ties: the centred landing
+    best = np.argsort(-score)[: max(top, 3)]
+    # refine round the best three on a quarter-step grid
+    fine_i, fine_f = [], []
+    for j in best[:3]:
+        for di in np.linspace(-st, st, 5):
+            for df in np.linspace(-st, st, 5):
+                a_i, a_f = coarse.alpha_i[j] + di, coarse.alpha_f[j] + df
+                if lo - 1e-9 <= a_i <= hi + 1e-9 and lo_f - 1e-9 <= a_f <= hi_f + 1e-9:
+                    fine_i.append(a_i)
+                    fine_f.append(a_f)
+    fine = candidates(np.array(fine_i), np.array(fine_f))
+    allc = Flights(**{k: np.concatenate([getattr(coarse, k), getattr(fine, k)]) for k in coarse.__dict__})
+    score = allc.p_success - 1e-4 * np.abs(allc.landing - fm._bucket.range)
+    order = np.argsort(-score)
+    # the five best distinct commands (rounded to 0.1° and 1 cm/s)
+    seen, keep = set(), []
+    for j in order:
+        k2 = (round(math.degrees(allc.alpha_i[j]), 1), round(math.degrees(allc.alpha_f[j]), 1),
+              round(float(allc.arm_speed[j]), 2), float(allc.approach_speed[j]))
+        if k2 in seen:
+            continue
+        seen.add(k2)
+        keep.append(j)
+        if len(keep) == top:
+            break
+    out = allc.take(np.array(keep))
+    _CACHE[key] = out
+    return out
+
+
+def plan_odds(profile, object_name: str, *, bucket: str | None = None, height: float | None = None,
+              range_: float | None = None, arm_speed: float | None = None, model, tumble: TumbleModel | None,
+              scoop: ScoopModel, top: int = 5):
+    """``planner: flickctl``: the command most likely to put the object in ``bucket`` (a Plan carrying p_success, its
+    three factors and the ``top`` best candidates). An explicit (height, range[, arm speed]) target is a free flight,
+    not a bucket: it is planned by the calibrated look-up (the cascade) and its plan says so."""
+    from ...errors import PlanningError
+    from .planner import Plan, check_envelope, plan_throw
+
+    check_envelope(profile, object_name)
+    if bucket is None or height is not None or range_ is not None:
+        plan = plan_throw(profile, object_name, bucket=bucket, height=height, range_=range_, arm_speed=arm_speed,
+                          model=model)
+        plan.planner = "flickctl"
+        plan.notes.insert(0, "planner 'flickctl': an explicit target is planned by the calibrated look-up (the odds "
+                             "are for a bucket)")
+        return plan
+    if arm_speed is not None:
+        raise PlanningError("--arm-speed is computed for a bucket target; give it only with --height/--range")
+    if model is None or getattr(model, "flights", None) is None:
+        raise PlanningError("planner 'flickctl' needs a finger model with its calibration flights (planner.model)")
+    best = best_commands(profile, object_name, bucket, model, tumble=tumble, scoop=scoop, top=top)
+    b = profile.cell.bucket(bucket)
+    obj = profile.object(object_name)
+    if len(best.p_success) == 0 or not best.p_success[0] > 0.0:
+        raise PlanningError(f"no command puts {object_name!r} in bucket {bucket!r} with any odds (the arm's speed, "
+                            "the bar or the calibrated flicks rule every one out)")
+    j = 0
+    H, R, c = float(best.apex[j]), float(best.stationary_range[j]), float(best.c[j])
+    t = ballistics.flight_time(H, c=min(c, H - 0.01))
+    notes = [f"planner 'flickctl': P(success) {best.p_success[j]:.3f} = P(scoop) {best.p_scoop[j]:.3f} x P(clears "
+             f"the bar) {best.p_clear[j]:.3f} x P(lands in the opening) {best.p_land[j]:.3f}"]
+    if tumble is None:
+        notes.append("no tumble data for this cell (tumble.csv): the bar clearance keeps the bounding radius")
+    cands = [{"alpha_i_deg": math.degrees(best.alpha_i[i]), "alpha_f_deg": math.degrees(best.alpha_f[i]),
+              "arm_speed_mps": float(best.arm_speed[i]), "approach_speed_mps": float(best.approach_speed[i]),
+              "p_success": float(best.p_success[i]), "p_scoop": float(best.p_scoop[i]),
+              "p_clear": float(best.p_clear[i]), "p_land": float(best.p_land[i]),
+              "predicted_landing_m": float(best.landing[i]), "bar_clearance_m": _fin(best.clearance[i]),
+              "apex_m": float(best.apex[i])} for i in range(len(best.p_success))]
+    clear = _fin(best.clearance[j])
+    return Plan(
+        object=object_name, mass_kg=obj.mass, bucket=b.name, target_height_m=H, stationary_range_m=R,
+        flight_time_s=t, arm_speed_mps=float(best.arm_speed[j]), predicted_height_m=H,
+        predicted_range_m=float(best.landing[j]), bar_clearance_m=clear,
+        enters_bucket=bool(clear is not None and clear >= 0 and best.p_land[j] >= 0.5), parabola={},
+        alpha_i_deg=math.degrees(best.alpha_i[j]), alpha_f_deg=math.degrees(best.alpha_f[j]),
+        finger_model=model.hash, notes=notes, drag_k_per_m=float(best.k[j]), launch_c_m=c, target_range_m=R,
+        target_landing_m=b.range, approach_speed_mps=float(best.approach_speed[j]), planner="flickctl",
+        p_success=float(best.p_success[j]), p_scoop=float(best.p_scoop[j]), p_clear=float(best.p_clear[j]),
+        p_land=float(best.p_land[j]), landing_sigma_m=float(best.sigma_land[j]), candidates=cands,
+    )
+
+
+def _fin(v) -> float | None:
+    v = float(v)
+    return v if math.isfinite(v) else None
