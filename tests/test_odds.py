@@ -1,0 +1,113 @@
+"""Issue 16: the paper's planner as a baseline, and the planner that maximises the odds."""
+
+from __future__ import annotations
+
+import math
+from pathlib import Path
+from types import SimpleNamespace
+
+import numpy as np
+import pytest
+
+from flickctl.domain.profile import load_profile
+from flickctl.errors import PlanningError
+from flickctl.services.planning import odds
+from flickctl.services.planning.paper import plan_paper
+from flickctl.services.planning.service import load_model, make_plan
+
+LAB = Path(__file__).resolve().parent.parent / "profiles" / "lab.yaml"
+
+#: Table I of the paper: (arm speed m/s, flight duration s, predicted height cm, predicted range cm)
+TABLE1 = [(0.2, 0.495, 30.0, 39.9), (0.2, 0.571, 40.0, 51.4), (0.2, 0.639, 50.0, 62.8), (0.0, 0.639, 50.0, 50.0),
+          (0.2, 0.639, 50.0, 62.8), (0.5, 0.639, 50.0, 81.9), (1.0, 0.639, 50.0, 113.9)]
+
+
+class StubModel:
+    """Step 1 stub: records the parabola it is asked about and answers fixed angles."""
+
+    hash = "stub"
+    flights = None
+
+    def __init__(self):
+        self.asked = []
+
+    def predict(self, mass, parabola):
+        self.asked.append(parabola)
+        return math.radians(30.0), math.radians(-2.0)
+
+
+@pytest.fixture(scope="module")
+def lab():
+    return load_profile(LAB)
+
+
+@pytest.mark.parametrize("row", TABLE1)
+def test_paper_step2_reproduces_table1_by_hand(lab, row):
+    v, t_paper, h_cm, r_cm = row
+    h = h_cm / 100
+    stub = StubModel()
+    plan = plan_paper(lab.profile, "disc24", model=stub, height=h, range_=h, arm_speed=v)
+    # by hand: T = 2·sqrt(2H/g), landing R + v·T (Table I's predicted range)
+    t = 2 * math.sqrt(2 * h / 9.81)
+    assert plan.flight_time_s == pytest.approx(t, abs=1e-12)
+    assert plan.flight_time_s == pytest.approx(t_paper, abs=0.0006)
+    assert 100 * plan.predicted_range_m == pytest.approx(r_cm, abs=0.06)
+    # step 1 asked the model for the symmetric parabola, range = height: a = -4H/R², b = 4H/R, c = 0
+    p = stub.asked[-1]
+    assert (p.a, p.b, p.c) == pytest.approx((-4 * h / h**2, 4.0, 0.0))
+    assert plan.alpha_i_deg == pytest.approx(30.0) and plan.alpha_f_deg == pytest.approx(-2.0)
+
+
+def test_paper_bucket_arm_speed_by_hand(lab):
+    plan = plan_paper(lab.profile, "disc24", model=StubModel(), bucket="bucket2")
+    h = lab.profile.cell.bar.height + lab.profile.planner.bar_clearance_margin
+    t = 2 * math.sqrt(2 * h / 9.81)
+    assert plan.target_height_m == pytest.approx(h) and plan.stationary_range_m == pytest.approx(h)
+    assert plan.arm_speed_mps == pytest.approx((1.35 - h) / t)
+    assert plan.drag_k_per_m == 0.0 and plan.planner == "paper"
+
+
+def test_unknown_planner_is_refused_naming_the_option(lab):
+    with pytest.raises(PlanningError) as e:
+        make_plan(lab, "disc24", bucket="bucket1", planner="nearest")
+    assert e.value.field == "--planner"
+    assert "unknown planner 'nearest'" in e.value.reason
+
+
+def test_flickctl_prefers_higher_odds_over_the_nearer_riskier_command(lab):
+    model = load_model(lab, required=True)
+    tumble, _ = odds.odds_models(lab)
+    sure = odds.ScoopModel(rows=[("disc24", "disc", 0.5, a, 40, 40) for a in (20, 25, 30, 35, 40)])
+    free = odds.best_commands(lab.profile, "disc24", "bucket1", model, tumble=tumble, scoop=sure)
+    ai_free = math.degrees(free.alpha_i[0])
+    # the same cell, but the scoop fails at the alpha_i the unconstrained search likes (a measured 10 of 40 there)
+    risky = odds.ScoopModel(rows=[("disc24", "disc", 0.5, a, 10 if abs(a - ai_free) < 3 else 40, 40)
+                                  for a in np.arange(20.0, 40.5, 2.5)])
+    best = odds.best_commands(lab.profile, "disc24", "bucket1", model, tumble=tumble, scoop=risky)
+    fm = odds.ForwardModel(lab.profile, "disc24", model.flights, tumble=tumble, scoop=risky).for_bucket("bucket1")
+    near = fm.evaluate(free.alpha_i[:1], free.alpha_f[:1], free.arm_speed[:1], free.approach_speed[:1])
+    assert abs(math.degrees(best.alpha_i[0]) - ai_free) >= 3.0
+    assert best.p_success[0] > near.p_success[0] + 0.2
+    # the riskier command's flight is at least as near the bucket's centre: the odds, not the distance, decided
+    assert abs(near.landing[0] - 1.15) <= abs(best.landing[0] - 1.15) + 0.01
+
+
+def test_bar_clearance_where_the_radius_not_the_half_thickness_decides(lab):
+    disc = lab.profile.object("disc24")  # 70 mm × 16 mm
+    bar = SimpleNamespace(x=0.6, height=0.5, thickness=0.02)
+    x = np.linspace(0.5, 0.7, 41)[None, :]
+    z = np.full_like(x, 0.5 + 0.02)  # the centre of mass passes 20 mm above the bar's top
+    flat = odds._bar_margin(x, z, np.zeros_like(x), bar, disc)
+    edge_on = odds._bar_margin(x, z, np.full_like(x, math.pi / 2), bar, disc)
+    assert flat[0] == pytest.approx(0.02 - disc.thickness / 2, abs=1e-9)  # flat: 8 mm below, it clears by 12 mm
+    assert edge_on[0] == pytest.approx(0.02 - disc.diameter / 2, abs=1e-9)  # on edge: 35 mm below, it hits
+    assert flat[0] > 0 > edge_on[0]
+
+
+def test_flickctl_plan_reports_its_odds(lab):
+    plan = make_plan(lab, "disc24", bucket="bucket1")
+    assert plan["planner"] == "flickctl"
+    assert plan["p_success"] == pytest.approx(plan["p_scoop"] * plan["p_clear"] * plan["p_land"])
+    assert len(plan["candidates"]) == 5
+    ps = [c["p_success"] for c in plan["candidates"]]
+    assert ps == sorted(ps, reverse=True)
