@@ -499,6 +499,7 @@ def best_commands(profile, obj_name: str, bucket: str, model, *, tumble: TumbleM
     speeds = scoop.speeds(obj_name, fm.obj.shape) or [profile.arm.approach_speed]
 
     def candidates(ai, af):
+        ai, af = np.clip(ai, lo, hi), np.clip(af, lo_f, hi_f)  # grid steps must not leave the box by a rounding
         vc = fm.centre_speed(ai, af)
         n = len(ai)
         A = np.concatenate([np.repeat(ai, len(SPEED_OFFSETS))] * len(speeds))

@@ -54,14 +54,14 @@ def make_plan(profile: str | os.PathLike | LoadedProfile | None, object_name: st
     if planner not in PLANNERS:
         raise PlanningError(f"unknown planner {planner!r}; use one of {', '.join(PLANNERS)}", field="--planner")
     if model is None:
-        model = load_model(lp, required=require_model or planner != "model")
+        model = load_model(lp, required=require_model)
     try:
         if planner == "paper":
             from .paper import plan_paper
 
             plan = plan_paper(lp.profile, object_name, model=model, bucket=bucket, height=height, range_=range_,
                               arm_speed=arm_speed)
-        elif planner == "flickctl" and model is not None:
+        elif planner == "flickctl" and model is not None and drag:  # --no-drag: the cascade without its drag term
             from .odds import odds_models, plan_odds
 
             tumble, scoop = odds_models(lp)
