@@ -5,7 +5,17 @@ the Table I protocol (profiles/campaigns/table1.yaml), with trial k on seed --se
 side: successes per cell and in total with Wilson 95 % intervals, failure kinds, Table I height and range MAE per row,
 planning latency (warm p50/p99 of a plan), and the reliability of flickctl's predicted odds (bins of p_success against
 the observed rate, with the Wilson interval of each bin's mean prediction).
+
+For ``paper`` it also prints, per cell, the target (H = R) and what the calibration flicks say the (clipped) command
+really flies (the forward look-up's apex H and stationary range R), so a reader sees why it fails; and a sensitivity
+row: the paper's method with f queried at c = 0 (its formulas read literally in our frame, see paper.py) thrown at
+--sensitivity-trials per cell, as fixed commands (not the baseline).
+
+--pairs FILE writes flickctl's (p_success, landed) of every bucket trial as JSON; --reliability F1 F2 ... (no campaign
+run) pools such files into one reliability table and, with --figure PNG, draws it.
 Usage: python bench/planners.py --seed 7100 [--trials 10] [--workers 2] [--campaign FILE] [--no-table1] [--out F.md]
+           [--pairs F.json] [--sensitivity-trials 3]
+       python bench/planners.py --reliability A.json B.json [--figure F.png] [--out F.md]
 """
 
 from __future__ import annotations
@@ -22,7 +32,8 @@ import yaml
 
 from flickctl.api import run_batch
 from flickctl.domain.profile import load_profile
-from flickctl.services.planning.service import make_plan
+from flickctl.services.planning.paper import plan_paper
+from flickctl.services.planning.service import load_model, make_plan
 from flickctl.support.store import open_store
 
 PLANNERS = ("paper", "flickctl")
@@ -70,8 +81,6 @@ def run(src: Path, tmp: Path, store: Path, seed: int, planner: str, trials: int 
 
 def latency(profile_file: str, planner: str, calls: int = 400) -> tuple[float, float]:
     lp = load_profile(profile_file)
-    from flickctl.services.planning.service import load_model
-
     model = load_model(lp, required=True)
     make_plan(lp, "disc24", bucket="bucket1", model=model, planner=planner)
     ts = []
@@ -83,16 +92,151 @@ def latency(profile_file: str, planner: str, calls: int = 400) -> tuple[float, f
     return float(np.percentile(a, 50)), float(np.percentile(a, 99))
 
 
+BINS = ((0.0, 0.5), (0.5, 0.8), (0.8, 0.9), (0.9, 0.95), (0.95, 0.99), (0.99, 1.0001))
+
+
+def pairs(trials: list[dict]) -> list[tuple[float, bool]]:
+    """(predicted p_success, landed in the planned bucket) of every trial planned with odds (aborted ones left out)."""
+    out = []
+    for t in trials:
+        p = (t["result"].get("plan") or {}).get("p_success")
+        if p is not None and t["outcome"] != "aborted":
+            out.append((float(p), t["outcome"] == "in_bucket"))
+    return out
+
+
+def reliability(preds: list[tuple[float, bool]]) -> list[str]:
+    """The reliability table: per bin of predicted p_success, the observed rate against the Wilson 95 % interval
+    of the bin's mean prediction (issue 16: inside it in every bin of at least 20 trials)."""
+    lines = ["", f"reliability of flickctl's odds over {len(preds)} bucket trials:", "",
+             "| p_success bin | trials | mean predicted | observed | Wilson 95 % of the mean prediction | inside |",
+             "|---|---|---|---|---|---|"]
+    for lo_b, hi_b in BINS:
+        sel = [(p, o) for p, o in preds if lo_b <= p < hi_b]
+        if not sel:
+            continue
+        n = len(sel)
+        mp = float(np.mean([p for p, _ in sel]))
+        obs = sum(o for _, o in sel)
+        lo, hi = wilson_p(mp, n)
+        ok = lo <= obs / n <= hi
+        lines.append(f"| {lo_b:.2f}-{min(hi_b, 1):.2f} | {n} | {mp:.3f} | {obs}/{n} = {obs / n:.3f} | "
+                     f"[{lo:.3f}, {hi:.3f}] | {'yes' if ok else 'NO'}{'' if n >= 20 else ' (under 20 trials)'} |")
+    return lines
+
+
+def wilson_p(p: float, n: int, z: float = 1.96) -> tuple[float, float]:
+    """The Wilson 95 % interval of a rate p over n trials (p need not be k/n: a bin's mean prediction)."""
+    if n == 0:
+        return 0.0, 1.0
+    d = 1 + z * z / n
+    c = (p + z * z / (2 * n)) / d
+    h = z * math.sqrt(p * (1 - p) / n + z * z / (4 * n * n)) / d
+    return max(0.0, c - h), min(1.0, c + h)
+
+
+def reliability_figure(preds: list[tuple[float, bool]], path: str) -> None:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, ax = plt.subplots(figsize=(5, 5))
+    ax.plot([0, 1], [0, 1], color="0.6", lw=1, label="perfectly calibrated")
+    for lo_b, hi_b in BINS:
+        sel = [(p, o) for p, o in preds if lo_b <= p < hi_b]
+        if not sel:
+            continue
+        n = len(sel)
+        mp = float(np.mean([p for p, _ in sel]))
+        obs = sum(o for _, o in sel) / n
+        lo, hi = wilson_p(mp, n)
+        ax.plot([mp, mp], [lo, hi], color="tab:blue", lw=6, alpha=0.3)
+        ax.plot(mp, obs, "o", color="tab:red" if not lo <= obs <= hi else "black")
+        ax.annotate(f"n={n}", (mp, obs), textcoords="offset points", xytext=(6, -12), fontsize=8)
+    ax.set_xlim(0, 1.02)
+    ax.set_ylim(0, 1.02)
+    ax.set_xlabel("mean predicted p_success in the bin")
+    ax.set_ylabel("observed rate in the bucket")
+    ax.set_title("flickctl's odds: observed (dots) vs the Wilson 95 %\nof each bin's mean prediction (bars)",
+                 fontsize=9)
+    ax.legend(loc="upper left", fontsize=8)
+    fig.tight_layout()
+    fig.savefig(path, dpi=120)
+
+
+def paper_forward(profile_file: Path, t2paper: list[dict]) -> dict[int, str]:
+    """Per cell: the paper's target and what the calibration flicks say its (clipped) command flies."""
+    lp = load_profile(profile_file)
+    model = load_model(lp, required=True)
+    out = {}
+    for t in t2paper:
+        ci = t["cell"]
+        plan = t["result"].get("plan") or {}
+        if ci in out or plan.get("alpha_i_deg") is None:
+            continue
+        m = lp.profile.object(t["object"]).mass
+        f = model.forward(m, math.radians(plan["alpha_i_deg"]), math.radians(plan["alpha_f_deg"]))
+        hr = "-" if f is None else f"{f[0]:.3f} / {f[1]:.3f}"
+        out[ci] = (f"| {t['object']} | {t['target'].get('bucket')} | {plan['target_height_m']:.3f} / "
+                   f"{plan['stationary_range_m']:.3f} | {plan['alpha_i_deg']:.1f} / {plan['alpha_f_deg']:.1f} | {hr} |")
+    return out
+
+
+def sensitivity_c0(src: Path, tmp: Path, store: Path, seed: int, trials: int, workers: int) -> list[dict]:
+    """The paper's plans with f queried at c = 0, thrown as fixed commands (each cell's intended bucket kept)."""
+    data = yaml.safe_load(src.read_text())
+    prof = Path(data["profile"])
+    prof = prof if prof.is_absolute() else (src.parent / prof).resolve()
+    lp = load_profile(prof)
+    model = load_model(lp, required=True)
+    cells, intended = [], []
+    for c in data["cells"]:
+        p = plan_paper(lp.profile, c["object"], model=model, bucket=c["bucket"], query_c=0.0)
+        cells.append({"object": c["object"], "alpha_i": f"{p.alpha_i_deg} deg", "alpha_f": f"{p.alpha_f_deg} deg",
+                      "arm_speed": f"{p.arm_speed_mps} m/s"})
+        intended.append(c["bucket"])
+    data.update(name=f"{data['name']}-paper-c0", profile=str(prof), base_seed=seed, trials=trials, cells=cells,
+                planner="paper")
+    data.pop("paper_table", None)
+    f = tmp / "paper-c0.yaml"
+    f.write_text(yaml.safe_dump(data, sort_keys=False))
+    rep = run_batch(f, store=store, workers=workers)
+    cid = rep.get("campaign_id") or rep.get("id")
+    with open_store(store) as st:
+        rows = st.trials(cid or st.campaigns()[0]["campaign_id"])
+    return [{"cell": r["cell_index"], "object": r["object"], "bucket": intended[r["cell_index"]],
+             "in": (r["result"] or {}).get("outcome") == "in_bucket"
+             and (r["result"] or {}).get("bucket") == intended[r["cell_index"]],
+             "outcome": (r["result"] or {}).get("outcome")} for r in rows]
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__)
-    ap.add_argument("--seed", type=int, required=True)
     ap.add_argument("--trials", type=int, default=None)
     ap.add_argument("--workers", type=int, default=1)
     ap.add_argument("--campaign", default="profiles/campaigns/table2.yaml")
     ap.add_argument("--table1", default="profiles/campaigns/table1.yaml")
     ap.add_argument("--no-table1", action="store_true")
     ap.add_argument("--out", default=None, help="Also write the tables (markdown) here.")
+    ap.add_argument("--pairs", default=None, help="Write flickctl's (p_success, landed) pairs here (JSON).")
+    ap.add_argument("--sensitivity-trials", type=int, default=3, help="Trials per cell of the paper at c = 0 (0: "
+                    "none).")
+    ap.add_argument("--reliability", nargs="+", default=None, help="Pool these --pairs files; no campaign is run.")
+    ap.add_argument("--figure", default=None, help="With --reliability: draw the reliability diagram here (PNG).")
+    ap.add_argument("--seed", type=int, default=None)
     args = ap.parse_args()
+    if args.reliability:
+        preds = [tuple(p) for f in args.reliability for p in json.loads(Path(f).read_text())]
+        lines = reliability(preds)  # type: ignore[arg-type]
+        print("\n".join(lines))
+        if args.figure:
+            reliability_figure(preds, args.figure)  # type: ignore[arg-type]
+        if args.out:
+            Path(args.out).write_text("\n".join(lines) + "\n")
+        return
+    if args.seed is None:
+        ap.error("--seed is required (unless --reliability)")
     tmp = Path(tempfile.mkdtemp(prefix="planners-"))
     store = tmp / "store.sqlite"
     lines: list[str] = []
@@ -130,6 +274,24 @@ def main() -> None:
     bad = sum(1 for t in t2["flickctl"] if t["outcome"] == "hit_bar"
               and ((t["result"].get("plan") or {}).get("bar_clearance_m") or -1) >= 0)
     say(f"flickctl hit_bar from a plan that said it clears: {bad}")
+    camp_prof = Path(yaml.safe_load(Path(args.campaign).read_text())["profile"])
+    camp_prof = camp_prof if camp_prof.is_absolute() else (Path(args.campaign).parent / camp_prof).resolve()
+    say("\npaper: its target and what the calibration flicks say its (clipped) command flies (stationary):\n")
+    say("| object | bucket | target H / R m | command alpha_i / alpha_f deg | calibrated H / R m |")
+    say("|---|---|---|---|---|")
+    for _, line in sorted(paper_forward(camp_prof, t2["paper"]).items()):
+        say(line)
+    if args.sensitivity_trials > 0:
+        sens = sensitivity_c0(Path(args.campaign), tmp, store, args.seed, args.sensitivity_trials, args.workers)
+        k = sum(s["in"] for s in sens)
+        lo, hi = wilson(k, len(sens))
+        kinds: dict[str, int] = {}
+        for s_ in sens:
+            if not s_["in"]:
+                kinds[str(s_["outcome"])] = kinds.get(str(s_["outcome"]), 0) + 1
+        say(f"\nsensitivity (not the baseline): paper with f queried at c = 0, {args.sensitivity_trials} trials a "
+            f"cell: {k}/{len(sens)} [{lo:.3f}, {hi:.3f}]; failures "
+            + (", ".join(f"{o} {n}" for o, n in sorted(kinds.items())) or "-"))
     if not args.no_table1:
         t1 = {p: run(Path(args.table1), tmp, store, args.seed, p, None, args.workers) for p in PLANNERS}
         say("\n| Table I row | v m/s | H=R m | " + " | ".join(f"{p} H MAE cm | {p} R MAE cm" for p in PLANNERS) + " |")
@@ -150,21 +312,11 @@ def main() -> None:
         p50, p99 = latency(str(prof if prof.is_absolute() else Path(args.campaign).parent / prof), p)
         say(f"plan latency {p}: p50 {p50:.3f} ms, p99 {p99:.3f} ms (warm, disc24 -> bucket1)")
     # reliability of the odds
-    say("\n| p_success bin | trials | mean predicted | observed | Wilson 95 % of the mean prediction | inside |")
-    say("|---|---|---|---|---|---|")
-    preds = [((t["result"].get("plan") or {}).get("p_success"), t["outcome"] == "in_bucket") for t in t2["flickctl"]]
-    preds = [(p, o) for p, o in preds if p is not None]
-    for lo_b, hi_b in ((0.0, 0.5), (0.5, 0.8), (0.8, 0.9), (0.9, 0.95), (0.95, 0.99), (0.99, 1.0001)):
-        sel = [(p, o) for p, o in preds if lo_b <= p < hi_b]
-        if not sel:
-            continue
-        n = len(sel)
-        mp = float(np.mean([p for p, _ in sel]))
-        obs = sum(o for _, o in sel)
-        lo, hi = wilson(round(mp * n), n)
-        ok = lo <= obs / n <= hi
-        say(f"| {lo_b:.2f}-{min(hi_b, 1):.2f} | {n} | {mp:.3f} | {obs}/{n} = {obs / n:.3f} | [{lo:.3f}, {hi:.3f}] | "
-            f"{'yes' if ok else 'NO'}{'' if n >= 20 else ' (under 20 trials)'} |")
+    preds = pairs(t2["flickctl"])
+    for line in reliability(preds):
+        say(line)
+    if args.pairs:
+        Path(args.pairs).write_text(json.dumps(preds))
     if args.out:
         Path(args.out).write_text("\n".join(lines) + "\n")
 

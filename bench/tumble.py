@@ -1,10 +1,10 @@
-"""Measure how the flicked objects tumble (issue 12/16: the attitude at the bar) and write calibration/<cell>/tumble.csv.
+"""Measure how the flicked objects tumble (issue 12/16: the attitude at the bar); write calibration/<cell>/tumble.csv.
 
 Placed calibration flicks (arm still, default noise) on a grid of commands for each object named; each row is the
-object's pitch at release θ0 and its pitch rate ω,
-the release delay after the flick command and the release point, fitted over the first 0.25 s of free flight
-(``flickctl.services.flightprobe.tumble_flick``). The planner (``flickctl.services.planning.odds.TumbleModel``) fits ω and θ0 over the
-command and the mass from these rows and predicts the attitude where the flight passes the bar.
+object's pitch at release θ0 and its pitch rate ω, the release delay after the flick command and the release point,
+fitted over the first 0.25 s of free flight (``flickctl.services.flightprobe.tumble_flick``). The planner
+(``flickctl.services.planning.odds.TumbleModel``) fits ω and θ0 over the command and the mass from these rows and
+predicts the attitude where the flight passes the bar.
 Usage: python bench/tumble.py [--objects disc24,pcb1,...] [--seed 4100] [--out calibration/lab/tumble.csv]
 """
 

@@ -27,9 +27,12 @@ class StubModel:
 
     hash = "stub"
     flights = None
+    domain = None
+    n_train = None
 
-    def __init__(self):
+    def __init__(self, query_c: float = 0.0):
         self.asked = []
+        self.query_c = query_c  # the c of the frame it was "trained" in (0: the paper's frame)
 
     def predict(self, mass, parabola):
         self.asked.append(parabola)
@@ -45,7 +48,7 @@ def lab():
 def test_paper_step2_reproduces_table1_by_hand(lab, row):
     v, t_paper, h_cm, r_cm = row
     h = h_cm / 100
-    stub = StubModel()
+    stub = StubModel(query_c=0.0)  # the paper's frame: flights launched at the level they land on
     plan = plan_paper(lab.profile, "disc24", model=stub, height=h, range_=h, arm_speed=v)
     # by hand: T = 2·sqrt(2H/g), landing R + v·T (Table I's predicted range)
     t = 2 * math.sqrt(2 * h / 9.81)
@@ -65,6 +68,24 @@ def test_paper_bucket_arm_speed_by_hand(lab):
     assert plan.target_height_m == pytest.approx(h) and plan.stationary_range_m == pytest.approx(h)
     assert plan.arm_speed_mps == pytest.approx((1.35 - h) / t)
     assert plan.drag_k_per_m == 0.0 and plan.planner == "paper"
+
+
+def test_paper_queries_f_in_the_frame_it_was_trained_in(lab):
+    # a model whose flights pass 28 mm above the origin at x = 0: step 1 asks for a parabola through z = c there,
+    # and step 2 takes that parabola's own flight time, sqrt(2(H - c)/g) + sqrt(2H/g)
+    c, h = 0.028, 0.5
+    stub = StubModel(query_c=c)
+    plan = plan_paper(lab.profile, "disc24", model=stub, height=h, range_=h, arm_speed=0.5)
+    p = stub.asked[-1]
+    assert p.c == pytest.approx(c)
+    assert p.a * h * h + p.b * h + p.c == pytest.approx(0.0, abs=1e-12)  # lands at x = R on the table
+    assert max(p.a * x * x + p.b * x + p.c for x in np.linspace(0, h, 2001)) == pytest.approx(h, abs=1e-6)
+    t = math.sqrt(2 * (h - c) / 9.81) + math.sqrt(2 * h / 9.81)
+    assert plan.flight_time_s == pytest.approx(t, abs=1e-12)
+    assert plan.predicted_range_m == pytest.approx(h + 0.5 * t, abs=1e-12)
+    # the other reading (the paper's formulas literally in our frame) only when asked for
+    plan_paper(lab.profile, "disc24", model=stub, height=h, range_=h, arm_speed=0.5, query_c=0.0)
+    assert stub.asked[-1].c == 0.0
 
 
 def test_unknown_planner_is_refused_naming_the_option(lab):

@@ -23,7 +23,7 @@ def run_batch(campaign_file=None, *, resume: str | None = None, store=None, tria
     campaign file, the profile or the model on disk changed since. ``replan`` (with ``resume``) plans a new campaign
     from the current files instead and leaves the old one as it is."""
     from ..support.paths import check_store_writable
-    from ..support.store import open_store
+    from ..support.store import default_store_path, open_store
     from .campaign import CampaignError, load_campaign, planned_trials, run_campaign
 
     if engine not in ("local", "ray"):
@@ -59,7 +59,8 @@ def run_batch(campaign_file=None, *, resume: str | None = None, store=None, tria
             camp = camp.model_copy(update={"planner": planner})
         needs_model = any(c.alpha_i is None for c in camp.cells)
         model = load_model(lp, required=True) if needs_model else None
-        plans = cell_plans(camp, lp, model)
+        # the flickctl planner's scoop model takes in this store's trials (odds.odds_models): read before any write
+        plans = cell_plans(camp, lp, model, store=store if store is not None else default_store_path())
         snapshot = campaign_snapshot(camp, lp, model, plans, replanned_from=replanned_from)
         prepared = (camp, lp, text, model, snapshot)
     with open_store(store) as st:

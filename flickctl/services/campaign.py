@@ -165,9 +165,10 @@ def planned_trials(camp: Campaign) -> list[dict]:
     return out
 
 
-def cell_plans(camp: Campaign, lp: LoadedProfile, model=None) -> list[dict]:
+def cell_plans(camp: Campaign, lp: LoadedProfile, model=None, store=None) -> list[dict]:
     """Finger parameters and arm speed per cell (planned once; the same for every trial of a cell). ``model``: the
-    profile's finger model if already loaded (else loaded when a cell needs it)."""
+    profile's finger model if already loaded (else loaded when a cell needs it); ``store``: the trial store whose
+    trials' scoop outcomes the flickctl planner's scoop model takes in (``odds.odds_models``)."""
 
     plans = []
     for i, c in enumerate(camp.cells):
@@ -179,7 +180,7 @@ def cell_plans(camp: Campaign, lp: LoadedProfile, model=None) -> list[dict]:
             model = load_model(lp, required=True)
         try:
             plan = make_plan(lp, c.object, bucket=c.bucket, height=c.height, range_=c.range, arm_speed=c.arm_speed,
-                             model=model, planner=camp.planner)
+                             model=model, planner=camp.planner, store=store)
         except PlanningError as e:  # name the campaign's field, not the command line's
             field = {"--height": "height", "--range": "range", "--arm-speed": "arm_speed"}.get(e.field or "")
             raise PlanningError(e.reason, file=e.file, field=f"cells[{i}]" + (f".{field}" if field else "")) from None

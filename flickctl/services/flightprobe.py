@@ -20,8 +20,8 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from .controller import ThrowParams, run_throw
 from ..domain.outcome import measure
+from .controller import ThrowParams, run_throw
 
 
 @dataclass
@@ -139,8 +139,9 @@ def tumble_flick(plant, lp, object_name: str, alpha_i: float, alpha_f: float, se
     """A placed calibration flick (arm still, ``run_placed_flick``) with the object's pitch sampled every control
     period for ``window`` seconds after release. Returns {pitch0 (at release, rad), pitch_rate (rad/s), fit_rms (of
     the straight-line fit θ0 + ω·t, rad), release_dt (release − flick command, s), release_x (the centre of mass's x
-    then, m), vx (its horizontal speed over the window, m/s)} or None when it did not fly. A flat object in free flight turns at
-    a constant rate (no torque but drag's, small over 0.25 s), so two numbers describe its attitude along the flight."""
+    then, m), vx (its horizontal speed over the window, m/s)} or None when it did not fly. A flat object in free
+    flight turns at a constant rate (no torque but drag's, small over 0.25 s), so two numbers describe its attitude
+    along the flight."""
     from .controller import run_placed_flick
 
     ts: list[float] = []

@@ -37,7 +37,12 @@ from ...domain import ballistics
 from ...domain.ballistics import AIR_DENSITY, G
 
 SQRT2 = math.sqrt(2.0)
-DRAG_SCALE = 1.0  # the first-order drag model as it stands (0.5 and 0 were tried on the development trials: pcb1 closer, the carton 8-15 cm short)
+#: the release delay τ without tumble data [s]: the middle of the lab's placed flicks' 0.018-0.028 s (the command to
+#: where the stationary flight passes the flick point; bench/tumble.py, calibration/lab/tumble.csv)
+DEFAULT_TAU_S = 0.023
+#: the first-order drag model as it stands (0.5 and 0 were tried on the development trials: pcb1 closer, the carton
+#: 8-15 cm short)
+DRAG_SCALE = 1.0
 
 
 def _phi(x):
@@ -61,6 +66,10 @@ SPREAD = {
     "land_per_mps": 0.010,  # extra landing spread per m/s of arm speed (release timing × v)
     "pitch_deg": 12.0,  # the attitude at the bar about the tumble fit (release timing, scoop placement)
 }
+
+
+#: trial outcomes that mean the scoop failed (the object never sat on the blade through the flick)
+SCOOP_FAILURES = ("scoop_failed", "dropped")
 
 
 # ---------------------------------------------------------------------------------------------------------------
@@ -87,7 +96,10 @@ class ScoopModel:
         return m
 
     def add_trials(self, profile, trials) -> None:
-        """Add campaign trials (store rows' results): scooped unless the outcome is scoop_failed or dropped."""
+        """Add campaign trials (store rows' results): scooped unless the outcome is scoop_failed or dropped (the
+        object left the blade before the flick); an aborted trial or one without its command says nothing. Counted
+        per (object, approach speed to 1 cm/s, α_i to 0.1°), so a large store adds few rows."""
+        counts: dict[tuple[str, float, float], list[int]] = {}
         for t in trials:
             res = t.get("result") or {}
             name = t.get("object") or res.get("object")
@@ -96,8 +108,11 @@ class ScoopModel:
             v, ai = res.get("approach_speed_mps"), res.get("alpha_i_deg")
             if v is None or ai is None:
                 continue
-            ok = res["outcome"] not in ("scoop_failed", "dropped")
-            self.rows.append((name, profile.object(name).shape, round(float(v), 2), float(ai), int(ok), 1))
+            k = counts.setdefault((name, round(float(v), 2), round(float(ai), 1)), [0, 0])
+            k[0] += int(res["outcome"] not in SCOOP_FAILURES)
+            k[1] += 1
+        for (name, v, ai), (ok, n) in sorted(counts.items()):
+            self.rows.append((name, profile.object(name).shape, v, ai, ok, n))
 
     def speeds(self, obj_name: str, shape: str) -> list[float]:
         s = sorted({r[2] for r in self.rows if r[0] == obj_name} or {r[2] for r in self.rows if r[1] == shape})
@@ -232,6 +247,7 @@ class Flights:
     sigma_land: np.ndarray
     sigma_z: np.ndarray
     p_scoop: np.ndarray
+    p_scoop_sd: np.ndarray
     p_clear: np.ndarray
     p_land: np.ndarray
     stationary_range: np.ndarray
@@ -242,6 +258,12 @@ class Flights:
     @property
     def p_success(self) -> np.ndarray:
         return self.p_scoop * self.p_clear * self.p_land
+
+    @property
+    def p_success_low(self) -> np.ndarray:
+        """P(success) with P(scoop) one posterior standard deviation below its mean (about its 16 % quantile): what
+        the search ranks by, so that a command whose scoop was seen less often must promise more to win."""
+        return np.clip(self.p_scoop - SCOOP_Z * self.p_scoop_sd, 0.0, 1.0) * self.p_clear * self.p_land
 
     def take(self, idx) -> Flights:
         return Flights(**{k: np.asarray(v)[idx] for k, v in self.__dict__.items()})
@@ -274,7 +296,8 @@ class ForwardModel:
 
     def paths(self, H, R, c, phi, v, tau):
         """Sampled paths (t, x, z), shape (N, S): the stationary calibrated flight, the arm's v·(t + τ), and the
-        first-order drag displacement of this object at this launch less the calibration disc's at the stationary one."""
+        first-order drag displacement of this object at this launch less the calibration disc's at the stationary
+        one."""
         H, R, c, phi, v, tau = (np.asarray(a, dtype=float) for a in (H, R, c, phi, v, tau))
         c = np.minimum(c, H - 0.01)
         T = np.sqrt(2.0 * (H - c) / G) + np.sqrt(2.0 * H / G)
@@ -307,7 +330,7 @@ class ForwardModel:
             tau, th0, w = tm["tau"], tm["pitch0"], tm["rate"]
             s_rate = ts["rate"]
         else:
-            tau, th0, w, s_rate = np.full(ai.shape, 0.025), None, None, 0.0
+            tau, th0, w, s_rate = np.full(ai.shape, DEFAULT_TAU_S), None, None, 0.0
         t, x, z, k = self.paths(H, R, c, phi, v, tau)
         b = self._bucket
         # landing: where the path comes down through the rim plane
@@ -345,15 +368,14 @@ class ForwardModel:
                 m = np.where(short, -np.inf, m)
                 p_clear = p_clear + wgt * _phi(np.clip(m / sig_z, -40, 40))
                 clear = m if u == 0.0 else clear
+        ps, ps_sd = np.ones(ai.shape), np.zeros(ai.shape)
         if self.scoop is not None:
-            ps = np.ones(ai.shape)
             for sp in np.unique(approach):
                 sel = approach == sp
-                ps[sel] = self.scoop.p(self.name, self.obj.shape, float(sp), ai_d[sel])[0]
-        else:
-            ps = np.ones(ai.shape)
+                ps[sel], ps_sd[sel] = self.scoop.p(self.name, self.obj.shape, float(sp), ai_d[sel])
         ok = (v >= 0.0) & (v <= (arm_max if arm_max is not None else p.arm.max_speed) + 1e-9)
-        return Flights(ai, af, v, approach, H, land, clear, sig_land, sig_z, ps, p_clear, np.where(ok, p_land, 0.0),
+        return Flights(ai, af, v, approach, H, land, clear, sig_land, sig_z, ps, ps_sd, p_clear,
+                       np.where(ok, p_land, 0.0),
                        R, c, k, tau)
 
     def centre_speed(self, ai, af, approach=None) -> np.ndarray:
@@ -381,7 +403,7 @@ class ForwardModel:
 
     def _tau(self, ai, af):
         if self.tumble is None:
-            return np.full(len(ai), 0.025)
+            return np.full(len(ai), DEFAULT_TAU_S)
         return self.tumble.predict(self.name, np.degrees(ai), np.degrees(af), 1e3 * self.obj.mass)[0]["tau"]
 
     def _stat_cache(self, ai, af):
@@ -465,12 +487,18 @@ def _bar_margin_radius(x, z, bar, radius: float) -> np.ndarray:
 #: arm speeds tried round the one that centres the landing [m/s]: off-centre landings in exchange for a later, higher
 #: pass over the bar (slower) or an earlier one (faster)
 SPEED_OFFSETS = (-0.06, -0.03, 0.0, 0.03, 0.06)
+#: the search ranks commands by P(success) with P(scoop) this many posterior standard deviations below its mean (one:
+#: about the Beta's 16 % quantile); the plan reports the mean (the calibrated odds) and the spread beside it
+SCOOP_Z = 1.0
 _CACHE: dict = {}
 
 
-def odds_models(lp) -> tuple[TumbleModel | None, ScoopModel]:
+def odds_models(lp, *, model=None, store=None) -> tuple[TumbleModel | None, ScoopModel]:
     """The tumble and scoop data of a loaded profile's cell: ``calibration/<name>/`` beside the profile's finger
-    model (the lab's, for a cell that shares it), read once."""
+    model (the lab's, for a cell that shares it), read once; and, with ``store`` (a trial store's path) and
+    ``model``, the scoop outcome of every trial of the store's campaigns that were planned with this finger model
+    (the same model hash means the same flick key: the same finger, contact and approach, which is what a scoop
+    depends on; a campaign on another table or finger is left out). Cached per store file as it is on disk."""
     from .service import model_path
 
     mp = model_path(lp)
@@ -478,14 +506,38 @@ def odds_models(lp) -> tuple[TumbleModel | None, ScoopModel]:
     key = ("data", str(folder))
     if key not in _CACHE:
         _CACHE[key] = (TumbleModel.load(folder / "tumble.csv"), ScoopModel.load(folder / "scoop.csv"))
-    return _CACHE[key]
+    tumble, scoop = _CACHE[key]
+    if store is None or model is None or not Path(store).is_file():
+        return tumble, scoop
+    st_ = Path(store).stat()
+    skey = ("store", str(folder), str(Path(store).resolve()), st_.st_mtime_ns, st_.st_size, model.hash)
+    if skey not in _CACHE:
+        merged = ScoopModel(rows=list(scoop.rows), prior_n=scoop.prior_n)
+        merged.add_trials(lp.profile, store_trials(store, model.hash))
+        _CACHE[skey] = merged
+    return tumble, _CACHE[skey]
+
+
+def store_trials(store, model_hash: str) -> list[dict]:
+    """The trials (``object`` and ``result``) of every campaign in ``store`` planned with the model ``model_hash``
+    (by its stored snapshot), read-only."""
+    from ...support.store import open_store
+
+    out: list[dict] = []
+    with open_store(store, create=False, readonly=True) as st:
+        for c in st.campaigns():
+            snap = st.snapshot(c["campaign_id"]) or {}
+            if (snap.get("model") or {}).get("hash") != model_hash:
+                continue
+            out.extend({"object": t["object"], "result": t["result"]} for t in st.trials(c["campaign_id"]))
+    return out
 
 
 def best_commands(profile, obj_name: str, bucket: str, model, *, tumble: TumbleModel | None, scoop: ScoopModel,
                   top: int = 5, step_deg: float = 1.0) -> Flights:
     """The ``top`` candidates with the highest P(success) into ``bucket``, best first (see the module's docstring).
     Cached per (model, profile, object, bucket)."""
-    key = ("best", getattr(model, "hash", id(model)), id(profile), obj_name, bucket, id(tumble), id(scoop), top)
+    key = ("best", model.hash, id(profile), obj_name, bucket, id(tumble), id(scoop), top)
     hit = _CACHE.get(key)
     if hit is not None:
         return hit
@@ -509,7 +561,7 @@ def best_commands(profile, obj_name: str, bucket: str, model, *, tumble: TumbleM
         return fm.evaluate(A, F, V, S)
 
     coarse = candidates(ii, ff)
-    score = coarse.p_success - 1e-4 * np.abs(coarse.landing - fm._bucket.range)  # ties: the centred landing
+    score = coarse.p_success_low - 1e-4 * np.abs(coarse.landing - fm._bucket.range)  # ties: the centred landing
     best = np.argsort(-score)[: max(top, 3)]
     # refine round the best three on a quarter-step grid
     fine_i, fine_f = [], []
@@ -522,7 +574,7 @@ def best_commands(profile, obj_name: str, bucket: str, model, *, tumble: TumbleM
                     fine_f.append(a_f)
     fine = candidates(np.array(fine_i), np.array(fine_f))
     allc = Flights(**{k: np.concatenate([getattr(coarse, k), getattr(fine, k)]) for k in coarse.__dict__})
-    score = allc.p_success - 1e-4 * np.abs(allc.landing - fm._bucket.range)
+    score = allc.p_success_low - 1e-4 * np.abs(allc.landing - fm._bucket.range)
     order = np.argsort(-score)
     # the five best distinct commands (rounded to 0.1° and 1 cm/s)
     seen, keep = set(), []
@@ -547,19 +599,15 @@ def plan_odds(profile, object_name: str, *, bucket: str | None = None, height: f
     three factors and the ``top`` best candidates). An explicit (height, range[, arm speed]) target is a free flight,
     not a bucket: it is planned by the calibrated look-up (the cascade) and its plan says so."""
     from ...errors import PlanningError
-    from .planner import Plan, check_envelope, plan_throw
+    from .planner import Plan, check_envelope
 
     check_envelope(profile, object_name)
     if bucket is None or height is not None or range_ is not None:
-        plan = plan_throw(profile, object_name, bucket=bucket, height=height, range_=range_, arm_speed=arm_speed,
-                          model=model)
-        plan.planner = "flickctl"
-        plan.notes.insert(0, "planner 'flickctl': an explicit target is planned by the calibrated look-up (the odds "
-                             "are for a bucket)")
-        return plan
+        return _plan_explicit(profile, object_name, bucket=bucket, height=height, range_=range_,
+                              arm_speed=arm_speed, model=model, tumble=tumble)
     if arm_speed is not None:
         raise PlanningError("--arm-speed is computed for a bucket target; give it only with --height/--range")
-    if model is None or getattr(model, "flights", None) is None:
+    if model is None or model.flights is None:
         raise PlanningError("planner 'flickctl' needs a finger model with its calibration flights (planner.model)")
     best = best_commands(profile, object_name, bucket, model, tumble=tumble, scoop=scoop, top=top)
     b = profile.cell.bucket(bucket)
@@ -570,13 +618,15 @@ def plan_odds(profile, object_name: str, *, bucket: str | None = None, height: f
     j = 0
     H, R, c = float(best.apex[j]), float(best.stationary_range[j]), float(best.c[j])
     t = ballistics.flight_time(H, c=min(c, H - 0.01))
-    notes = [f"planner 'flickctl': P(success) {best.p_success[j]:.3f} = P(scoop) {best.p_scoop[j]:.3f} x P(clears "
+    notes = [f"planner 'flickctl': P(success) {best.p_success[j]:.3f} = P(scoop) {best.p_scoop[j]:.3f} "
+             f"(+- {best.p_scoop_sd[j]:.3f}) x P(clears "
              f"the bar) {best.p_clear[j]:.3f} x P(lands in the opening) {best.p_land[j]:.3f}"]
     if tumble is None:
         notes.append("no tumble data for this cell (tumble.csv): the bar clearance keeps the bounding radius")
     cands = [{"alpha_i_deg": math.degrees(best.alpha_i[i]), "alpha_f_deg": math.degrees(best.alpha_f[i]),
               "arm_speed_mps": float(best.arm_speed[i]), "approach_speed_mps": float(best.approach_speed[i]),
               "p_success": float(best.p_success[i]), "p_scoop": float(best.p_scoop[i]),
+              "p_scoop_sd": float(best.p_scoop_sd[i]),
               "p_clear": float(best.p_clear[i]), "p_land": float(best.p_land[i]),
               "predicted_landing_m": float(best.landing[i]), "bar_clearance_m": _fin(best.clearance[i]),
               "apex_m": float(best.apex[i])} for i in range(len(best.p_success))]
@@ -589,9 +639,48 @@ def plan_odds(profile, object_name: str, *, bucket: str | None = None, height: f
         alpha_i_deg=math.degrees(best.alpha_i[j]), alpha_f_deg=math.degrees(best.alpha_f[j]),
         finger_model=model.hash, notes=notes, drag_k_per_m=float(best.k[j]), launch_c_m=c, target_range_m=R,
         target_landing_m=b.range, approach_speed_mps=float(best.approach_speed[j]), planner="flickctl",
-        p_success=float(best.p_success[j]), p_scoop=float(best.p_scoop[j]), p_clear=float(best.p_clear[j]),
+        p_success=float(best.p_success[j]), p_scoop=float(best.p_scoop[j]), p_scoop_sd=float(best.p_scoop_sd[j]),
+        p_clear=float(best.p_clear[j]),
         p_land=float(best.p_land[j]), landing_sigma_m=float(best.sigma_land[j]), candidates=cands,
     )
+
+
+def _plan_explicit(profile, object_name: str, *, bucket, height, range_, arm_speed, model, tumble):
+    """An explicit (height, range[, arm speed]) target: the calibrated look-up (the cascade) for the flight, with
+    the arm's travel between the command and the release (item 3 of issue 16). The flight passes the flick point τ
+    after the command (the tumble data's release delay, 0.018-0.028 s in the lab's placed flicks), and meanwhile a
+    moving arm has carried the fingertip v·τ further; so a flight meant to land at R + v·T is asked for a stationary
+    range R − v·τ, and lands v·τ further than that flight's own R − v·τ + v·T, i.e. at the target."""
+    from .planner import plan_throw
+
+    v = 0.0 if arm_speed is None else float(arm_speed)
+    tau = 0.0
+    if v != 0.0 and height is not None and range_ is not None and model is not None and bucket is None:
+        obj = profile.object(object_name)
+        if tumble is not None:
+            # τ at the command the uncorrected request asks for (it varies by a few ms across the box)
+            first = plan_throw(profile, object_name, height=height, range_=range_, arm_speed=arm_speed, model=model)
+            tau = float(tumble.predict(object_name, np.array([first.alpha_i_deg]), np.array([first.alpha_f_deg]),
+                                       np.array([1e3 * obj.mass]))[0]["tau"][0])
+        else:
+            tau = DEFAULT_TAU_S
+    if tau > 0.0 and range_ - v * tau > 0.0:
+        plan = plan_throw(profile, object_name, bucket=bucket, height=height, range_=range_ - v * tau,
+                          arm_speed=arm_speed, model=model)
+        carried = v * tau
+        plan.target_range_m = range_
+        plan.target_landing_m = (plan.target_landing_m or 0.0) + carried
+        plan.predicted_range_m = plan.predicted_range_m + carried
+        plan.notes.insert(0, f"the arm carries the release {100 * carried:.1f} cm further (v {v:.2f} m/s x the "
+                             f"release delay {1e3 * tau:.0f} ms): the flight is asked for a stationary range "
+                             f"{range_ - carried:.3f} m")
+    else:
+        plan = plan_throw(profile, object_name, bucket=bucket, height=height, range_=range_, arm_speed=arm_speed,
+                          model=model)
+    plan.planner = "flickctl"
+    plan.notes.insert(0, "planner 'flickctl': an explicit target is planned by the calibrated look-up (the odds "
+                         "are for a bucket)")
+    return plan
 
 
 def _fin(v) -> float | None:

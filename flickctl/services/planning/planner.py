@@ -45,6 +45,14 @@ class Plan:
     target_range_m: float | None = None  # the requested stationary range (stationary_range_m is the flight's)
     target_landing_m: float | None = None  # where the requested flight would land at this arm speed (R + v·T, drag)
     approach_speed_mps: float | None = None  # the fingertip's speed into the object (the scoop): arm.approach_speed
+    planner: str = "model"  # which planner made it: flickctl (the odds), paper (the baseline), model (the cascade)
+    p_success: float | None = None  # planner flickctl: P(scoop)·P(clears the bar)·P(lands inside the opening)
+    p_scoop: float | None = None
+    p_scoop_sd: float | None = None  # the scoop posterior's standard deviation (the search ranks by mean − sd)
+    p_clear: float | None = None
+    p_land: float | None = None
+    landing_sigma_m: float | None = None  # the forward model's spread of the landing point
+    candidates: list[dict] = field(default_factory=list)  # planner flickctl: the best commands, best first
 
     def to_dict(self) -> dict:
         return asdict(self)

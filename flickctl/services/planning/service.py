@@ -13,7 +13,6 @@ from ...errors import PlanningError, ProfileError
 from ...support.provenance import provenance
 from .planner import plan_throw
 
-
 #: the planners a plan, a throw or a campaign can name (issue 16)
 PLANNERS = ("flickctl", "paper", "model")
 
@@ -44,7 +43,8 @@ def load_model(lp: LoadedProfile, *, required: bool = False):
 
 def make_plan(profile: str | os.PathLike | LoadedProfile | None, object_name: str, *, bucket: str | None = None,
               height: float | None = None, range_: float | None = None, arm_speed: float | None = None,
-              model=None, require_model: bool = False, drag: bool = True, planner: str = "flickctl") -> dict:
+              model=None, require_model: bool = False, drag: bool = True, planner: str = "flickctl",
+              store=None) -> dict:
     """Plan a throw and return it as a JSON-ready dict. ``planner``: ``flickctl`` (the default: the command with
     the highest odds, :func:`.odds.plan_odds`), ``paper`` (the paper's two steps, :func:`.paper.plan_paper`) or
     ``model`` (the calibrated look-up cascade, :func:`.planner.plan_throw`)."""
@@ -64,7 +64,7 @@ def make_plan(profile: str | os.PathLike | LoadedProfile | None, object_name: st
         elif planner == "flickctl" and model is not None and drag:  # --no-drag: the cascade without its drag term
             from .odds import odds_models, plan_odds
 
-            tumble, scoop = odds_models(lp)
+            tumble, scoop = odds_models(lp, model=model, store=store)
             plan = plan_odds(lp.profile, object_name, bucket=bucket, height=height, range_=range_,
                              arm_speed=arm_speed, model=model, tumble=tumble, scoop=scoop)
         else:
