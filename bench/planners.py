@@ -107,10 +107,13 @@ def pairs(trials: list[dict]) -> list[tuple[float, bool]]:
 
 def reliability(preds: list[tuple[float, bool]]) -> list[str]:
     """The reliability table: per bin of predicted p_success, the observed rate against the Wilson 95 % interval
-    of the bin's mean prediction (issue 16: inside it in every bin of at least 20 trials)."""
+    of the bin's mean prediction (issue 16's check, in every bin of at least 20 trials: the interval of mean·n
+    successes in n, the mean's count rounded to a whole trial, as Wilson's interval is for counts), and the standard
+    reading beside it (the mean prediction inside the Wilson interval of the observed count)."""
     lines = ["", f"reliability of flickctl's odds over {len(preds)} bucket trials:", "",
-             "| p_success bin | trials | mean predicted | observed | Wilson 95 % of the mean prediction | inside |",
-             "|---|---|---|---|---|---|"]
+             "| p_success bin | trials | mean predicted | observed | Wilson 95 % of the mean prediction | observed "
+             "inside | Wilson 95 % of the observed | mean inside |",
+             "|---|---|---|---|---|---|---|---|"]
     for lo_b, hi_b in BINS:
         sel = [(p, o) for p, o in preds if lo_b <= p < hi_b]
         if not sel:
@@ -118,21 +121,13 @@ def reliability(preds: list[tuple[float, bool]]) -> list[str]:
         n = len(sel)
         mp = float(np.mean([p for p, _ in sel]))
         obs = sum(o for _, o in sel)
-        lo, hi = wilson_p(mp, n)
-        ok = lo <= obs / n <= hi
+        lo, hi = wilson(round(mp * n), n)
+        lo_o, hi_o = wilson(obs, n)
+        few = "" if n >= 20 else " (under 20 trials)"
         lines.append(f"| {lo_b:.2f}-{min(hi_b, 1):.2f} | {n} | {mp:.3f} | {obs}/{n} = {obs / n:.3f} | "
-                     f"[{lo:.3f}, {hi:.3f}] | {'yes' if ok else 'NO'}{'' if n >= 20 else ' (under 20 trials)'} |")
+                     f"[{lo:.3f}, {hi:.3f}] | {'yes' if lo <= obs / n <= hi else 'NO'}{few} | "
+                     f"[{lo_o:.3f}, {hi_o:.3f}] | {'yes' if lo_o <= mp <= hi_o else 'NO'}{few} |")
     return lines
-
-
-def wilson_p(p: float, n: int, z: float = 1.96) -> tuple[float, float]:
-    """The Wilson 95 % interval of a rate p over n trials (p need not be k/n: a bin's mean prediction)."""
-    if n == 0:
-        return 0.0, 1.0
-    d = 1 + z * z / n
-    c = (p + z * z / (2 * n)) / d
-    h = z * math.sqrt(p * (1 - p) / n + z * z / (4 * n * n)) / d
-    return max(0.0, c - h), min(1.0, c + h)
 
 
 def reliability_figure(preds: list[tuple[float, bool]], path: str) -> None:
@@ -150,7 +145,7 @@ def reliability_figure(preds: list[tuple[float, bool]], path: str) -> None:
         n = len(sel)
         mp = float(np.mean([p for p, _ in sel]))
         obs = sum(o for _, o in sel) / n
-        lo, hi = wilson_p(mp, n)
+        lo, hi = wilson(round(mp * n), n)
         ax.plot([mp, mp], [lo, hi], color="tab:blue", lw=6, alpha=0.3)
         ax.plot(mp, obs, "o", color="tab:red" if not lo <= obs <= hi else "black")
         ax.annotate(f"n={n}", (mp, obs), textcoords="offset points", xytext=(6, -12), fontsize=8)
@@ -211,6 +206,11 @@ def sensitivity_c0(src: Path, tmp: Path, store: Path, seed: int, trials: int, wo
              "outcome": (r["result"] or {}).get("outcome")} for r in rows]
 
 
+def _cleared(clearance) -> bool:
+    """A plan said its flight clears the bar: a clearance of 0 or more (None: no bar, or it never reaches it)."""
+    return clearance is not None and clearance >= 0.0
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__)
     ap.add_argument("--trials", type=int, default=None)
@@ -223,6 +223,7 @@ def main() -> None:
     ap.add_argument("--sensitivity-trials", type=int, default=3, help="Trials per cell of the paper at c = 0 (0: "
                     "none).")
     ap.add_argument("--reliability", nargs="+", default=None, help="Pool these --pairs files; no campaign is run.")
+    ap.add_argument("--planners", default=",".join(PLANNERS), help="Comma-separated, of paper and flickctl.")
     ap.add_argument("--figure", default=None, help="With --reliability: draw the reliability diagram here (PNG).")
     ap.add_argument("--seed", type=int, default=None)
     args = ap.parse_args()
@@ -245,15 +246,16 @@ def main() -> None:
         print(s, flush=True)
         lines.append(s)
 
-    t2 = {p: run(Path(args.campaign), tmp, store, args.seed, p, args.trials, args.workers) for p in PLANNERS}
+    planners = tuple(p for p in PLANNERS if p in args.planners.split(","))
+    t2 = {p: run(Path(args.campaign), tmp, store, args.seed, p, args.trials, args.workers) for p in planners}
     say(f"# planners at base seed {args.seed} ({args.campaign})")
     say("")
-    say("| object | bucket | " + " | ".join(f"{p} in | {p} failures" for p in PLANNERS) + " |")
-    say("|---|---|" + "---|---|" * len(PLANNERS))
-    cells = sorted({(t["cell"], t["object"], t["target"].get("bucket")) for t in t2["paper"]})
+    say("| object | bucket | " + " | ".join(f"{p} in | {p} failures" for p in planners) + " |")
+    say("|---|---|" + "---|---|" * len(planners))
+    cells = sorted({(t["cell"], t["object"], t["target"].get("bucket")) for t in t2[planners[0]]})
     for ci, obj, b in cells:
         row = f"| {obj} | {b} |"
-        for p in PLANNERS:
+        for p in planners:
             ts = [t for t in t2[p] if t["cell"] == ci]
             k = sum(t["outcome"] == "in_bucket" for t in ts)
             lo, hi = wilson(k, len(ts))
@@ -264,7 +266,7 @@ def main() -> None:
             row += f" {k}/{len(ts)} [{lo:.2f}, {hi:.2f}] | {', '.join(f'{o} {n}' for o, n in fails.items()) or '-'} |"
         say(row)
     tot = ""
-    for p in PLANNERS:
+    for p in planners:
         k = sum(t["outcome"] == "in_bucket" for t in t2[p])
         n = len(t2[p])
         lo, hi = wilson(k, n)
@@ -272,34 +274,35 @@ def main() -> None:
     say(f"\ntotal:{tot}")
     # the flickctl plans that said 'clears' and hit the bar (issue 12's acceptance)
     bad = sum(1 for t in t2["flickctl"] if t["outcome"] == "hit_bar"
-              and ((t["result"].get("plan") or {}).get("bar_clearance_m") or -1) >= 0)
+              and _cleared((t["result"].get("plan") or {}).get("bar_clearance_m")))
     say(f"flickctl hit_bar from a plan that said it clears: {bad}")
     camp_prof = Path(yaml.safe_load(Path(args.campaign).read_text())["profile"])
     camp_prof = camp_prof if camp_prof.is_absolute() else (Path(args.campaign).parent / camp_prof).resolve()
-    say("\npaper: its target and what the calibration flicks say its (clipped) command flies (stationary):\n")
-    say("| object | bucket | target H / R m | command alpha_i / alpha_f deg | calibrated H / R m |")
-    say("|---|---|---|---|---|")
-    for _, line in sorted(paper_forward(camp_prof, t2["paper"]).items()):
-        say(line)
-    if args.sensitivity_trials > 0:
-        sens = sensitivity_c0(Path(args.campaign), tmp, store, args.seed, args.sensitivity_trials, args.workers)
-        k = sum(s["in"] for s in sens)
-        lo, hi = wilson(k, len(sens))
-        kinds: dict[str, int] = {}
-        for s_ in sens:
-            if not s_["in"]:
-                kinds[str(s_["outcome"])] = kinds.get(str(s_["outcome"]), 0) + 1
-        say(f"\nsensitivity (not the baseline): paper with f queried at c = 0, {args.sensitivity_trials} trials a "
-            f"cell: {k}/{len(sens)} [{lo:.3f}, {hi:.3f}]; failures "
-            + (", ".join(f"{o} {n}" for o, n in sorted(kinds.items())) or "-"))
+    if "paper" in t2:
+        say("\npaper: its target and what the calibration flicks say its (clipped) command flies (stationary):\n")
+        say("| object | bucket | target H / R m | command alpha_i / alpha_f deg | calibrated H / R m |")
+        say("|---|---|---|---|---|")
+        for _, line in sorted(paper_forward(camp_prof, t2["paper"]).items()):
+            say(line)
+        if args.sensitivity_trials > 0:
+            sens = sensitivity_c0(Path(args.campaign), tmp, store, args.seed, args.sensitivity_trials, args.workers)
+            k = sum(s["in"] for s in sens)
+            lo, hi = wilson(k, len(sens))
+            kinds: dict[str, int] = {}
+            for s_ in sens:
+                if not s_["in"]:
+                    kinds[str(s_["outcome"])] = kinds.get(str(s_["outcome"]), 0) + 1
+            say(f"\nsensitivity (not the baseline): paper with f queried at c = 0, {args.sensitivity_trials} trials a "
+                f"cell: {k}/{len(sens)} [{lo:.3f}, {hi:.3f}]; failures "
+                + (", ".join(f"{o} {n}" for o, n in sorted(kinds.items())) or "-"))
     if not args.no_table1:
-        t1 = {p: run(Path(args.table1), tmp, store, args.seed, p, None, args.workers) for p in PLANNERS}
-        say("\n| Table I row | v m/s | H=R m | " + " | ".join(f"{p} H MAE cm | {p} R MAE cm" for p in PLANNERS) + " |")
-        say("|---|---|---|" + "---|---|" * len(PLANNERS))
-        for ci in sorted({t["cell"] for t in t1["paper"]}):
-            tg = next(t["target"] for t in t1["paper"] if t["cell"] == ci)
+        t1 = {p: run(Path(args.table1), tmp, store, args.seed, p, None, args.workers) for p in planners}
+        say("\n| Table I row | v m/s | H=R m | " + " | ".join(f"{p} H MAE cm | {p} R MAE cm" for p in planners) + " |")
+        say("|---|---|---|" + "---|---|" * len(planners))
+        for ci in sorted({t["cell"] for t in t1[planners[0]]}):
+            tg = next(t["target"] for t in t1[planners[0]] if t["cell"] == ci)
             row = f"| {ci + 1} | {tg.get('arm_speed_mps', 0):.1f} | {tg.get('height_m', 0):.2f} |"
-            for p in PLANNERS:
+            for p in planners:
                 ts = [t for t in t1[p] if t["cell"] == ci and t["result"].get("max_height_m") is not None]
                 he = [abs(t["result"]["max_height_m"] - t["result"]["plan"]["target_height_m"]) for t in ts]
                 re_ = [abs(t["result"]["landing_x_m"] - t["result"]["plan"]["target_landing_m"]) for t in ts
@@ -307,7 +310,7 @@ def main() -> None:
                 row += f" {100 * np.mean(he):.1f} | {100 * np.mean(re_):.1f} |" if he and re_ else " - | - |"
             say(row)
     say("")
-    for p in PLANNERS:
+    for p in planners:
         prof = Path(yaml.safe_load(Path(args.campaign).read_text())["profile"])
         p50, p99 = latency(str(prof if prof.is_absolute() else Path(args.campaign).parent / prof), p)
         say(f"plan latency {p}: p50 {p50:.3f} ms, p99 {p99:.3f} ms (warm, disc24 -> bucket1)")

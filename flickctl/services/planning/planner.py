@@ -11,7 +11,7 @@ parameters: without a model it reports them as not available.
 from __future__ import annotations
 
 import math
-from dataclasses import asdict, dataclass, field
+from dataclasses import dataclass, field, fields
 
 import numpy as np
 
@@ -55,7 +55,13 @@ class Plan:
     candidates: list[dict] = field(default_factory=list)  # planner flickctl: the best commands, best first
 
     def to_dict(self) -> dict:
-        return asdict(self)
+        """A JSON-ready copy (the fields hold plain values; lists and dicts are copied one level, which is all they
+        nest: ``asdict``'s deep copy was most of a warm flickctl plan's time)."""
+        d = {f.name: getattr(self, f.name) for f in fields(self)}
+        d["parabola"] = dict(self.parabola)
+        d["notes"] = list(self.notes)
+        d["candidates"] = [dict(c) for c in self.candidates]
+        return d
 
     @property
     def alpha_i(self) -> float | None:

@@ -78,9 +78,25 @@ def make_plan(profile: str | os.PathLike | LoadedProfile | None, object_name: st
     # predicted_range_m is where the commanded flight lands (R + v·T with the drag allowance), not its stationary
     # range; the same value under the name that says so
     out["predicted_landing_m"] = out["predicted_range_m"]
-    out["provenance"] = provenance(profile_hash=lp.hash, model_hash=plan.finger_model)
+    out["provenance"] = provenance(profile_hash=_profile_hash(lp.profile), model_hash=plan.finger_model)
     out["profile"] = str(lp.path)
     return out
+
+
+_HASHES: dict[int, tuple[object, str]] = {}
+
+
+def _profile_hash(profile) -> str:
+    """``profile.content_hash()``, once per profile object: a Profile is frozen, so its hash cannot change, and
+    hashing its JSON dump is most of a warm plan's time (0.4 of 0.5 ms)."""
+    hit = _HASHES.get(id(profile))
+    if hit is not None and hit[0] is profile:
+        return hit[1]
+    if len(_HASHES) > 64:
+        _HASHES.clear()
+    h = profile.content_hash()
+    _HASHES[id(profile)] = (profile, h)
+    return h
 
 
 def planned_angles(profile: LoadedProfile, plan: dict) -> tuple[float, float]:
