@@ -132,3 +132,72 @@ def test_flickctl_plan_reports_its_odds(lab):
     assert len(plan["candidates"]) == 5
     ps = [c["p_success"] for c in plan["candidates"]]
     assert ps == sorted(ps, reverse=True)
+
+
+def _scoop_store(path, model_hash: str, outcomes: list[str], alpha_i_deg: float, obj: str = "disc24") -> None:
+    from flickctl.support.store import open_store
+
+    planned = [{"trial_index": i, "cell_index": 0, "object": obj, "target": {"bucket": "bucket1"}, "seed": i}
+               for i in range(len(outcomes))]
+    with open_store(path) as st:
+        cid = st.create_campaign(name="scoops", campaign_file=None, campaign_yaml="a: 1", profile_path=None,
+                                 profile_hash=None, model_hash=model_hash, code_version=None, backend="sim",
+                                 base_seed=0, planned=planned, snapshot={"model": {"hash": model_hash}})
+        for p, o in zip(planned, outcomes, strict=True):
+            st.record_trial(cid, p, {"outcome": o, "object": obj, "alpha_i_deg": alpha_i_deg,
+                                     "approach_speed_mps": 0.5}, 1.0)
+
+
+def test_store_trials_of_this_model_feed_the_scoop_model(lab, tmp_path):
+    model = load_model(lab, required=True)
+    _, base = odds.odds_models(lab)
+    m0, s0 = base.p("disc24", "disc", 0.5, [31.0])
+    ours, other = tmp_path / "ours.sqlite", tmp_path / "other.sqlite"
+    _scoop_store(ours, model.hash, ["scoop_failed"] * 48 + ["dropped"] * 12 + ["in_bucket"] * 4, 31.0)
+    _scoop_store(other, "another-finger", ["scoop_failed"] * 20, 31.0)
+    _, fed = odds.odds_models(lab, model=model, store=ours)
+    m1, s1 = fed.p("disc24", "disc", 0.5, [31.0])
+    assert m1[0] < m0[0] - 0.3  # 60 failures of 64 at this alpha_i pull P(scoop) down
+    assert s1[0] > s0[0]  # and the posterior is no longer sure
+    # a campaign planned with another finger model (another flick key) says nothing about this finger's scoop
+    _, fed_other = odds.odds_models(lab, model=model, store=other)
+    assert fed_other.p("disc24", "disc", 0.5, [31.0])[0][0] == pytest.approx(m0[0])
+    # the odds planner then stays away from the alpha_i the store says fails
+    best = odds.best_commands(lab.profile, "disc24", "bucket1", model, tumble=None, scoop=fed)
+    assert all(abs(math.degrees(a) - 31.0) >= 3.0 for a in best.alpha_i)
+
+
+def test_the_search_ranks_by_the_scoop_posterior_spread(lab):
+    model = load_model(lab, required=True)
+    tumble, _ = odds.odds_models(lab)
+    # alpha_i 22-26°: 30 of 40 scooped at each degree; 35°: 4 of 5. The seldom-tried 35° has the higher mean but a
+    # wide posterior; both bands reach bucket1 with certainty otherwise
+    rows = [("disc24", "disc", 0.5, a, 30, 40) for a in (22.0, 23.0, 24.0, 25.0, 26.0)]
+    rows.append(("disc24", "disc", 0.5, 35.0, 4, 5))
+    scoop = odds.ScoopModel(rows=rows, prior_n=0.5)
+    fm = odds.ForwardModel(lab.profile, "disc24", model.flights, tumble=tumble, scoop=scoop).for_bucket("bucket1")
+    v = fm.centre_speed(np.radians([35.0, 24.0]), np.radians([-10.0, -8.0]))
+    pair = fm.evaluate(np.radians([35.0, 24.0]), np.radians([-10.0, -8.0]), v, [0.5, 0.5])
+    assert pair.p_scoop[0] > pair.p_scoop[1] + 0.03  # the mean prefers 35°
+    assert pair.p_scoop_sd[0] > 0.12 > 0.05 > pair.p_scoop_sd[1]
+    best = odds.best_commands(lab.profile, "disc24", "bucket1", model, tumble=tumble, scoop=scoop)
+    assert best.p_scoop_sd[0] < 0.1 and abs(math.degrees(best.alpha_i[0]) - 35.0) > 4.0
+    # the plan reports the mean (the calibrated odds), not the lower bound it ranked by
+    assert best.p_success[0] == pytest.approx(best.p_scoop[0] * best.p_clear[0] * best.p_land[0])
+    assert best.p_success_low[0] < best.p_success[0]
+
+
+def test_explicit_target_aims_short_by_the_arm_travel_to_the_release(lab):
+    model = load_model(lab, required=True)
+    tumble, scoop = odds.odds_models(lab)
+    still = odds.plan_odds(lab.profile, "disc24", height=0.5, range_=0.5, arm_speed=0.0, model=model,
+                           tumble=tumble, scoop=scoop)
+    moving = odds.plan_odds(lab.profile, "disc24", height=0.5, range_=0.5, arm_speed=1.0, model=model,
+                            tumble=tumble, scoop=scoop)
+    assert not any("carries the release" in n for n in still.notes)
+    note = next(n for n in moving.notes if "carries the release" in n)
+    tau_ms = float(note.split("release delay ")[1].split(" ms")[0])
+    assert 15 <= tau_ms <= 45  # the placed flicks' release delay
+    asked = float(note.split("stationary range ")[1].split(" m")[0])
+    assert asked == pytest.approx(0.5 - 1.0 * tau_ms / 1e3, abs=0.0015)
+    assert moving.target_range_m == pytest.approx(0.5)
