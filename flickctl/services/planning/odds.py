@@ -284,6 +284,20 @@ class ForwardModel:
         trained = [o for o in profile.objects.values() if o.trained] or [self.obj]
         self.cal_obj = trained[0]  # the calibration flicks' object geometry (the training discs share it)
 
+    def fit_spread(self, ai: np.ndarray, af: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """(apex, stationary range) standard deviations [m] of the local fit at each command: how far the
+        calibration flicks near it stray from the fit when they are left out of it (:func:`fit_residuals`),
+        smoothed by the same local fit over their squares. Small inside the sampled box (about 0.2 and 1 cm), larger
+        where the fit extrapolates or the flicks scatter (the steep corner of the box)."""
+        table = fit_residuals(self.flights)
+        if table is None:
+            return np.zeros(len(ai)), np.zeros(len(ai))
+        v = table.forward_batch(self.obj.mass, ai, af, cols=(3, 4))
+        if v is None:
+            return np.zeros(len(ai)), np.zeros(len(ai))
+        v = np.maximum(v, 0.0)
+        return np.sqrt(v[:, 0]), np.sqrt(v[:, 1])
+
     def stationary(self, ai: np.ndarray, af: np.ndarray):
         """(apex, range, c, φ) of the calibration flicks' local fit for each command; φ 2/π when not stored."""
         f = self.flights.forward_batch(self.obj.mass, ai, af, cols=(3, 4, 5, 6))
@@ -335,12 +349,13 @@ class ForwardModel:
         b = self._bucket
         # landing: where the path comes down through the rim plane
         land = _crossing(x, z, b.rim_height)
-        sig_land = np.sqrt(SPREAD["land_m"] ** 2 + (SPREAD["land_per_mps"] * v) ** 2 + 0.0125 ** 2)
+        s_h, s_r = self.fit_spread(ai, af)
+        sig_land = np.sqrt(SPREAD["land_m"] ** 2 + (SPREAD["land_per_mps"] * v) ** 2 + 0.0125 ** 2 + s_r ** 2)
         half = b.opening_diameter / 2
         p_land = _phi((b.range + half - land) / sig_land) - _phi((b.range - half - land) / sig_land)
         # the bar: the body's lowest point where it is over the bar's x-span, at the attitude the tumble model gives
         bar = p.cell.bar
-        sig_z = np.full(ai.shape, math.hypot(SPREAD["apex_m"], 0.002))
+        sig_z = np.sqrt(SPREAD["apex_m"] ** 2 + 0.002 ** 2 + s_h ** 2)
         p_clear = np.ones(ai.shape)
         clear = np.full(ai.shape, np.inf)
         if p.cell.bar is not None:
@@ -412,6 +427,41 @@ class ForwardModel:
     def for_bucket(self, bucket: str) -> ForwardModel:
         self._bucket = self.profile.cell.bucket(bucket)
         return self
+
+
+#: folds of the cross-fitted residuals of the local fit (each flick predicted by the fit over the other 4/5)
+RESIDUAL_FOLDS = 5
+
+
+def fit_residuals(flights):
+    """The calibration flicks with their cross-fitted squared residuals, as a flight table of rows (m, α_i, α_f,
+    r_apex², r_range²): each flick's apex and stationary range predicted by the local fit over the other folds
+    (every fifth flick, by row) and subtracted from what it flew. Cached per table; None without enough flicks."""
+    from ..calibration.flights import CalibrationFlights
+
+    key = ("resid", id(flights))
+    hit = _CACHE.get(key)
+    if hit is not None and hit[0] is flights:
+        return hit[1]
+    rows = np.asarray(flights.rows, dtype=float)
+    ok = np.all(np.isfinite(rows[:, :5]), axis=1)
+    rows = rows[ok]
+    out = None
+    if len(rows) >= 8 * RESIDUAL_FOLDS:
+        res = np.full((len(rows), 2), np.nan)
+        fold = np.arange(len(rows)) % RESIDUAL_FOLDS
+        for f in range(RESIDUAL_FOLDS):
+            train = CalibrationFlights(rows[fold != f][:, :5])
+            for m in np.unique(rows[fold == f, 0]):
+                sel = np.flatnonzero((fold == f) & (rows[:, 0] == m))
+                pred = train.forward_batch(float(m), rows[sel, 1], rows[sel, 2], cols=(3, 4))
+                if pred is not None:
+                    res[sel] = rows[sel, 3:5] - pred
+        good = np.all(np.isfinite(res), axis=1)
+        if good.sum() >= 24:
+            out = CalibrationFlights(np.column_stack([rows[good, :3], res[good] ** 2]))
+    _CACHE[key] = (flights, out)
+    return out
 
 
 def _drag_unit(vx0, vz0, t):
