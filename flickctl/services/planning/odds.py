@@ -103,7 +103,7 @@ class ScoopModel:
         for t in trials:
             res = t.get("result") or {}
             name = t.get("object") or res.get("object")
-            if name not in profile.objects or res.get("outcome") in (None, "aborted"):
+            if not isinstance(name, str) or name not in profile.objects or res.get("outcome") in (None, "aborted"):
                 continue
             v, ai = res.get("approach_speed_mps"), res.get("alpha_i_deg")
             if v is None or ai is None:
@@ -365,7 +365,6 @@ class ForwardModel:
             sig_th = np.radians(SPREAD["pitch_deg"]) + s_rate * t_bar
             nodes = ((-math.sqrt(3.0), 1 / 6), (0.0, 2 / 3), (math.sqrt(3.0), 1 / 6))
             p_clear = np.zeros(ai.shape)
-            clear = None
             # the body over the bar: a dense window of samples round the time the centre of mass is at the bar
             a_max = math.hypot(self.obj.footprint_length / 2, self.obj.thickness / 2) + math.hypot(*self.obj.com_offset)
             vx_bar = np.maximum(0.2, np.gradient(x, axis=1).max(axis=1) / np.maximum(t[:, 1] - t[:, 0], 1e-9))
@@ -378,6 +377,7 @@ class ForwardModel:
                 if th0 is None:
                     m = _bar_margin_radius(xw, zw, bar, self.obj.half_size)
                 else:
+                    assert w is not None  # the tumble model gives both
                     theta = th0[:, None] + w[:, None] * tw + (u * sig_th)[:, None]
                     m = _bar_margin(xw, zw, theta, bar, self.obj)
                 m = np.where(short, -np.inf, m)
