@@ -266,7 +266,8 @@ def _video_hook(recorder):
 def _predicted_path(plan: dict) -> list[tuple[float, float]]:
     from ..domain.ballistics import planned_flight
 
-    c = float(plan.get("launch_c_m", plan["parabola"]["c"]))
+    c = plan.get("launch_c_m")
+    c = float(plan["parabola"]["c"] if c is None else c)
     path = planned_flight(plan["predicted_height_m"], plan["stationary_range_m"], c, plan["arm_speed_mps"],
                           plan.get("drag_k_per_m", 0.0))
     return [(float(x), float(z)) for x, z in zip(path[:, 1], path[:, 2], strict=True)]

@@ -685,7 +685,9 @@ def plan_odds(profile, object_name: str, *, bucket: str | None = None, height: f
         object=object_name, mass_kg=obj.mass, bucket=b.name, target_height_m=H, stationary_range_m=R,
         flight_time_s=t, arm_speed_mps=float(best.arm_speed[j]), predicted_height_m=H,
         predicted_range_m=float(best.landing[j]), bar_clearance_m=clear,
-        enters_bucket=bool(clear is not None and clear >= 0 and best.p_land[j] >= 0.5), parabola={},
+        enters_bucket=bool(clear is not None and clear >= 0 and best.p_land[j] >= 0.5),
+        # the chosen command's predicted stationary flight (apex H, range R, launch height c), as every plan records
+        parabola=ballistics.parabola_from_height_range(H, R, min(c, H - 0.01)).as_dict(),
         alpha_i_deg=math.degrees(best.alpha_i[j]), alpha_f_deg=math.degrees(best.alpha_f[j]),
         finger_model=model.hash, notes=notes, drag_k_per_m=float(best.k[j]), launch_c_m=c, target_range_m=R,
         target_landing_m=b.range, approach_speed_mps=float(best.approach_speed[j]), planner="flickctl",
