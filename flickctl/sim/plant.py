@@ -639,7 +639,8 @@ class BulletPlant(Backend):
         reference samples every physics step, the fast plant once per control period, so that the path's fit
         weighs its whole flight evenly whatever the step) and at the landing."""
         f = self.flight
-        contacts = {pt[2] for pt in self._getContactPoints(self.obj)}
+        points = self._getContactPoints(self.obj)
+        contacts = {pt[2] for pt in points}
         self._contacts = contacts
         pos, _ = self._getBasePositionAndOrientation(self.obj)
         if contacts & self.finger_bodies:
@@ -656,11 +657,15 @@ class BulletPlant(Backend):
             return  # never touched the finger yet
         if f.release_t is None:
             f.release_t = f.last_finger_contact_t
-        # landing: first contact with table, bar or a bucket after release
+        # landing: first contact with table, bar or a bucket after release. pybullet also reports speculative
+        # points, up to its contact-breaking threshold *apart* (positive distance, no force): an object passing
+        # 1 mm above the bar's edge is not touching it. A point lands the object only if the bodies touch
+        # (signed distance <= 0) or push on each other (normal force > 0).
         landing = None
-        for body in contacts:
-            landing = self._landing_names.get(body)
-            if landing is not None:
+        for pt in points:
+            name = self._landing_names.get(pt[2])
+            if name is not None and (pt[8] <= 0.0 or pt[9] > 0.0):
+                landing = name
                 break
         if sample or landing is not None:
             f.samples.append((self.t, pos[0], pos[1], pos[2]))
