@@ -4,7 +4,6 @@
 name: lab
 
 cell:
-  table_height: 75 cm          # assumption: a standard lab bench; only the rendering uses it
   bar:
     x: 60 cm                   # assumption: the paper gives only the bar's height; placed between flick point and bucket 1
     height: 50 cm              # paper, Sec. IV-C
@@ -34,12 +33,10 @@ arm:
 finger:
   geometry:                    # links of the lab's public five-bar fingers (about 50 mm and 35 mm, ~100 mm tip)
     proximal: 50 mm
-    crank: 35 mm
     distal: 40 mm              # elbow to the L's inner corner; with the blade a 110 mm tip
     blade_length: 70 mm        # as long as the 70 mm discs: a scooped disc lies on the blade, not on its edge
     blade_angle: -17 deg       # alpha_s(alpha_i) = 30.5-45.2 deg (paper 29.7-43.3 deg); at -10 deg (28.6-42.5 deg) the
                                # flicks came out too flat: none reached the paper's H = R = 30-50 cm (Table I rows 1-3)
-    wall_angle: 90 deg
     blade_thickness: 3.5 mm    # a 1.5 mm blade plus pybullet's 1 mm link collision margin on each side
     width: 50 mm
     wall_height: 20 mm
@@ -67,7 +64,7 @@ contact:
                                # grippy end, first chosen when the slow (0.3 m/s) scoop needed the far edge to grip. The
                                # 0.5 m/s scoop was mapped at 0.4 and 0.8 too (simulation/README.md)
   finger_friction: 0.3         # assumption: a smooth (polished aluminium or PTFE-taped) blade against PLA
-                               # Eq. (1)'s pre-check (flickctl/scoop.py) uses this blade friction as it is, not a value
+                               # Eq. (1)'s pre-check (flickctl/domain/scoop.py) uses this blade friction as it is, not a value
                                # refitted to the plant: tan(alpha*) = 1/0.3, alpha* = 73 deg (simulation/README.md)
   restitution: 0.0
 

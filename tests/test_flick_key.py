@@ -17,7 +17,7 @@ from pathlib import Path
 import pytest
 
 from flickctl.api import calibration_train, load_model, make_plan
-from flickctl.domain.profile import LoadedProfile, load_profile, parse_profile
+from flickctl.domain.profile import REMOVED_KEYS, LoadedProfile, fields_hash, load_profile, parse_profile
 from flickctl.errors import FlickctlError, ModelUnavailable
 from flickctl.services.calibration.dataset import flick_basis
 from flickctl.services.calibration.model import LearnedFingerModel
@@ -59,16 +59,14 @@ def variant(data: dict, *edits) -> dict:
 
 
 def move_the_cell(d: dict) -> None:
-    """Everything the key leaves out, changed at once: name, bar, buckets, table, planner, catalog, descriptions,
-    arm.max_speed and follow_through, corner_friction."""
+    """Everything the key leaves out, changed at once: name, bar, buckets, planner, catalog, descriptions,
+    arm.max_speed and follow_through."""
     d["name"] = "cell2"
     d["cell"]["bar"].update(x="45 cm", height="60 cm", thickness="3 cm")
-    d["cell"]["table_height"] = "90 cm"
     d["cell"]["buckets"] = [{"name": "near", "range": "100 cm", "opening_diameter": "20 cm", "rim_height": "8 cm"},
                             {"name": "far", "range": "125 cm", "opening_diameter": "20 cm", "rim_height": "8 cm"}]
     d["planner"].update(bar_clearance_margin="12 cm")
     d["arm"].update(max_speed="2 m/s", follow_through="0.3 s")
-    d["contact"]["corner_friction"] = 0.9
     d["objects"]["disc24"].update(description="renamed in the catalog", trained=False)
     d["objects"].pop("carton")
     d["objects"]["coaster"] = {"shape": "disc", "diameter": "90 mm", "thickness": "6 mm", "mass": "20 g"}
@@ -82,8 +80,10 @@ def test_the_shipped_model_records_the_key_of_the_shipped_profile_and_dataset():
     model = load_model(lp, required=True)
     basis = flick_basis(CAL / "flicks.csv")
     assert basis["objects"] == ["disc14", "disc24", "disc33", "disc43"] and basis["simulated"]
-    assert model.flick_key["hash"] == flick_key(lp.profile, basis)["hash"]
-    fields = model.flick_key["fields"]
+    # keyed before finger.geometry.crank and wall_angle were removed (read by nothing): the key without them
+    fields = {k: v for k, v in model.flick_key["fields"].items() if k not in REMOVED_KEYS}
+    assert sorted(set(model.flick_key["fields"]) - set(fields)) == ["finger.geometry.crank", "finger.geometry.wall_angle"]
+    assert fields_hash(fields) == flick_key(lp.profile, basis)["hash"]
     # the fields that shape a flick are recorded with their values, the others are not
     p = lp.profile
     assert fields["finger.torque_limit"] == p.finger.torque_limit == pytest.approx(0.475)

@@ -138,7 +138,7 @@ def test_threshold_for_0_6_is_about_59_deg():
 def test_the_precheck_uses_the_real_blade_friction_and_the_approach_speed():
     prof = load_profile(LAB).profile
     mu = prof.contact.finger_friction
-    assert prof.contact.corner_friction is None  # nothing refitted to the plant
+    assert "corner_friction" not in type(prof.contact).model_fields  # removed: nothing refitted to the plant
     pc = scoop_precheck(prof, "disc24", math.radians(30))
     assert pc.friction == mu
     assert pc.critical_alpha == pytest.approx(math.atan(1 / mu))

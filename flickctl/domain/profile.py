@@ -105,9 +105,6 @@ class Bucket(_Model):
 
 
 class Cell(_Model):
-    table_height: Annotated[PositiveLength, _len_max(1.5, "a lab bench is 0.7-1.1 m high")] = Field(
-        0.75, description="Height of the table top above the floor [m]; the flick frame's z = 0 is the table top."
-    )
     bar: Bar = Field(description="The horizontal bar the object must clear.")
     buckets: list[Bucket] = Field(min_length=1, description="Target buckets, beyond the bar.")
 
@@ -172,23 +169,19 @@ _LINK_WHY = "a 0.5 kg link at 10 cm already takes the motor's whole ~0.5 N·m to
 class FiveBar(_Model):
     """A parallelogram five-bar: both motors on one axis (the TCP).
 
-    Motor 1 drives the proximal link (length ``proximal``) at absolute angle θ1. Motor 2 drives a crank (length
-    ``crank``) at absolute angle θ2; the coupler and the distal link close the parallelogram, so the distal link is
-    parallel to the crank and its absolute angle is θ2. The distal link carries the L-shaped fingertip.
+    Motor 1 drives the proximal link (length ``proximal``) at absolute angle θ1. Motor 2 drives a crank at absolute
+    angle θ2; the coupler and the distal link close the parallelogram, so the distal link is parallel to the crank
+    and its absolute angle is θ2 whatever the crank's length (which is why the profile has none: see
+    ``REMOVED_FIELDS``). The distal link carries the L-shaped fingertip, its wall at a right angle to the blade.
     """
 
     # defaults of angles are unit strings: file data is validated with its defaults, and a bare angle is an error there
     proximal: FingerLink = Field(0.05, description="Proximal link, motor-1 axis to the elbow [m].")
-    crank: FingerLink = Field(0.035, description="Motor-2 crank (and coupler offset) [m].")
     distal: FingerLink = Field(0.05, description="Elbow to the fingertip's inner corner along the distal link [m].")
     blade_length: FingerLink = Field(0.05, description="Inner corner to the blade's leading edge [m].")
     blade_angle: Annotated[Angle, _angle_in(-90.0, 90.0, "the blade continues the distal link forward; past ±90° it "
                                                          "would fold back along it")] = Field(
         "-10 deg", description="Angle β from the distal link's direction to the blade's direction [rad]."
-    )
-    wall_angle: Annotated[Angle, _angle_in(0.0, 180.0, "the L between blade and wall opens between 0° and 180°",
-                                           open_=True)] = Field(
-        "90 deg", description="Angle between the blade and the fingertip's inner wall (the L) [rad]."
     )
     blade_thickness: Annotated[PositiveLength, _len_max(0.02, "a blade that slides under objects 8-16 mm thick",
                                                         "mm")] = Field(
@@ -310,16 +303,6 @@ class Contact(_Model):
     finger_friction: Annotated[float, Field(gt=0), _MU_MAX] = Field(
         0.6, description="Object–fingertip Coulomb friction.")
     restitution: Annotated[float, Field(ge=0, le=1)] = Field(0.0, description="Restitution of every contact.")
-    corner_friction: Annotated[float, Field(gt=0), _MU_MAX] | None = Field(
-        None,
-        description="Effective friction μ at the scoop corner C for the Eq. (1) pre-check (tan α* = 1/μ); the blade's "
-        "edge meets the object where it also bears on the table, so this is a calibrated coefficient, not a material "
-        "value. Default: finger_friction.",
-    )
-
-    @property
-    def scoop_corner_friction(self) -> float:
-        return self.corner_friction if self.corner_friction is not None else self.finger_friction
 
 
 #: the finger (a 7 cm blade, 5 cm wide) scoops objects of a few cm: wider than 50 cm is a length in mm written as m
@@ -447,7 +430,7 @@ class Profile(_Model):
 #: ``flickctl.services.calibration.collect``). What shapes them is the finger, the contact, the objects flicked and,
 #: when the object is scooped onto the finger first, the arm's approach. Everything else (``name``, ``cell.*``,
 #: ``planner.*``, the rest of the catalog, descriptions, ``trained:``, ``arm.max_speed`` and ``arm.follow_through``,
-#: ``contact.corner_friction``, the commandable box) does not change a flick: tests/test_flick_key.py shows it with
+#: the commandable box) does not change a flick: tests/test_flick_key.py shows it with
 #: seeded A/B flicks in the plant. The commandable box (``finger.alpha_i_range``/``alpha_f_range``) chooses which
 #: commands a collection draws, not what a command does; the model stores it and the planner warns outside it.
 FLICK_FINGER_UNKEYED = ("alpha_i_range", "alpha_f_range")
@@ -653,9 +636,56 @@ def validate_file(model: type[M], data: Any, file: str) -> M:
         raise format_validation_error(e, file, model) from None
 
 
+# --- fields a profile no longer has (issue 13: a field nothing reads goes) --------------------------------------------
+#: field path -> why it went and what to do. Each was read by nothing: not the plant, the controller, the planner,
+#: the hardware nor the rendering (a seeded A/B on the code before the removal changed all four at once and got the
+#: same calibration flicks and planned throws, bit for bit: /work/notes/layers2-figures.md).
+REMOVED_FIELDS: dict[tuple[str, ...], str] = {
+    ("cell", "table_height"): "the flick frame's z = 0 is the table top and nothing depends on the floor's height "
+                              "(not even the rendering); delete it",
+    ("finger", "geometry", "crank"): "the parallelogram keeps the distal link parallel to motor 2's crank whatever "
+                                     "the crank's length (the link that counts is finger.geometry.distal), and the "
+                                     "light crank is not modelled as a body; delete it",
+    ("finger", "geometry", "wall_angle"): "the fingertip's wall stands at a right angle to the blade, the paper's L, "
+                                          "as the plant builds it; no other angle was ever modelled; delete it",
+    ("contact", "corner_friction"): "Eq. (1)'s pre-check takes the blade's own friction, contact.finger_friction, "
+                                    "not a value refitted to the plant; delete it",
+}
+#: the removed fields as a flick key records them (``flick_fields``: ``finger.geometry.crank``); a finger model
+#: trained before their removal recorded their values, which never shaped a flick
+REMOVED_KEYS = tuple(".".join(path) for path in REMOVED_FIELDS)
+
+
+def removed_field(data: Any) -> tuple[str, str] | None:
+    """(field, reason) of the first removed field ``data`` (a profile's plain data) still has, or None."""
+    for path, why in REMOVED_FIELDS.items():
+        node = data
+        for key in path[:-1]:
+            node = node.get(key) if isinstance(node, dict) else None
+        if isinstance(node, dict) and path[-1] in node:
+            return ".".join(path), why
+    return None
+
+
+def without_removed_fields(data: dict) -> dict:
+    """A profile's plain data (a stored snapshot) without the removed fields: they never changed a trial, so a
+    campaign stored before their removal resumes as it was planned (its profile hash changes, which resume says)."""
+    out = json.loads(json.dumps(data))
+    for path in REMOVED_FIELDS:
+        node = out
+        for key in path[:-1]:
+            node = node.get(key) if isinstance(node, dict) else None
+        if isinstance(node, dict):
+            node.pop(path[-1], None)
+    return out
+
+
 def parse_profile(data, file: str = "<profile>") -> Profile:
     if not isinstance(data, dict):
         raise ProfileError("a profile must be a YAML mapping at the top level", file=file)
+    gone = removed_field(plain(data))
+    if gone is not None:
+        raise ProfileError(f"removed field: {gone[1]}", file=file, field=gone[0])
     try:
         return Profile.model_validate(plain(data), context=FILE_CONTEXT)
     except ValidationError as e:

@@ -122,13 +122,14 @@ def profile_from_snapshot(snap: dict, *, campaign_id: str | None = None) -> Load
     """The LoadedProfile a :func:`profile_snapshot` was taken of (validated again: the same content and hash)."""
     from pydantic import ValidationError
 
-    from ..domain.profile import Profile, format_validation_error
+    from ..domain.profile import Profile, format_validation_error, without_removed_fields
     from ..support.store import StoreError
 
     where = f"the stored profile of campaign {campaign_id}" if campaign_id else "the stored profile"
     try:
-        profile = Profile.model_validate(snap["profile"])
-        world = None if snap.get("world") is None else Profile.model_validate(snap["world"])
+        # a snapshot taken before a field was removed still holds it: it never changed a trial, so it is dropped
+        profile = Profile.model_validate(without_removed_fields(snap["profile"]))
+        world = None if snap.get("world") is None else Profile.model_validate(without_removed_fields(snap["world"]))
         return LoadedProfile(profile=profile, path=Path(snap["path"]),
                              masses_file=None if snap.get("masses_file") is None else Path(snap["masses_file"]),
                              calibrated_masses=dict(snap.get("calibrated_masses") or {}),

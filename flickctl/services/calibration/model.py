@@ -24,7 +24,9 @@ Model file (JSON of plain data only, so loading it needs no torch)::
 The *flick key* (:func:`flick_key`) is what decides whether a profile can use the model: the hash of exactly the
 fields that shape a calibration flick (the finger, the contact, the objects flicked, the arm's approach for scooped
 flicks and, for simulated flicks, the plant's settings, noise model and controller parameters), with their values
-recorded, so a mismatch names each field that differs. The bar, the buckets, the rest of the catalog and the
+recorded, so a mismatch names each field that differs. A field since removed from the profile
+(``domain.profile.REMOVED_FIELDS``: read by nothing) is left out of the comparison, so the shipped model, keyed
+with ``finger.geometry.crank`` and ``wall_angle``, still fits. The bar, the buckets, the rest of the catalog and the
 planner settings are not in it. The model's hash (:func:`content_hash`) covers its content, not when or where it
 was trained: no creation time is stored, and training is deterministic, so the same data and seed give a
 byte-identical file.
@@ -39,7 +41,7 @@ from pathlib import Path
 import numpy as np
 
 from ...domain.ballistics import Parabola
-from ...domain.profile import fields_hash
+from ...domain.profile import REMOVED_KEYS, fields_hash
 from ...errors import ModelUnavailable
 from .dataset import file_hash
 from .flights import CalibrationFlights, FlightLookup
@@ -152,6 +154,11 @@ class LearnedFingerModel(FlightLookup):
             raise ModelUnavailable(f"flick_key's hash does not match its recorded fields (the file was edited); "
                                    f"{RETRAIN}", file=self.path, field="flick_key")
         current = flick_key(profile, recorded)
+        # a model keyed before a profile field was removed recorded its value, which never shaped a flick (the
+        # field was read by nothing): the key is compared without it
+        kept = {k: v for k, v in recorded["fields"].items() if k not in REMOVED_KEYS}
+        if len(kept) < len(recorded["fields"]):
+            recorded = {**recorded, "fields": kept, "hash": fields_hash(kept)}
         return [] if current["hash"] == recorded["hash"] else key_differences(recorded, current)
 
     def check_fits(self, profile, profile_file: str = "the profile") -> None:
