@@ -547,7 +547,7 @@ def report(
 
     Example: flickctl report c-20261213-150102-ab12 --format markdown
     """
-    from .api import campaign_view, check_output_folder, make_output_folder
+    from .api import campaign_view, check_output_folder
 
     _check_format(fmt)
     check_output_folder(plot, "--plot")  # a missing folder is made (in an existing, writable parent)
@@ -555,7 +555,6 @@ def report(
     if plot is not None:
         from .api import campaign_figures
 
-        make_output_folder(plot, "--plot")
         for p in campaign_figures(view, plot):
             sys.stderr.write(f"wrote {p}\n")
     _print_report(view, "json" if as_json else fmt)

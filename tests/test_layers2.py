@@ -119,3 +119,56 @@ def test_a_snapshot_stored_before_the_removal_resumes_with_the_same_profile():
     old["profile"]["contact"]["corner_friction"] = None
     back = profile_from_snapshot(old, campaign_id="c1")
     assert back.profile == lp.profile and back.hash == lp.hash
+
+
+# ------------------------------------------------------------------ the store: one versioned upgrade path (item 2)
+
+OLD_CAMPAIGNS = """CREATE TABLE campaigns (
+    campaign_id TEXT PRIMARY KEY, name TEXT NOT NULL, campaign_file TEXT, campaign_yaml TEXT, campaign_hash TEXT,
+    profile_path TEXT, profile_hash TEXT, model_hash TEXT, code_version TEXT, backend TEXT, base_seed INTEGER,
+    status TEXT NOT NULL CHECK (status IN ('running', 'finished', 'interrupted')), planned_trials INTEGER NOT NULL,
+    created_at TEXT NOT NULL, finished_at TEXT)"""
+
+
+def format_2_store_before_the_failed_status(path: Path) -> None:
+    """What the format-2 flickctl (measurements and snapshots, made beside the 'failed' status) wrote: format 2's
+    tables, a campaigns table without 'failed' or error, one campaign with one trial."""
+    import sqlite3
+
+    from flickctl.support.store import _SCHEMA, _SCHEMA_V3
+
+    con = sqlite3.connect(path)
+    for stmt in _SCHEMA.split(";"):
+        if not stmt.strip() or stmt.strip() in (s.strip() for s in _SCHEMA_V3.split(";")):
+            continue  # no format-3 tables
+        con.execute(OLD_CAMPAIGNS if "CREATE TABLE IF NOT EXISTS campaigns " in stmt else stmt)
+    con.execute("INSERT INTO meta VALUES ('format_version', 2)")
+    con.execute("INSERT INTO campaigns (campaign_id, name, status, planned_trials, created_at)"
+                " VALUES ('c-two', 'two', 'running', 1, '2026-01-01T00:00:00.000+00:00')")
+    con.execute("INSERT INTO planned_trials (campaign_id, trial_index, seed) VALUES ('c-two', 0, 5)")
+    con.execute("INSERT INTO trials (campaign_id, trial_index, seed, result, finished_at)"
+                " VALUES ('c-two', 0, 5, '{\"outcome\": \"long\"}', '2026-01-01T00:00:01.000+00:00')")
+    con.commit()
+    con.close()
+
+
+def test_a_format_2_store_without_the_failed_status_is_upgraded_in_one_step(tmp_path):
+    import sqlite3
+
+    from flickctl.support.store import FORMAT_VERSION, open_store
+
+    path = tmp_path / "two.sqlite"
+    format_2_store_before_the_failed_status(path)
+    with open_store(path, readonly=True) as st:  # read-only: read as it is
+        assert st.format_version == 2 and st.trials("c-two")[0]["result"] == {"outcome": "long"}
+    with open_store(path) as st:
+        assert st.format_version == FORMAT_VERSION
+        st.set_status("c-two", "failed", error="worker died")
+        info = st.campaign("c-two")
+        assert (info["status"], info["error"], info["finished_trials"]) == ("failed", "worker died", 1)
+        assert st.trials("c-two")[0]["result"] == {"outcome": "long"}  # the rebuild kept the trials
+    con = sqlite3.connect(path)
+    assert con.execute("SELECT value FROM meta WHERE key = 'format_version'").fetchone()[0] == FORMAT_VERSION
+    assert con.execute("PRAGMA foreign_keys").fetchone()[0] == 0  # a fresh connection's default: nothing left on
+    con.close()
+

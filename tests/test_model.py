@@ -15,7 +15,7 @@ import pytest
 from PIL import Image
 
 from flickctl.domain.ballistics import Parabola, parabola_from_height_range
-from flickctl.errors import FlickctlError, ModelUnavailable
+from flickctl.errors import ModelUnavailable
 from flickctl.services.calibration.dataset import FlightData
 from flickctl.services.calibration.figures import density_figure, learning_curve_figure
 from flickctl.services.calibration.model import LearnedFingerModel
@@ -311,11 +311,6 @@ def test_predict_needs_no_torch(model_file, monkeypatch):
     assert out.shape == (1, 2)
 
 
-def test_save_to_missing_folder(trained, tmp_path):
-    with pytest.raises(FlickctlError):
-        save_model(tmp_path / "no" / "m.pt", trained, dataset_hash="x", profile_hash="y", query_c=0.0)
-
-
 # ----------------------------------------------------------------------------------------------------------- figures
 
 
@@ -323,9 +318,7 @@ def test_density_figure_png(data, tmp_path):
     out = density_figure(data, tmp_path / "density.png", queries=[(0.6, 0.6), parabola_from_height_range(0.4, 0.9)])
     with Image.open(out) as im:
         assert im.format == "PNG" and im.size[0] > 100
-    with pytest.raises(FlickctlError) as ei:
-        density_figure(data, tmp_path / "missing" / "d.png")
-    assert ei.value.file == str(tmp_path / "missing" / "d.png")
+    # a missing folder is refused up front by the command (tests/test_output_paths.py), not here
 
 
 def test_learning_curve_png(tmp_path):
@@ -334,8 +327,6 @@ def test_learning_curve_png(tmp_path):
     out = learning_curve_figure(rows, tmp_path / "curve.png")
     with Image.open(out) as im:
         assert im.format == "PNG"
-    with pytest.raises(FlickctlError):
-        learning_curve_figure(rows, tmp_path / "missing" / "c.png")
 
 
 @pytest.mark.parametrize("flights", [[[0.024, 0.4, 0.0]], [[0.024, "x", 0, 0.5, 0.6, 0.05]], [[1, 2, 3, 4, 5], [1]]])

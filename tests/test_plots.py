@@ -10,7 +10,6 @@ from PIL import Image
 
 from flickctl.domain.ballistics import fit_parabola, parabola_from_height_range
 from flickctl.domain.profile import load_profile
-from flickctl.errors import FlickctlError
 from flickctl.services.plots import plot_throw
 
 
@@ -60,14 +59,6 @@ def test_plot_without_flights_or_prediction(profile, tmp_path):
     out = plot_throw(profile, [{"outcome": "scoop_failed", "seed": 7}], str(tmp_path / "none.png"))
     with Image.open(out) as im:
         assert im.format == "PNG"
-
-
-def test_missing_folder_is_a_flickctl_error(profile, tmp_path):
-    missing = tmp_path / "nope" / "throws.png"
-    with pytest.raises(FlickctlError) as e:
-        plot_throw(profile, [_result(0, 0.6, 1.15, "in_bucket")], missing)
-    assert e.value.file == str(missing)
-    assert not missing.parent.exists()
 
 
 def test_matplotlib_is_not_imported_with_the_module():

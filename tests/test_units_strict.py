@@ -72,8 +72,9 @@ def work(tmp_path) -> Path:
 def test_shipped_files_load():
     lp = load_profile(LAB)
     # unit spellings and bounds did not change the profile's SI content (b57deb831bec before the impact scoop changed
-    # arm.approach_speed, nut27 and the contact block; the shipped model carries this hash)
-    assert lp.hash.startswith("2b76eec4b702")
+    # arm.approach_speed, nut27 and the contact block; 2b76eec4b702, which the shipped model carries, before the
+    # fields nothing read went: cell.table_height, finger.geometry.crank and wall_angle, contact.corner_friction)
+    assert lp.hash.startswith("a05ffd2eab57")
     for camp in sorted((ROOT / "profiles" / "campaigns").glob("*.yaml")):
         load_campaign(camp)
     load_hardware(HW)

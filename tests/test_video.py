@@ -61,6 +61,4 @@ def test_save_errors(tmp_path):
     rec = VideoRecorder()
     with pytest.raises(FlickctlError):
         rec.save(tmp_path / "empty.gif")
-    rec.images.append(Image.new("RGB", (rec.width, rec.height)))
-    with pytest.raises(FlickctlError):
-        rec.save(tmp_path / "missing" / "x.gif")
+    # a missing folder is refused up front by run_throws (--video, tests/test_output_paths.py), not here

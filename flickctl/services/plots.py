@@ -18,7 +18,6 @@ from pathlib import Path
 from typing import Any
 
 from ..domain.profile import Profile
-from ..errors import FlickctlError
 
 # one colour per object (matplotlib's tab10, a qualitative palette readable by most colour-blind viewers)
 _PALETTE = ("tab:blue", "tab:orange", "tab:green", "tab:purple", "tab:brown", "tab:pink", "tab:olive", "tab:cyan",
@@ -96,9 +95,7 @@ def plot_throw(profile: Profile, results: Sequence[dict[str, Any]], out: str | P
     the planned flight as (x, z) points, drawn dashed black. ``obstacles``: draw the bar and the buckets (False for
     the open table the throws had). The legend sits below the axes, clear of the curves. Returns the path written.
     """
-    out = Path(out)
-    if not out.parent.is_dir():
-        raise FlickctlError("folder does not exist", file=str(out))
+    out = Path(out)  # checked up front by its callers (run_throws; campaign_figures makes the folder)
 
     import numpy as np
     from matplotlib.backends.backend_agg import FigureCanvasAgg
@@ -369,8 +366,10 @@ def summary_heatmap(report: dict, out: Path, paper_rows: list[dict] | None = Non
 def campaign_figures(view, folder: str | Path) -> list[Path]:
     """The figures of a campaign (a ``services.batch.CampaignView``) into ``folder``: :func:`plot_campaign` with the
     paper's Table II counts beside ours when the campaign names that table."""
+    from ..support.paths import make_output_folder
     from .report import table2_rows
 
+    make_output_folder(folder, "--plot")  # made here, once; the CLI checked it up front (check_output_folder)
     paper_rows = table2_rows(view.report, view.geometry) if view.paper_table == "table2" else None
     return plot_campaign(view.report, view.trials, folder, paper_rows, profile=view.profile,
                          open_table=view.open_table)

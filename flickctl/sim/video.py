@@ -151,8 +151,6 @@ class VideoRecorder:
         out = Path(path)
         if not self.images:
             raise FlickctlError("no frames were recorded", file=str(out))
-        if not out.parent.is_dir():
-            raise FlickctlError("folder does not exist", file=str(out))
         first, *rest = self.images
         first.save(out, format="GIF", save_all=True, append_images=rest, duration=round(self.frame_duration_ms),
                    loop=0)

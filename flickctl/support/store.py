@@ -87,7 +87,7 @@ from ..errors import FlickctlError
 
 #: 1: campaigns, planned_trials, trials. 2: + measurements (the history of hand-measured results) and
 #: campaign_snapshots (what a campaign was planned with, so a resume needs none of the files); see _migrate.
-FORMAT_VERSION = 3  # 3: + plan_runs (a campaign's plan stored compactly) and campaign_owners (its process)
+FORMAT_VERSION = 3  # 3: + plan_runs (a campaign's plan stored compactly) and campaign_owners (its process); see _migrate
 DEFAULT_STORE = Path("runs") / "flickctl.sqlite"
 STORE_ENV = "FLICKCTL_STORE"
 DEFAULT_BUSY_TIMEOUT_S = 5.0
@@ -414,35 +414,6 @@ class TrialStore:
                                            (FORMAT_VERSION,))
                 self._check_version()  # another process may have won the race with a different version
             self._migrate()
-        if not self.readonly:
-            self._add_failed_status()
-
-    def _add_failed_status(self) -> None:
-        """Stores made before the 'failed' status and the ``error`` column: rebuild ``campaigns`` with both (SQLite
-        cannot change a CHECK constraint in place; this is the table rebuild of sqlite.org/lang_altertable.html,
-        section 7, with foreign keys off so dropping the old table does not cascade to the trials)."""
-        if not os.access(self.path, os.W_OK):
-            return  # a store this user cannot write is read as it is (its campaigns just have no error column)
-        with self._guard("upgrade the store"):
-            if "error" in {r[1] for r in self._conn.execute("PRAGMA table_info(campaigns)")}:
-                return
-            ddl = _SCHEMA[_SCHEMA.index("CREATE TABLE IF NOT EXISTS campaigns"):]
-            ddl = ddl[:ddl.index(";")].replace("IF NOT EXISTS campaigns", "campaigns_upgraded")
-            self._conn.execute("PRAGMA foreign_keys = OFF")
-            try:
-                with self._write() as conn:
-                    if "error" in {r[1] for r in conn.execute("PRAGMA table_info(campaigns)")}:
-                        return  # another process upgraded it first
-                    cols = ", ".join(r[1] for r in conn.execute("PRAGMA table_info(campaigns)"))
-                    conn.execute(ddl)
-                    conn.execute(f"INSERT INTO campaigns_upgraded ({cols}) SELECT {cols} FROM campaigns")
-                    conn.execute("DROP TABLE campaigns")
-                    conn.execute("ALTER TABLE campaigns_upgraded RENAME TO campaigns")
-                    conn.execute("CREATE INDEX IF NOT EXISTS campaigns_by_created ON campaigns (created_at)")
-                    if conn.execute("PRAGMA foreign_key_check").fetchone() is not None:
-                        raise self._err("corrupt store: trials without a campaign (found while upgrading it)")
-            finally:
-                self._conn.execute("PRAGMA foreign_keys = ON")
 
     def _check_version(self) -> None:
         row = self._conn.execute("SELECT value FROM meta WHERE key = 'format_version'").fetchone()
@@ -460,25 +431,58 @@ class TrialStore:
         self.format_version = version  # below FORMAT_VERSION: _migrate brings it up to date (when writable)
 
     def _migrate(self) -> None:
-        """Bring an older store up to FORMAT_VERSION, in one transaction. A store opened read-only stays as it is
-        and reads as its own format (no hand-measurement history, no snapshots: see :meth:`_has`)."""
+        """Bring an older store up to FORMAT_VERSION, step by step, in one transaction. A store opened read-only
+        stays as it is and reads as its own format (no hand-measurement history, no snapshots, and perhaps no
+        ``error`` column: see :meth:`_has`).
+
+        - to 2: the measurement history and the campaign snapshots (new tables);
+        - to 3: the compact plan and the campaign owners (new tables), and ``campaigns`` rebuilt with the 'failed'
+          status and the ``error`` column when it lacks them (:meth:`_rebuild_campaigns`). A store of format 1 or 2
+          may lack them (format 2 and the failed status were made side by side); every format-3 store has them,
+          because format 3 came after both.
+
+        Foreign keys are off during the upgrade (the rebuild drops the old ``campaigns``, which must not cascade to
+        the trials; the pragma is a no-op inside a transaction, so it is set around it) and checked before the
+        commit."""
         if self.format_version >= FORMAT_VERSION or self.readonly:
             return
-        with self._write() as conn:
-            row = conn.execute("SELECT value FROM meta WHERE key = 'format_version'").fetchone()
-            version = int(row[0])
-            if version < 2:  # format 2: the measurement history and the campaign snapshots (new tables only)
-                for stmt in _SCHEMA_V2.split(";"):
-                    if stmt.strip():
-                        conn.execute(stmt)
-                version = 2
-            if version < 3:  # format 3: the compact plan and the campaign owners (new tables only)
-                for stmt in (*_SCHEMA_V3.split(";"), _SCHEMA_OWNERS):
-                    if stmt.strip():
-                        conn.execute(stmt)
-                version = 3
-            conn.execute("UPDATE meta SET value = ? WHERE key = 'format_version'", (version,))
+        self._conn.execute("PRAGMA foreign_keys = OFF")
+        try:
+            with self._write() as conn:
+                row = conn.execute("SELECT value FROM meta WHERE key = 'format_version'").fetchone()
+                version = int(row[0])  # another process may have upgraded it since it was read
+                if version < 2:
+                    for stmt in _SCHEMA_V2.split(";"):
+                        if stmt.strip():
+                            conn.execute(stmt)
+                    version = 2
+                if version < 3:
+                    for stmt in (*_SCHEMA_V3.split(";"), _SCHEMA_OWNERS):
+                        if stmt.strip():
+                            conn.execute(stmt)
+                    self._rebuild_campaigns(conn)
+                    version = 3
+                conn.execute("UPDATE meta SET value = ? WHERE key = 'format_version'", (version,))
+        finally:
+            self._conn.execute("PRAGMA foreign_keys = ON")
         self.format_version = version
+
+    def _rebuild_campaigns(self, conn: sqlite3.Connection) -> None:
+        """``campaigns`` made before the 'failed' status and the ``error`` column, rebuilt with both: SQLite cannot
+        change a CHECK constraint in place, so this is the table rebuild of sqlite.org/lang_altertable.html, section
+        7 (inside :meth:`_migrate`'s transaction, foreign keys off)."""
+        if "error" in {r[1] for r in conn.execute("PRAGMA table_info(campaigns)")}:
+            return
+        ddl = _SCHEMA[_SCHEMA.index("CREATE TABLE IF NOT EXISTS campaigns"):]
+        ddl = ddl[:ddl.index(";")].replace("IF NOT EXISTS campaigns", "campaigns_upgraded")
+        cols = ", ".join(r[1] for r in conn.execute("PRAGMA table_info(campaigns)"))
+        conn.execute(ddl)
+        conn.execute(f"INSERT INTO campaigns_upgraded ({cols}) SELECT {cols} FROM campaigns")
+        conn.execute("DROP TABLE campaigns")
+        conn.execute("ALTER TABLE campaigns_upgraded RENAME TO campaigns")
+        conn.execute("CREATE INDEX IF NOT EXISTS campaigns_by_created ON campaigns (created_at)")
+        if conn.execute("PRAGMA foreign_key_check").fetchone() is not None:
+            raise self._err("corrupt store: trials without a campaign (found while upgrading it)")
 
     def _has(self, table: str) -> bool:
         return self._conn.execute("SELECT 1 FROM sqlite_master WHERE type = 'table' AND name = ?",

@@ -19,13 +19,6 @@ from .dataset import FlightData
 QUERY_COLOURS = {"low": "tab:blue", "moderate": "tab:green", "high": "tab:orange"}
 
 
-def _check_out(out) -> Path:
-    p = Path(out)
-    if not p.parent.is_dir():
-        raise FlickctlError("folder does not exist", file=str(p))
-    return p
-
-
 def _query_points(queries) -> list[tuple[float, float]]:
     """(range, height) of each query: a Parabola-like object (``.range``, ``.max_height``) or a (range, height) pair."""
     pts = []
@@ -43,7 +36,7 @@ def density_figure(data: FlightData, out, queries: Iterable | None = None, *, bi
 
     ``queries`` are optional target points, each a (range, height) pair or a Parabola, marked with x.
     """
-    p = _check_out(out)
+    p = Path(out)  # checked up front by the command (support.paths.check_output_file)
     if len(data) == 0:
         raise FlickctlError("no flights to draw", file=str(p))
     from matplotlib.backends.backend_agg import FigureCanvasAgg
@@ -77,7 +70,7 @@ def learning_curve_figure(rows: list[dict], out) -> Path:
     ``rows``: dicts with n_samples, query ("low"/"moderate"/"high"; others drawn in grey), height_mae_m and
     range_mae_m. Rows of the same query and sample count are averaged.
     """
-    p = _check_out(out)
+    p = Path(out)  # checked up front by the command (support.paths.check_output_file)
     need = ("n_samples", "query", "height_mae_m", "range_mae_m")
     if not rows:
         raise FlickctlError("no learning-curve rows to draw", file=str(p))

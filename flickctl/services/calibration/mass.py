@@ -248,9 +248,7 @@ def write_mass(lp, weighing: Weighing, shape=None) -> Path:
     (an ObjectSpec) for an object the catalog lacks."""
     from ruamel.yaml import YAML
 
-    path = lp.masses_path
-    if not path.parent.is_dir():
-        raise FlickctlError("folder does not exist", file=str(path.parent))
+    path = lp.masses_path  # checked up front by calibration_mass (support.paths.check_output_file)
     yaml = YAML(typ="rt")
     data = yaml.load(path.read_text(encoding="utf-8")) if path.exists() else None
     if data is None:

@@ -15,7 +15,7 @@ from typing import TYPE_CHECKING
 import numpy as np
 
 from ...domain.profile import fields_hash
-from ...errors import FlickctlError, ModelUnavailable
+from ...errors import ModelUnavailable
 
 if TYPE_CHECKING:
     from .training import TrainResult
@@ -198,9 +198,7 @@ def save_model(path, result: TrainResult, *, dataset_hash: str, profile_hash: st
     ``dataset_file``: the dataset, stored relative to the model's folder so that loading can check its hash.
     The same arguments give the same bytes (no creation time is stored).
     """
-    p = Path(path)
-    if not p.parent.is_dir():
-        raise FlickctlError("folder does not exist", file=str(p))
+    p = Path(path)  # checked up front by calibration_train (support.paths.check_output_file)
     qc = result.query_c if query_c is None else float(query_c)
     if not math.isfinite(qc):
         raise ValueError("query_c must be finite")

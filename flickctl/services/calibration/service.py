@@ -242,6 +242,7 @@ def calibration_mass(profile, object_name: str, *, alpha_i: float | None = None,
     from pydantic import ValidationError
 
     from ...domain.profile import SHAPE_KEYS, ObjectSpec, format_validation_error
+    from ...support.paths import check_output_file
     from ..throwing import load_noise, make_backend
     from .mass import weigh, write_mass
 
@@ -249,6 +250,8 @@ def calibration_mass(profile, object_name: str, *, alpha_i: float | None = None,
     # the world is the catalog's object; the calibration file is what the planner believes about it
     current = load_profile(given)
     lp = LoadedProfile(profile=current.world, path=current.path)
+    if write:  # the cell's mass calibration file, before the weighing
+        check_output_file(lp.masses_path, "--write")
     added_before = object_name in current.added_objects
     simulated = backend == "sim" or emulate
     spec = None
