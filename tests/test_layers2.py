@@ -172,3 +172,34 @@ def test_a_format_2_store_without_the_failed_status_is_upgraded_in_one_step(tmp_
     assert con.execute("PRAGMA foreign_keys").fetchone()[0] == 0  # a fresh connection's default: nothing left on
     con.close()
 
+
+
+# ------------------------------------------------- one "folder does not exist" check, up front (item 2)
+
+
+def test_mass_write_without_the_cells_folder_is_refused_before_the_weighing(ws, capsys, monkeypatch):
+    """The masses file's folder (calibration/<cell>/) is checked before the weighing, not after it."""
+    import flickctl.services.calibration.mass as mass
+
+    def no_weighing(*a, **k):
+        raise AssertionError("the weighing started")
+
+    monkeypatch.setattr(mass, "weigh", no_weighing)
+    shutil.rmtree(ws / "calibration" / "lab")
+    code = main(["calibrate", "mass", "--object", "disc24", "--write", "--profile", "profiles/lab.yaml"])
+    err = capsys.readouterr().err.strip()
+    assert code == 2 and len(err.splitlines()) == 1, err
+    folder = (ws / "calibration" / "lab").absolute()
+    assert err.endswith(f"--write: the folder {str(folder)!r} does not exist"), err
+
+
+def test_campaign_figures_make_their_folder(tmp_path):
+    """The API's campaign figures make a missing folder themselves (in an existing parent): the one place."""
+    from flickctl.api import campaign_figures, campaign_view, run_batch
+
+    camp = tmp_path / "c.yaml"
+    camp.write_text(f"name: c\nprofile: {LAB}\nbackend: sim\ntrials: 1\nbase_seed: 7\n"
+                    "cells:\n  - {object: disc24, bucket: bucket1}\n")
+    rep = run_batch(camp, store=tmp_path / "s.sqlite")
+    out = campaign_figures(campaign_view(rep["campaign_id"], tmp_path / "s.sqlite"), tmp_path / "figs")
+    assert out and all(p.parent == tmp_path / "figs" and p.is_file() for p in out)
