@@ -132,7 +132,7 @@ def print_profile(desc: dict) -> None:
     _say(f"profile {p['name']}, hash {desc['profile_hash'][:12]}")
     _say(str(desc["path"]))
     _say("lengths in m unless marked; x from the flick point toward the buckets, z up", style="dim")
-    cell = _table(title="Cell")
+    cell = _table(title="Layout")
     for col in ("item", "x (m)", "height (m)", "size (m)"):
         cell.add_column(col, justify="left" if col == "item" else "right")
     bar = p["cell"]["bar"]

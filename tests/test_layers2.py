@@ -203,3 +203,23 @@ def test_campaign_figures_make_their_folder(tmp_path):
     rep = run_batch(camp, store=tmp_path / "s.sqlite")
     out = campaign_figures(campaign_view(rep["campaign_id"], tmp_path / "s.sqlite"), tmp_path / "figs")
     assert out and all(p.parent == tmp_path / "figs" and p.is_file() for p in out)
+
+
+# ------------------------------------------------------------------------- the three meanings of "cell" (item 3)
+
+
+def test_the_layout_and_the_table_cell_have_names_of_their_own(ws, capsys):
+    from flickctl.domain.profile import Layout, Profile
+    from flickctl.services.campaign import Campaign, TableCell
+
+    assert Profile.model_fields["cell"].annotation is Layout
+    assert Campaign.model_fields["cells"].annotation == list[TableCell]
+    # an unknown key in the profile's cell: block names the layout's fields
+    lab = plain(read_yaml(ws / "profiles" / "lab.yaml"))
+    lab["cell"]["zzz"] = 1
+    with pytest.raises(ProfileError) as ei:
+        parse_profile(lab, "p.yaml")
+    assert ei.value.field == "cell.zzz" and ei.value.reason.endswith("unknown key 'zzz'; Layout takes bar, buckets")
+    # the robot cell keeps its command
+    assert main(["cell", "new", "cell2"]) == 0, capsys.readouterr().err
+    assert (ws / "profiles" / "cell2.yaml").is_file() and (ws / "calibration" / "cell2").is_dir()

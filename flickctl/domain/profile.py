@@ -104,12 +104,19 @@ class Bucket(_Model):
         description="Height of the rim above the table [m].")
 
 
-class Cell(_Model):
+class Layout(_Model):
+    """The cell's layout on the table: the bar and the buckets in the flick frame (the profile's ``cell:`` block).
+
+    "Cell" means three things in flickctl; each has its own name in the code: the *robot cell* (the arm, the finger,
+    the table: a profile and a calibration folder of its own, ``flickctl cell new``, :mod:`flickctl.services.cells`,
+    :mod:`flickctl.hardware.cell`), its *layout* (this class), and a *table cell* of a campaign (an object × target
+    and its trials, :class:`flickctl.services.campaign.TableCell`)."""
+
     bar: Bar = Field(description="The horizontal bar the object must clear.")
     buckets: list[Bucket] = Field(min_length=1, description="Target buckets, beyond the bar.")
 
     @model_validator(mode="after")
-    def _buckets_beyond_bar(self) -> Cell:
+    def _buckets_beyond_bar(self) -> Layout:
         names = [b.name for b in self.buckets]
         if len(set(names)) != len(names):
             raise ValueError(f"bucket names must be unique, got {names}")
@@ -404,7 +411,7 @@ class Planner(_Model):
 
 class Profile(_Model):
     name: str = Field(min_length=1, description="Name of the cell; calibration data lives in calibration/<name>/.")
-    cell: Cell = Field(description="Table, bar and buckets in the flick frame.")
+    cell: Layout = Field(description="The layout: bar and buckets on the table, in the flick frame.")
     arm: Arm = Field(description="Arm limits and the horizontal motion profile.")
     finger: Finger = Field(default_factory=Finger, description="The two-DOF five-bar finger.")
     contact: Contact = Field(default_factory=Contact, description="Contact properties of the plant.")

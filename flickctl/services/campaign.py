@@ -48,7 +48,11 @@ class CampaignError(FlickctlError):
     """A campaign file that cannot be used."""
 
 
-class Cell(BaseModel):
+class TableCell(BaseModel):
+    """One cell of the campaign's results table (an entry of ``cells:``): an object and one target, thrown
+    ``trials`` times; the report's rows are these cells (``cell_index``). Not the robot cell, nor its layout
+    (:class:`flickctl.domain.profile.Layout`)."""
+
     model_config = ConfigDict(extra="forbid", frozen=True)
 
     object: str = Field(description="Object name from the profile's catalog.")
@@ -71,7 +75,7 @@ class Cell(BaseModel):
         None, description="Fixed α_f (no planning) [rad]; with its unit ('0 deg').")
 
     @model_validator(mode="after")
-    def _one_target(self) -> Cell:
+    def _one_target(self) -> TableCell:
         kinds = [self.bucket is not None, self.height is not None or self.range is not None,
                  self.alpha_i is not None or self.alpha_f is not None]
         if sum(kinds) != 1:
@@ -111,7 +115,7 @@ class Campaign(BaseModel):
         "paper (the paper's two steps, Sec. IV-C, the baseline) or model (the calibrated look-up cascade).")
     open_table: bool = Field(False, description="Throw on the open table (no bar or buckets).")
     paper_table: Literal["table1", "table2"] | None = Field(None, description="Paper table to compare with.")
-    cells: list[Cell] = Field(min_length=1, description="Object × target cells.")
+    cells: list[TableCell] = Field(min_length=1, description="Object × target cells of the results table.")
 
 
 def load_campaign(path: str | Path, trials: int | None = None,

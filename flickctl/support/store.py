@@ -87,7 +87,7 @@ from ..errors import FlickctlError
 
 #: 1: campaigns, planned_trials, trials. 2: + measurements (the history of hand-measured results) and
 #: campaign_snapshots (what a campaign was planned with, so a resume needs none of the files); see _migrate.
-FORMAT_VERSION = 3  # 3: + plan_runs (a campaign's plan stored compactly) and campaign_owners (its process); see _migrate
+FORMAT_VERSION = 3  # 3: + plan_runs (a campaign's plan stored compactly) and campaign_owners (its process)
 DEFAULT_STORE = Path("runs") / "flickctl.sqlite"
 STORE_ENV = "FLICKCTL_STORE"
 DEFAULT_BUSY_TIMEOUT_S = 5.0
