@@ -223,3 +223,82 @@ def test_the_layout_and_the_table_cell_have_names_of_their_own(ws, capsys):
     # the robot cell keeps its command
     assert main(["cell", "new", "cell2"]) == 0, capsys.readouterr().err
     assert (ws / "profiles" / "cell2.yaml").is_file() and (ws / "calibration" / "cell2").is_dir()
+
+
+# ------------------------------------------------- FingerMotors.estop, wired to the watchdog's stop (item 4)
+
+
+def _emulated(faults=()):
+    from flickctl.hardware.config import load_hardware
+    from flickctl.hardware.emulated.emulator import EmulatedCell
+    from flickctl.sim.noise import NoiseModel
+
+    lp = load_profile(LAB)
+    return lp, EmulatedCell(lp.profile, load_hardware(ROOT / "hardware" / "cell.yaml"), noise=NoiseModel.default(),
+                            faults=tuple(faults))
+
+
+def _throw(backend, lp, seed=0):
+    import math
+
+    from flickctl.services.controller import ThrowParams
+    from flickctl.services.throwing import throw_once
+
+    return throw_once(backend, lp, "disc24", ThrowParams(math.radians(25), math.radians(-10), 0.85), seed)
+
+
+def test_a_watchdog_trip_e_stops_the_odrives_and_the_finger_stays_disarmed_until_connected_again():
+    from flickctl.errors import BackendError
+    from flickctl.hardware import odrive_can as oc
+    from flickctl.hardware.emulated.emulator import Fault
+
+    lp, cell = _emulated([Fault("motor_error", at=0.2, node=1)])
+    backend = cell.make_backend()
+    try:
+        with backend:
+            first = _throw(backend, lp)
+            assert first.outcome.outcome == "aborted" and "axis error" in first.outcome.abort_reason
+            cell._drain_commands()  # the emulated ODrives take what the host sent last
+            for ax in cell.axes.values():  # both axes: disarmed, with the Estop latched (the drive's own word)
+                assert any(isinstance(m, oc.Estop) for m in ax.received)
+                assert ax.state == oc.AxisState.IDLE and ax.error & oc.ODriveError.ESTOP_REQUESTED
+            assert backend.estopped == first.outcome.abort_reason
+            # the next throw on the same connection is refused before anything moves: no CLOSED_LOOP request
+            sent = len(backend.motors.sent)
+            with pytest.raises(BackendError) as ei:
+                backend.reset(_setup(lp))
+            assert ei.value.reason.startswith(f"the finger was e-stopped by the watchdog ({first.outcome.abort_reason})"
+                                              " and stays disarmed until the cell is connected again")
+            assert len(backend.motors.sent) == sent
+        # connecting again clears the drives' errors (configure: Clear_Errors), and the cell throws
+        cell.faults = ()
+        with backend:
+            assert backend.estopped is None
+            again = _throw(backend, lp, seed=1)
+            assert again.outcome.outcome != "aborted", again.outcome.abort_reason
+    finally:
+        cell.close()
+
+
+def _setup(lp):
+    import math
+
+    from flickctl.domain.setup import throw_setup
+
+    return throw_setup(lp.profile, "disc24", math.radians(25))[0]
+
+
+def test_a_normal_throw_and_disconnect_only_idle_the_odrives():
+    from flickctl.hardware import odrive_can as oc
+
+    lp, cell = _emulated()
+    backend = cell.make_backend()
+    try:
+        with backend:
+            assert _throw(backend, lp).outcome.outcome != "aborted"
+        cell._drain_commands()
+        for ax in cell.axes.values():
+            assert not any(isinstance(m, oc.Estop) for m in ax.received)
+            assert ax.state == oc.AxisState.IDLE and not ax.error
+    finally:
+        cell.close()

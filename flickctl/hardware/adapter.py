@@ -136,6 +136,9 @@ class HardwareBackend(Backend):
         self.clips = []
         self.timing = LoopTiming()
         self.stopped: tuple[float, str] | None = None
+        #: why the watchdog e-stopped the finger in this connection (None: it did not): the axes stay disarmed, with
+        #: ESTOP_REQUESTED latched, until the cell is connected again (configure() clears the errors)
+        self.estopped: str | None = None
         self.flight = world.flight if world is not None else None
         self.owns_world = False  # the emulator's devices are closed with the backend
         self.realtime = world is None or bool(getattr(world, "realtime", False))
@@ -188,6 +191,7 @@ class HardwareBackend(Backend):
                                    field=fld) from e
         self.bus = bus
         self.motors = motors
+        self.estopped = None  # configure() sent Clear_Errors: a latched Estop is lifted by connecting again
 
     def disconnect(self) -> None:
         """Idle the motors and stop the arm (each tried even if the other fails), then close the IR sensor, the
@@ -210,14 +214,17 @@ class HardwareBackend(Backend):
                 closers.append(("closing the emulated cell", self.world.close))
             _run_guarded("disconnect", closers)
 
-    def _halt(self, motors: FingerMotors | None, context: str) -> list[str]:
-        """Idle both motors, then stop the arm at its deceleration limit: two guarded steps, each tried whatever the
-        other does; returns the failures (logged). The motors go first: their Set_Axis_State frames leave in this
+    def _halt(self, motors: FingerMotors | None, context: str, *, estop: bool = False) -> list[str]:
+        """Idle both motors, then stop the arm at its deceleration limit: guarded steps, each tried whatever the
+        others do; returns the failures (logged). The motors go first: their Set_Axis_State frames leave in this
         period whatever the arm does, and the arm's stop (ur_rtde's ``speedStop`` returns only at rest, about v/a:
-        375 ms from 1.5 m/s at 4 m/s^2) runs in the arm's I/O thread without holding them up."""
+        375 ms from 1.5 m/s at 4 m/s^2) runs in the arm's I/O thread without holding them up. ``estop``: ODrive's
+        Estop frames follow the idle (see :meth:`_trip`)."""
         steps: list[tuple[str, Callable[[], object]]] = []
         if motors is not None:
             steps.append(("idling the motors", motors.idle))
+            if estop:
+                steps.append(("e-stopping the motors", motors.estop))
         steps.append(("stopping the arm", lambda: self.arm.stop(self.profile.arm.max_acceleration)))
         return _run_guarded(context, steps)
 
@@ -239,6 +246,10 @@ class HardwareBackend(Backend):
         if self.bus is None:
             self.connect()
         assert self.motors is not None
+        if self.estopped is not None:
+            raise BackendError(f"the finger was e-stopped by the watchdog ({self.estopped}) and stays disarmed until "
+                               "the cell is connected again: check the cell, then run the command again",
+                               field="motors")
         self.clips = []
         self.timing = LoopTiming()
         self.stopped = None
@@ -520,7 +531,17 @@ class HardwareBackend(Backend):
                        "periods (a frozen controller or a stalled link)")
 
     def _trip(self, reason: str):
-        self.safe_stop(reason)
+        """The watchdog's stop: a device stopped reporting or reports a fault (an encoder, a drive, the sensor, the
+        arm, the loop's deadlines). Idling alone does not make that safe, because Set_Axis_State(IDLE) latches
+        nothing: the next throw's reset would send CLOSED_LOOP_CONTROL and re-arm an axis whose encoder or drive has
+        just failed. So the motors are also sent ODrive's Estop, which disarms the axis and latches
+        ESTOP_REQUESTED: it refuses closed loop until Clear_Errors, which only :meth:`connect` sends
+        (``configure``); :meth:`reset` refuses until then, naming the trip. An operator's Ctrl-C, a move past its
+        deadline and a normal disconnect idle only (nothing failed that the next connect would not see)."""
+        if self.stopped is None:
+            self.stopped = (self._t, reason)
+        self.estopped = reason
+        self._halt(self.motors, f"safety stop ({reason})", estop=True)
         raise SafetyStop(reason, self._t)
 
     def safe_stop(self, reason: str) -> None:

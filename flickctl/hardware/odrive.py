@@ -160,6 +160,8 @@ class FingerMotors:
             self._send(oc.set_axis_state(m.node_id, oc.AxisState.IDLE))
 
     def estop(self) -> None:
+        """ODrive's Estop on both axes: disarmed at once, ESTOP_REQUESTED latched until Clear_Errors
+        (:meth:`configure`). The watchdog's stop sends it (``HardwareBackend._trip``)."""
         for m in self.motors:
             self._send(oc.estop(m.node_id))
 
