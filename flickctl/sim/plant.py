@@ -765,13 +765,7 @@ class BulletPlant(Backend):
         v, _ = self._getBaseVelocity(self.obj)
         reach = self.OBSTACLE_REACH + 2.0 * CONTROL_PERIOD * math.sqrt(v[0] * v[0] + v[1] * v[1] + v[2] * v[2])
         assert self._obstacles_out is not None
-        for b in self._obstacles_out:
-            dx = max(b[0] - pos[0], 0.0, pos[0] - b[3])
-            dy = max(b[1] - pos[1], 0.0, pos[1] - b[4])
-            dz = max(b[2] - pos[2], 0.0, pos[2] - b[5])
-            if dx * dx + dy * dy + dz * dz <= reach * reach:
-                return True
-        return False
+        return _within(self._obstacles_out, pos, reach)
 
     def _restore_obstacles(self) -> None:
         """Put the bar and the buckets back (the same bodies as the reference builds, under new body ids)."""
@@ -829,13 +823,7 @@ class BulletPlant(Backend):
         v, _ = self._getBaseVelocity(self.obj)
         reach = self._obj_radius + self.settings.landing_margin + 2.0 * CONTROL_PERIOD * math.sqrt(
             v[0] * v[0] + v[1] * v[1] + v[2] * v[2])
-        for b in self._obstacle_boxes:
-            dx = max(b[0] - pos[0], 0.0, pos[0] - b[3])
-            dy = max(b[1] - pos[1], 0.0, pos[1] - b[4])
-            dz = max(b[2] - pos[2], 0.0, pos[2] - b[5])
-            if dx * dx + dy * dy + dz * dz <= reach * reach:
-                return True
-        return False
+        return _within(self._obstacle_boxes, pos, reach)
 
     def _step_alone(self) -> CellState:
         """A control period of the object alone: one step of a control period while it is clear of every obstacle,
@@ -991,3 +979,14 @@ class BulletPlant(Backend):
 
     def safe_stop(self, reason: str) -> None:
         self._cmd = Command(0.0, self._cmd.setpoint, self._cmd.kp, self._cmd.kd)
+
+
+def _within(boxes, pos, reach: float) -> bool:
+    """Whether the point ``pos`` lies within ``reach`` of any axis-aligned box (x0, y0, z0, x1, y1, z1) of ``boxes``."""
+    for b in boxes:
+        dx = max(b[0] - pos[0], 0.0, pos[0] - b[3])
+        dy = max(b[1] - pos[1], 0.0, pos[1] - b[4])
+        dz = max(b[2] - pos[2], 0.0, pos[2] - b[5])
+        if dx * dx + dy * dy + dz * dz <= reach * reach:
+            return True
+    return False

@@ -31,7 +31,7 @@ import math
 
 from ...domain import ballistics
 from ...errors import PlanningError
-from .planner import Plan, check_envelope, check_reach
+from .planner import Plan, check_envelope, check_reach, resolve_target
 
 
 def paper_target(profile, height: float | None = None) -> tuple[float, float]:
@@ -55,18 +55,7 @@ def plan_paper(profile, object_name: str, *, model, bucket: str | None = None, h
     obj = profile.object(object_name)
     if model is None:
         raise PlanningError("planner 'paper' needs the learned finger model (planner.model): its step 1 is the model")
-    b = None
-    if bucket is not None:
-        if arm_speed is not None:
-            raise PlanningError("--arm-speed is computed for a bucket target; give it only with --height/--range")
-        b = profile.cell.bucket(bucket)
-        h, r = paper_target(profile, height)
-        if range_ is not None:
-            r = range_
-    else:
-        if height is None or range_ is None:
-            raise PlanningError("give --bucket, or both --height and --range")
-        h, r = height, range_
+    b, h, r = resolve_target(profile, bucket, height, range_, arm_speed, paper_target)
     check_reach(profile, model, h, r, height_field="--height" if height is not None or b is None
                 else "cell.bar.height + planner.bar_clearance_margin", range_field="--range")
     c = float(model.query_c) if query_c is None else float(query_c)

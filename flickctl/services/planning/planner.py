@@ -362,6 +362,25 @@ def _plan_throw(profile: Profile, object_name: str, *, bucket: str | None, heigh
     return first  # type: ignore[return-value]
 
 
+def resolve_target(profile: Profile, bucket: str | None, height: float | None, range_: float | None,
+                   arm_speed: float | None, bucket_target) -> tuple:
+    """(bucket or None, apex H, stationary range R) of a plan's target: a bucket's, from ``bucket_target(profile,
+    height)`` (a given ``range_`` kept), or an explicit height and range. Every planner reads its target here."""
+    if bucket is not None:
+        if arm_speed is not None:
+            raise PlanningError("--arm-speed is computed for a bucket target; give it only with --height/--range")
+        b = profile.cell.bucket(bucket)
+        h, r = bucket_target(profile, height)
+        if range_ is not None:
+            r = range_
+        return b, h, r
+    if height is None or range_ is None:
+        raise PlanningError("give --bucket, or both --height and --range")
+    if height <= 0 or range_ <= 0:
+        raise PlanningError("target height and range must be positive")
+    return None, height, range_
+
+
 def _plan_once(
     profile: Profile,
     object_name: str,
@@ -376,20 +395,7 @@ def _plan_once(
     """One plan for the target as given (see :func:`plan_throw`)."""
     obj = profile.object(object_name)
     notes: list[str] = []
-    if bucket is not None:
-        if arm_speed is not None:
-            raise PlanningError("--arm-speed is computed for a bucket target; give it only with --height/--range")
-        b = profile.cell.bucket(bucket)
-        h, r = target_for_bucket(profile, height)
-        if range_ is not None:
-            r = range_
-    else:
-        if height is None or range_ is None:
-            raise PlanningError("give --bucket, or both --height and --range")
-        if height <= 0 or range_ <= 0:
-            raise PlanningError("target height and range must be positive")
-        h, r = height, range_
-        b = None
+    b, h, r = resolve_target(profile, bucket, height, range_, arm_speed, target_for_bucket)
     # a bucket's target comes from the profile unless given: name the fields it comes from
     check_reach(profile, model, h, r,
                 height_field="--height" if height is not None else "cell.bar.height + planner.bar_clearance_margin",
