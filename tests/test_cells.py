@@ -167,20 +167,28 @@ def body_margin(lp, plan: dict) -> float:
     return float(z[span].min() - r - bar.height)
 
 
-def test_on_the_second_cell_no_plan_enters_a_bucket_through_the_bar(ws, capsys):
+@pytest.mark.parametrize("planner", ["flickctl", "model"])
+def test_on_the_second_cell_no_plan_enters_a_bucket_through_the_bar(ws, capsys, planner):
+    # "model" (the cascade) keeps the bounding radius above the bar; "flickctl" (the odds planner, the default) keeps
+    # the body above it with the attitude at the bar measured in the plant's flights (calibration/lab/tumble.csv)
     lp = load_profile(second_cell(ws, capsys))
     assert [b.range for b in lp.profile.cell.buckets] == [1.0, 1.25] and lp.profile.cell.bar.height == 0.6
     entering = 0
     for obj in TABLE2:
         for bucket in ("bucket1", "bucket2"):
-            plan = make_plan(lp, obj, bucket=bucket, require_model=True)  # the lab's model
+            plan = make_plan(lp, obj, bucket=bucket, require_model=True, planner=planner)  # the lab's model
             assert plan["alpha_i_deg"] is not None
             if plan["enters_bucket"]:
                 entering += 1
-                assert plan["bar_clearance_m"] >= 0 and body_margin(lp, plan) >= -1e-3, (obj, bucket, plan)
+                assert plan["bar_clearance_m"] >= 0, (obj, bucket, plan)
+                if planner == "model":
+                    assert body_margin(lp, plan) >= -1e-3, (obj, bucket, plan)
+                else:
+                    assert plan["p_clear"] >= 0.9, (obj, bucket, plan["p_clear"])
             else:  # said plainly, not as a bucket flight
-                assert any("too low over the bar" in n for n in plan["notes"]), (obj, bucket, plan["notes"])
-    assert entering >= 8  # measured: 8 of 14 planned over the 60 cm bar with the shipped model (the rest cannot reach)
+                assert any("too low over the bar" in n or "lands inside" in n for n in plan["notes"]), \
+                    (obj, bucket, plan["notes"])
+    assert entering >= 8  # measured: 8 of 14 planned over the 60 cm bar by the cascade (the rest cannot reach)
 
 
 def test_the_issues_disc24_plan_keeps_its_radius_above_the_60cm_bar(ws, capsys):

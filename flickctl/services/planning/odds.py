@@ -681,6 +681,13 @@ def plan_odds(profile, object_name: str, *, bucket: str | None = None, height: f
               "predicted_landing_m": float(best.landing[i]), "bar_clearance_m": _fin(best.clearance[i]),
               "apex_m": float(best.apex[i])} for i in range(len(best.p_success))]
     clear = _fin(best.clearance[j])
+    # a plan that does not put the object in the bucket says why, plainly
+    if clear is None or clear < 0:
+        notes.append(f"no command clears the bar with this object's body: the best passes "
+                     f"{-(clear or 0.0):.3f} m too low over the bar (P(clears the bar) {best.p_clear[j]:.2f})")
+    elif best.p_land[j] < 0.5:
+        notes.append(f"no command lands inside bucket {b.name!r}'s opening with even odds (P(lands in the opening) "
+                     f"{best.p_land[j]:.2f})")
     return Plan(
         object=object_name, mass_kg=obj.mass, bucket=b.name, target_height_m=H, stationary_range_m=R,
         flight_time_s=t, arm_speed_mps=float(best.arm_speed[j]), predicted_height_m=H,
