@@ -6,11 +6,14 @@ drivers and one plant step. Prints period p50/p99/max, jitter (p99 − nominal) 
 Goal (hardware issue): p99 jitter <= 0.5 ms and < 0.1 % missed.  Usage: python bench/loop_timing.py [--throws N]
 
 ``--fake-ur N``: instead, N periods of the arm's loop alone through the *real* ur_rtde library against the fake UR
-controller (flickctl/hardware/emulated/fake_ur.py, its own process, 2 ms cycles): period p50/p99/max and missed
-deadlines,
-what a ``command_speed_x`` costs the loop (the call hands speedL to the arm's I/O thread), how many speed targets
-the controller took, how often the loop waited past its period for the controller's cycle. Prints the machine's
-load average: on a shared machine the figures measure the machine as much as the code.
+controller (flickctl/hardware/emulated/fake_ur.py, its own process, 2 ms cycles), paced as on a cell by the
+controller's data packages (URArm.wait_period): period p50/p99/max and missed deadlines, what a ``command_speed_x``
+costs the loop (the call hands speedL to the arm's I/O thread), how many speed targets the controller took, how many
+sends left after the next package (replaced by the next command) and how many waits for a package ran out. Before
+it, in the same run and process, the OS's baselines: N empty 2 ms periods paced by ur_rtde's waitPeriod, by
+time.sleep, and by time.sleep to a margin before the deadline plus a spin. After it, the fake's own cycle (its
+period, its cost, how many of the loop's missed periods fall in a gap of its packages). Prints the machine's load
+average: on a shared machine the figures measure the machine as much as the code.
 """
 
 from __future__ import annotations
@@ -27,8 +30,73 @@ from flickctl.services.controller import ThrowParams
 from flickctl.services.throwing import throw_once
 from flickctl.sim.noise import NoiseModel
 
+GOAL_JITTER_MS, GOAL_MISSED = 0.5, 0.001
+"""The hardware issue's goal: p99 period - 2 ms <= 0.5 ms and < 0.1 % missed deadlines (> 1.5 x 2 ms)."""
+
+
+def _line(name: str, periods_s, deadline_ms: float) -> str:
+    a = np.asarray(periods_s) * 1e3
+    missed = int((a > deadline_ms).sum())
+    p99 = np.percentile(a, 99)
+    ok = p99 - 2.0 <= GOAL_JITTER_MS and missed / len(a) < GOAL_MISSED
+    return (f"{name:44s} p50 {np.percentile(a, 50):.3f}  p99 {p99:.3f}  max {a.max():6.3f} ms  missed {missed:4d} "
+            f"({100 * missed / len(a):5.2f} %)  goal {'met' if ok else 'NOT met'}")
+
+
+def _bare_loop(n: int, wait) -> list[float]:
+    """``n`` empty periods of 2 ms, each started at the end of the one before (as the arm's loop does)."""
+    import time
+
+    out = []
+    for _ in range(n):
+        t0 = time.perf_counter()
+        wait(t0, t0 + 0.002)
+        out.append(time.perf_counter() - t0)
+    return out
+
+
+def baselines(n: int, control) -> list[tuple[str, list[float]]]:
+    """What the OS gives a Python loop paced at 2 ms with nothing to do, by the same method as the arm's loop and by
+    the alternatives: ur_rtde's initPeriod/waitPeriod (``control``: a connected RTDEControlInterface), a plain
+    ``time.sleep`` to the deadline, and ``time.sleep`` to the deadline minus a margin, then a spin on perf_counter."""
+    import time
+
+    def sleep(t0: float, deadline: float) -> None:
+        left = deadline - time.perf_counter()
+        if left > 0:
+            time.sleep(left)
+
+    def sleep_spin(margin_s: float):
+        def wait(t0: float, deadline: float) -> None:
+            left = deadline - time.perf_counter() - margin_s
+            if left > 0:
+                time.sleep(left)
+            while time.perf_counter() < deadline:
+                pass
+        return wait
+
+    def ur_wait(t0: float, deadline: float) -> None:
+        control.waitPeriod(tok[0])
+
+    tok = [None]
+
+    def ur_loop() -> list[float]:
+        out = []
+        for _ in range(n):
+            t0 = time.perf_counter()
+            tok[0] = control.initPeriod()
+            ur_wait(t0, t0 + 0.002)
+            out.append(time.perf_counter() - t0)
+        return out
+
+    return [("bare loop, ur_rtde initPeriod/waitPeriod", ur_loop()),
+            ("bare loop, time.sleep to the deadline", _bare_loop(n, sleep)),
+            ("bare loop, sleep to deadline-0.5 ms + spin", _bare_loop(n, sleep_spin(0.0005))),
+            ("bare loop, sleep to deadline-1 ms + spin", _bare_loop(n, sleep_spin(0.001)))]
+
 
 def fake_ur(n: int) -> None:
+    """The arm's loop against the fake UR (see the module docstring), with the OS's baselines before it."""
     import os
     import time
 
@@ -37,17 +105,21 @@ def fake_ur(n: int) -> None:
     from flickctl.hardware.emulated.fake_ur import FakeURProcess
 
     hw = load_hardware("hardware/cell.yaml")
-    print(f"load average {os.getloadavg()[0]:.2f} on {os.cpu_count()} CPUs")
+    deadline_ms = hw.watchdog.deadline_factor * 2.0
+    load0 = os.getloadavg()
     with FakeURProcess() as ur:
         arm = URArm(ur.host, hw.arm.frequency, watchdog_min_frequency=hw.arm.watchdog_frequency)
         with arm:
+            base = baselines(n, arm._c)  # before the watchdog is armed: nothing waits for these periods
             arm.prepare()
-            periods, posts = [], []
+            periods, posts, starts = [], [], []
             targets = [0.2 + 1e-4 * k for k in range(n)]
             failed = None
+            t_begin = time.perf_counter()
             try:
                 for v in targets:
                     tok = arm.start_period()
+                    starts.append(time.perf_counter())
                     arm.read()
                     t0 = time.perf_counter()
                     arm.command_speed_x(v, 4.0)
@@ -56,22 +128,41 @@ def fake_ur(n: int) -> None:
                 arm.stop(4.0)
             except BackendError as e:
                 failed = f"the loop failed at period {len(periods)}: {e.reason}"
+            t_end = time.perf_counter()
             n = len(periods)
             targets = targets[:n]
             seen = {round(t, 9) for _, t in ur.speed_targets}
             got = sum(round(v, 9) in seen for v in targets)
             tripped = ur.watchdog_tripped
             timeouts = arm.sync_timeouts
-            late = arm.sync_late
-    a, c = np.asarray(periods) * 1e3, np.asarray(posts) * 1e6
-    missed = int((a > hw.watchdog.deadline_factor * 2.0).sum())
-    print(f"periods {n}: p50 {np.percentile(a, 50):.3f} ms  p99 {np.percentile(a, 99):.3f} ms  max {a.max():.3f} ms"
-          f"  missed {missed} ({100 * missed / n:.2f} %)")
+            late = arm.late_sends
+            walls = [w for w in ur.cycle_walls if t_begin <= w[0] <= t_end]
+    load1 = os.getloadavg()
+    print(f"load average {load0[0]:.2f} before, {load1[0]:.2f} after, on {os.cpu_count()} CPUs; {n} periods each; "
+          f"goal: p99 jitter <= {GOAL_JITTER_MS} ms and < {100 * GOAL_MISSED} % missed (> {deadline_ms:g} ms)")
+    for name, p in base:
+        print(_line(name, p, deadline_ms))
+    print(_line("arm loop (URArm, ur_rtde, fake UR)", periods, deadline_ms))
+    c = np.asarray(posts) * 1e6
     print(f"command_speed_x in the loop: p50 {np.percentile(c, 50):.0f} us  p99 {np.percentile(c, 99):.0f} us  "
           f"max {c.max():.0f} us")
-    print(f"speed targets taken by the controller: {got} of {n}; waits past the period for its cycle that timed "
-          f"out: {timeouts}; sends late in the controller's cycle (waited a cycle more): {late}; RTDE watchdog "
-          f"tripped: {tripped}")
+    print(f"speed targets taken by the controller: {got} of {n}; sends that left after the next package had arrived "
+          f"(replaced by the next command): {late}; waits for the next package that ran out: {timeouts}; RTDE "
+          f"watchdog tripped: {tripped}")
+    if len(walls) > 2:
+        w = np.asarray(walls)
+        gaps = np.diff(w[:, 0])
+        print(_line("the fake's own cycle (its start to the next)", gaps, deadline_ms))
+        # a missed period of the arm's loop that a gap of the fake's own cycle (> the deadline) overlaps: the fake
+        # sent no package in time, which a real controller does not do
+        big = [(a, b) for a, b in zip(w[:-1, 1], w[1:, 1], strict=True) if b - a > deadline_ms / 1e3]
+        miss = [(s0, s0 + d) for s0, d in zip(starts, periods, strict=True) if d * 1e3 > deadline_ms]
+        theirs = sum(any(a < e and b > s0 for a, b in big) for s0, e in miss)
+        print(f"missed periods of the arm's loop during a gap of the fake's packages (> {deadline_ms:g} ms): "
+              f"{theirs} of {len(miss)}")
+        took = 1e3 * (w[:, 1] - w[:, 0])
+        print(f"the fake's cycle takes (inputs read to packages sent) p50 {np.percentile(took, 50):.3f} ms, "
+              f"p99 {np.percentile(took, 99):.3f} ms, max {took.max():.3f} ms")
     if failed:
         print(failed)
 

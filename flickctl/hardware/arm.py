@@ -37,7 +37,7 @@ return ``False`` (script not running, runtime state stopped) or raise ``RuntimeE
 bindings release the GIL in the control calls (a second thread runs during ``speedStop``) but not in the
 constructor. Hence: one ``speedL`` per period and no kick after it; the watchdog armed per throw
 (:meth:`URArm.prepare`); the control calls in their own thread (:class:`_ControlIO`); stops as ``speedL(0)``
-(:meth:`URArm.stop`); the loop phase-locked to the controller's cycle (:meth:`URArm.wait_period`).
+(:meth:`URArm.stop`); the loop paced by the controller's data packages (:meth:`URArm.wait_period`).
 """
 
 from __future__ import annotations
@@ -191,6 +191,7 @@ def _dot(a: Sequence[float], b: Sequence[float]) -> float:
 class _Period:
     ur_token: Any
     wall_start: float
+    ts: float | None  # the controller's timestamp of the latest package at the period's start (I/O thread only)
 
 
 # --------------------------------------------------------------------------------------------------------------------
@@ -262,8 +263,7 @@ class URArm(Arm):
         self.health = "not connected"
         self.watchdog_armed_hz: float | None = None  # the RTDE watchdog set by the last prepare()
         self._ts_arrival: tuple[float, float] = (-1.0, 0.0)  # a controller timestamp and when it was first seen
-        self.sync_timeouts = 0
-        self.sync_late = 0  # sends that may have come too late for the next cycle's read (waited a cycle more)
+        self.sync_timeouts = 0  # periods whose wait for the controller's next package ran out (see wait_period)
 
     # -- errors -----------------------------------------------------------------------------------------------------
 
@@ -415,52 +415,74 @@ class URArm(Arm):
     # -- timing -----------------------------------------------------------------------------------------------------
 
     def start_period(self) -> object:
+        """Mark the period's start. With the I/O thread (the real ur_rtde), the period starts on the controller's
+        latest data package: its timestamp is kept, and the period ends when the next package arrives (see
+        :meth:`wait_period`)."""
         wall = time.perf_counter()
-        return _Period(self._call(self._c, "initPeriod"), wall)
+        token = self._call(self._c, "initPeriod")
+        ts: float | None = None
+        if self._io is not None:
+            ts = self._timestamp(wall)
+            self._io.period_ts = ts
+        return _Period(token, wall, ts)
+
+    @property
+    def late_sends(self) -> int:
+        """Commands the I/O thread sent after the controller's next package had arrived: the controller read each a
+        cycle late, together with the next period's command, which replaced it (last write wins)."""
+        return self._io.late if self._io is not None else 0
+
+    def _timestamp(self, now: float) -> float | None:
+        """The controller's timestamp of the latest package ur_rtde's receive thread has (None if it cannot say),
+        noting when a new one was first seen."""
+        try:
+            ts = float(self._r.getTimestamp())
+        except UR_RTDE_ERRORS:
+            return None
+        if ts != self._ts_arrival[0]:
+            self._ts_arrival = (ts, now)
+        return ts
 
     def wait_period(self, token: object) -> float:
-        """Wait out the period (ur_rtde's ``waitPeriod``), then, on the real library, until the controller has run
-        a cycle since the last command was sent (its ``timestamp`` passed the one seen just before the send), for at
-        most :data:`SYNC_WAIT_PERIODS` more: the script
-        reads its command register once per 2 ms cycle and the last write wins, so a command written before the
-        previous one was read would replace it. This phase-locks the loop to the controller's cycle."""
+        """Wait for the end of the period. Inline (no I/O thread: a recording fake in a unit test): ur_rtde's
+        ``waitPeriod``, the rest of 1/frequency on the host's clock. With the I/O thread (the real ur_rtde): until
+        the controller's next data package arrives (its timestamp passes the one the period started on), for at
+        most :attr:`sync_wait_periods` periods past the nominal one (then :attr:`sync_timeouts` counts it).
+
+        Why the package is the period's clock: the controller reads its command register at the start of its 2 ms
+        cycle and sends its package after that read (UR's RTDE guide: inputs are read and outputs sampled once per
+        controller cycle; the fake models it so). A command sent after package k arrived is therefore read by cycle
+        k+1 or later, and the next period's command, sent after package k+1 arrived, after cycle k+1's read: two
+        commands never meet in one cycle unless one left late (after the next package had arrived: the I/O thread
+        counts those, :attr:`_ControlIO.late`), and then the newer one wins, as it should. Nothing is waited for
+        beyond the package. The host's own clock could not promise that: two 2 ms clocks drift in phase, and a loop
+        that waits out its own period and then the controller's cycle waits up to a whole cycle more."""
         if not isinstance(token, _Period):
             raise self._error("waitPeriod", f"token {token!r} does not come from start_period()")
-        self._call(self._c, "waitPeriod", token.ur_token)
-        if self._io is not None:
-            self._sync(time.perf_counter() + self.sync_wait_periods * self.period_s)
+        if self._io is None or token.ts is None:
+            self._call(self._c, "waitPeriod", token.ur_token)
+        else:
+            self._await_package(token)
         return time.perf_counter() - token.wall_start
 
-    def _sync(self, limit: float) -> None:
-        """Wait (until ``limit`` at most) until the controller has surely read the last command: the first cycle
-        after the timestamp seen just before the send reads it, if the send left early in that cycle (within
-        :data:`SYNC_LATE_S` of that timestamp's package arriving); a later send may have missed it (the next
-        package was already on its way), so then wait one cycle more."""
+    def _await_package(self, token: _Period) -> None:
+        """Sleep until shortly before the next package is due (one period after the last one arrived), then poll
+        ur_rtde's timestamp until it passes ``token.ts``, or until the period plus :attr:`sync_wait_periods`."""
         io = self._io
-        assert io is not None
-        io.wait_idle(max(0.0, limit - time.perf_counter()))
-        before, sent = io.ts_before_last, io.sent_at
-        if before is None:
-            return
-        seen_ts, seen_wall = self._ts_arrival
-        late = not (seen_ts == before and sent - seen_wall < SYNC_LATE_S)
-        self.sync_late += late
-        need = before + (2 if late else 1) * CONTROLLER_CYCLE_S - 1e-6
+        assert io is not None and token.ts is not None
+        limit = token.wall_start + (1.0 + self.sync_wait_periods) * self.period_s
         while True:
             now = time.perf_counter()
-            try:
-                ts = float(self._r.getTimestamp())
-            except UR_RTDE_ERRORS:
-                return
-            if ts != self._ts_arrival[0]:
-                self._ts_arrival = (ts, now)
-            if ts >= need:
+            ts = self._timestamp(now)
+            if ts is None or ts > token.ts:
                 return
             io.alive()  # the loop is waiting for the controller, not silent: no idle hold
             if now >= limit:
                 self.sync_timeouts += 1
                 return
-            time.sleep(0.00005)
+            # ur_rtde's receive interface asks for packages at the loop's frequency (URArm passes it on)
+            due = self._ts_arrival[1] + self.period_s - PACKAGE_POLL_AHEAD_S
+            time.sleep(max(PACKAGE_POLL_S, min(due, limit) - now))
 
     # -- motion -----------------------------------------------------------------------------------------------------
 
@@ -575,14 +597,17 @@ IO_CLOSE_TIMEOUT_S = 3.0
 """How long disconnect waits for a control call in flight (ur_rtde's reconnect inside a call takes about 2 s)."""
 PREPARE_TIMEOUT_S = 5.0
 """How long a re-uploaded control script may take to run (ur_rtde's own waitForProgramRunning uses 5 s)."""
-CONTROLLER_CYCLE_S = 0.002
-"""A UR e-Series controller cycle (500 Hz); its ``timestamp`` advances by this much per cycle."""
-SYNC_LATE_S = 0.0012
-"""A command sent more than this after the controller's latest package arrived may land after the next cycle's read
-(that package takes a fraction of a millisecond to come over the network)."""
-SYNC_WAIT_PERIODS = 1.0
-"""How long wait_period waits past the period for the controller's next cycle (a longer period is then a missed
-deadline for the backend's watchdog)."""
+SYNC_WAIT_PERIODS = 0.5
+"""How long wait_period waits past the nominal period for the controller's next package: 1.5 periods in all, the
+backend's missed-deadline limit (hardware/cell.yaml ``deadline_factor``); a controller that sends nothing for longer
+is frozen or cut off, which the timestamp watch trips on within ``arm_stale_periods``."""
+PACKAGE_POLL_AHEAD_S = 0.0003
+"""wait_period sleeps in one piece until this long before the next package is due, then polls: the fake's packages
+reach ur_rtde's receive thread 0.2-0.5 ms (p50-p99) after their cycle began (measured, notes hwemu-figures.md), a
+cell's within its network's latency; polling earlier only costs CPU."""
+PACKAGE_POLL_S = 0.00005
+"""The poll interval for the next package (a sleep each: the I/O thread needs the interpreter meanwhile); Linux
+sleeps about 50 us longer than asked (the default timer slack), so a package is seen within about 0.1 ms."""
 IDLE_HOLD_PERIODS = 3
 """Once the watchdog is armed, a loop silent this many periods has ended (or hangs): from then on the I/O thread
 sends ``speedL(0)`` at the stop deceleration every period, which brings the arm to rest and holds it there, and
@@ -623,6 +648,9 @@ class _ControlIO:
         self.holding: float | None = None  # a stop in progress (its deceleration), see hold()
         self.ts_before_last: float | None = None  # the controller's timestamp just before the last call went out
         self.sent_at = 0.0
+        self.period_ts: float | None = None  # the timestamp the host's current period started on (start_period)
+        self._slot_ts: float | None = None  # ... and the one of the period that posted the command in the slot
+        self.late = 0  # commands that went out after the next package had arrived (see URArm.wait_period)
         self._thread = threading.Thread(target=self._run, name=f"ur-io-{arm.host}", daemon=True)
         self._thread.start()
 
@@ -656,6 +684,7 @@ class _ControlIO:
         with self._cv:
             self.holding = float(decel_mps2)
             self._slot = ("speedL", ([0.0] * 6, self.holding, self.arm.period_s))
+            self._slot_ts = None
             self._cv.notify()
 
     def post(self, method: str, args: tuple, *, urgent: bool = False) -> None:
@@ -668,6 +697,7 @@ class _ControlIO:
                 raise self.arm._error(self._current or method, f"still running after "
                                       f"{self.stalled_s() * 1e3:.0f} ms (the arm's link is stalled)")
             self._slot = (method, args)
+            self._slot_ts = None if urgent else self.period_ts
             self._last_post = time.perf_counter()
             self._cv.notify()
 
@@ -713,13 +743,16 @@ class _ControlIO:
                 if self._slot is None:
                     return  # closing, nothing left to send
                 method, args = self._slot
-                self._slot = None
+                posted_in = self._slot_ts
+                self._slot, self._slot_ts = None, None
                 self._current = method
                 self._started = time.perf_counter()
             try:
                 try:
                     self.ts_before_last = float(self.arm._r.getTimestamp())
                     self.sent_at = time.perf_counter()
+                    if posted_in is not None and self.ts_before_last > posted_in:
+                        self.late += 1  # the controller reads it a cycle late, where the next command replaces it
                 except UR_RTDE_ERRORS:
                     self.ts_before_last = None
                 self.arm._call(self.arm._c, method, *args)

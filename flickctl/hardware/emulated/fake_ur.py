@@ -55,6 +55,7 @@ ur_rtde takes a hostname and fixed ports, so each fake listens on its own loopba
 
 from __future__ import annotations
 
+import collections
 import itertools
 import logging
 import math
@@ -194,6 +195,9 @@ class FakeURController:
         self._x, self._v = float(x0), 0.0
         self.time_s = 0.0
         self.cycles = 0
+        # the wall time (perf_counter: CLOCK_MONOTONIC, the same clock in every process) at which each of the last
+        # free-running cycles began and published its packages, to measure the fake's own jitter
+        self._cycle_walls: collections.deque[tuple[float, float, float]] = collections.deque(maxlen=20000)
         # registers written by the host (last write wins) and the script's outputs
         self._in: dict[str, Any] = {}  # register name -> value (a tuple for a vector)
         self._out_int0 = 0
@@ -365,8 +369,10 @@ class FakeURController:
                 if self.lockstep and self._free == 0:
                     self._publish()  # controller time stands still, the link stays alive (ur_rtde reconnects
                     continue  # after a while without data)
-                self._begin(wall=time.perf_counter())
+                began = time.perf_counter()
+                self._begin(wall=began)
                 self._end()
+                self._cycle_walls.append((began, time.perf_counter(), self.time_s))
 
     def step(self) -> None:
         """One controller cycle (the cycle thread's; tests on virtual time may call it themselves)."""
@@ -420,6 +426,12 @@ class FakeURController:
             if self.program_running:
                 self._script_cycle()
             self._take_target(CYCLE_S)
+
+    @property
+    def cycle_walls(self) -> list[tuple[float, float, float]]:
+        """The last free-running cycles (up to 20,000): when each began and when its packages had gone out (wall
+        time, ``time.perf_counter``), and its controller time."""
+        return list(self._cycle_walls)
 
     @property
     def inputs_received(self) -> int:
@@ -815,7 +827,7 @@ class FakeURController:
 
 _QUERIES = ("host", "time_s", "cycles", "program_running", "watchdog_tripped", "watchdog_frequency", "speed_targets",
             "commands_seen", "scripts_received", "tcp", "frozen", "link_up", "commanded_speed", "commanded_accel",
-            "stalled", "inputs_received")
+            "stalled", "inputs_received", "cycle_walls")
 _ACTIONS = ("freeze", "unfreeze", "drop_link", "restore_link", "set_tcp", "text_message", "cycle_begin", "cycle_end",
             "free_run", "set_stalled")
 
