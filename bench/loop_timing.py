@@ -136,7 +136,7 @@ def fake_ur(n: int) -> None:
             tripped = ur.watchdog_tripped
             timeouts = arm.sync_timeouts
             late = arm.late_sends
-            walls = [w for w in ur.cycle_walls if t_begin <= w[0] <= t_end]
+            walls = [w for w in ur.cycle_walls if t_begin <= w[1] <= t_end]
     load1 = os.getloadavg()
     print(f"load average {load0[0]:.2f} before, {load1[0]:.2f} after, on {os.cpu_count()} CPUs; {n} periods each; "
           f"goal: p99 jitter <= {GOAL_JITTER_MS} ms and < {100 * GOAL_MISSED} % missed (> {deadline_ms:g} ms)")
@@ -150,19 +150,20 @@ def fake_ur(n: int) -> None:
           f"(replaced by the next command): {late}; waits for the next package that ran out: {timeouts}; RTDE "
           f"watchdog tripped: {tripped}")
     if len(walls) > 2:
-        w = np.asarray(walls)
-        gaps = np.diff(w[:, 0])
-        print(_line("the fake's own cycle (its start to the next)", gaps, deadline_ms))
-        # a missed period of the arm's loop that a gap of the fake's own cycle (> the deadline) overlaps: the fake
+        w = np.asarray(walls)  # due, began, read, sent, time_s (FakeURController.cycle_walls)
+        print(_line("the fake's own cycle (packages sent to sent)", np.diff(w[:, 3]), deadline_ms))
+        # a missed period of the arm's loop that a gap of the fake's packages (> the deadline) overlaps: the fake
         # sent no package in time, which a real controller does not do
-        big = [(a, b) for a, b in zip(w[:-1, 1], w[1:, 1], strict=True) if b - a > deadline_ms / 1e3]
+        big = [(a, b) for a, b in zip(w[:-1, 3], w[1:, 3], strict=True) if b - a > deadline_ms / 1e3]
         miss = [(s0, s0 + d) for s0, d in zip(starts, periods, strict=True) if d * 1e3 > deadline_ms]
         theirs = sum(any(a < e and b > s0 for a, b in big) for s0, e in miss)
         print(f"missed periods of the arm's loop during a gap of the fake's packages (> {deadline_ms:g} ms): "
               f"{theirs} of {len(miss)}")
-        took = 1e3 * (w[:, 1] - w[:, 0])
-        print(f"the fake's cycle takes (inputs read to packages sent) p50 {np.percentile(took, 50):.3f} ms, "
-              f"p99 {np.percentile(took, 99):.3f} ms, max {took.max():.3f} ms")
+        for what, d in (("woke past its due time", w[:, 1] - w[:, 0]), ("read the inputs, ran the script", w[:, 2]
+                        - w[:, 1]), ("built and sent the packages", w[:, 3] - w[:, 2])):
+            d = 1e3 * d
+            print(f"the fake's cycle {what}: p50 {np.percentile(d, 50):.3f} ms, p99 {np.percentile(d, 99):.3f} ms, "
+                  f"max {d.max():.3f} ms")
     if failed:
         print(failed)
 

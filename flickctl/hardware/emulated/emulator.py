@@ -5,7 +5,7 @@
   the *real* ur_rtde library (:mod:`.ur_link`); the plant drives its TCP. On the virtual clock (the default) the
   controller runs one 2 ms cycle per control period in lockstep with the plant (read the command, plant step,
   publish the TCP), so a throw does not depend on the machine's scheduling; ``realtime=True`` lets it cycle on the
-  wall clock as a cell does and paces the loop with ur_rtde's own ``waitPeriod``;
+  wall clock as a cell does and the loop is paced by its data packages, as on a cell (``URArm.wait_period``);
 - the IR sensor as :class:`~flickctl.hardware.emulated.ir_sensor.EmulatedIRSensor` on a pseudo-terminal.
 
 So :class:`~flickctl.hardware.adapter.HardwareBackend`, its CAN/RTDE/serial drivers, the frame encoders and the

@@ -56,6 +56,7 @@ ur_rtde takes a hostname and fixed ports, so each fake listens on its own loopba
 from __future__ import annotations
 
 import collections
+import functools
 import itertools
 import logging
 import math
@@ -155,6 +156,18 @@ class _Recipe:
     def fmt(self) -> str:
         return ">" + "".join(_FORMATS[t] for t in self.types)
 
+    @functools.cached_property
+    def layout(self) -> tuple[struct.Struct, list[tuple[str, int, Any]]]:
+        """The package's struct and, per variable, its name, its number of values and the value the fake sends for
+        a variable it does not model (zeros): worked out once, not every cycle (a cycle's packages then cost the
+        fake about 0.05 ms, not 0.2 ms: their cost varied with the process's scheduling and made the packages'
+        timing jitter)."""
+        out = []
+        for name, typ in zip(self.names, self.types, strict=True):
+            n = {_V6: 6, "VECTOR3D": 3, "VECTOR6INT32": 6, "VECTOR6UINT32": 6}.get(typ, 1)
+            out.append((name, n, (0,) * n if n > 1 else (False if typ == "BOOL" else 0)))
+        return struct.Struct(self.fmt), out
+
 
 @dataclass
 class _RTDEClient:
@@ -195,9 +208,9 @@ class FakeURController:
         self._x, self._v = float(x0), 0.0
         self.time_s = 0.0
         self.cycles = 0
-        # the wall time (perf_counter: CLOCK_MONOTONIC, the same clock in every process) at which each of the last
-        # free-running cycles began and published its packages, to measure the fake's own jitter
-        self._cycle_walls: collections.deque[tuple[float, float, float]] = collections.deque(maxlen=20000)
+        # the last free-running cycles' wall times (perf_counter: CLOCK_MONOTONIC, the same clock in every
+        # process), to measure the fake's own jitter: see cycle_walls
+        self._cycle_walls: collections.deque[tuple[float, ...]] = collections.deque(maxlen=20000)
         # registers written by the host (last write wins) and the script's outputs
         self._in: dict[str, Any] = {}  # register name -> value (a tuple for a vector)
         self._out_int0 = 0
@@ -358,6 +371,7 @@ class FakeURController:
                 if left > 0.0003:
                     time.sleep(left - 0.0002)
                 continue
+            due = next_t
             next_t += CYCLE_S
             if now - next_t > 0.1:  # far behind (a stalled process): do not replay the backlog in a burst
                 next_t = now
@@ -371,8 +385,9 @@ class FakeURController:
                     continue  # after a while without data)
                 began = time.perf_counter()
                 self._begin(wall=began)
+                read = time.perf_counter()
                 self._end()
-                self._cycle_walls.append((began, time.perf_counter(), self.time_s))
+                self._cycle_walls.append((due, began, read, time.perf_counter(), self.time_s))
 
     def step(self) -> None:
         """One controller cycle (the cycle thread's; tests on virtual time may call it themselves)."""
@@ -428,9 +443,10 @@ class FakeURController:
             self._take_target(CYCLE_S)
 
     @property
-    def cycle_walls(self) -> list[tuple[float, float, float]]:
-        """The last free-running cycles (up to 20,000): when each began and when its packages had gone out (wall
-        time, ``time.perf_counter``), and its controller time."""
+    def cycle_walls(self) -> list[tuple[float, ...]]:
+        """The last free-running cycles (up to 20,000), each ``(due, began, read, sent, time_s)``: when it was due
+        on the fake's 2 ms clock, when it began, when it had read the host's inputs and run the script, when its
+        packages had gone out (wall time, ``time.perf_counter``), and its controller time."""
         return list(self._cycle_walls)
 
     @property
@@ -447,7 +463,8 @@ class FakeURController:
         with self._lock:
             clients = [c for c in self._clients if c.started and c.outputs is not None
                        and self.cycles % c.divider == 0]
-            packages = [(c, self._data_package(c)) for c in clients]
+            values = self._values()
+            packages = [(c, self._data_package(c, values)) for c in clients]
         for c, pkg in packages:
             self._send(c, pkg)
 
@@ -552,43 +569,36 @@ class FakeURController:
 
     # -- data packages -------------------------------------------------------------------------------------------
 
-    def _value(self, name: str):
+    def _values(self) -> dict[str, Any]:
+        """The output variables the fake models, as of now (every other one is sent as zeros)."""
         x, v = self.tcp
-        if name == "timestamp":
-            return self.time_s
-        if name in ("actual_TCP_pose", "target_TCP_pose"):
-            return tuple(self.origin[i] + x * self.axis[i] for i in range(3)) + (0.0, 0.0, 0.0)
-        if name in ("actual_TCP_speed", "target_TCP_speed"):
-            return tuple(v * self.axis[i] for i in range(3)) + (0.0, 0.0, 0.0)
-        if name == "robot_status_bits":
-            return BIT_POWER_ON | (BIT_PROGRAM_RUNNING if self.program_running else 0)
-        if name == "safety_status_bits":
-            return SAFETY_NORMAL
-        if name == "runtime_state":
-            return RUNTIME_PLAYING if self.program_running else RUNTIME_STOPPED
-        if name == "output_int_register_0":
-            return self._out_int0
-        if name == "robot_mode":
-            return 7  # RUNNING
-        if name == "safety_mode":
-            return 1  # NORMAL
-        if name in ("speed_scaling", "target_speed_fraction"):
-            return 1.0
-        return None
+        pose = tuple(self.origin[i] + x * self.axis[i] for i in range(3)) + (0.0, 0.0, 0.0)
+        speed = tuple(v * self.axis[i] for i in range(3)) + (0.0, 0.0, 0.0)
+        return {
+            "timestamp": self.time_s,
+            "actual_TCP_pose": pose, "target_TCP_pose": pose,
+            "actual_TCP_speed": speed, "target_TCP_speed": speed,
+            "robot_status_bits": BIT_POWER_ON | (BIT_PROGRAM_RUNNING if self.program_running else 0),
+            "safety_status_bits": SAFETY_NORMAL,
+            "runtime_state": RUNTIME_PLAYING if self.program_running else RUNTIME_STOPPED,
+            "output_int_register_0": self._out_int0,
+            "robot_mode": 7,  # RUNNING
+            "safety_mode": 1,  # NORMAL
+            "speed_scaling": 1.0, "target_speed_fraction": 1.0,
+        }
 
-    def _data_package(self, c: _RTDEClient) -> bytes:
+    def _data_package(self, c: _RTDEClient, values: dict[str, Any] | None = None) -> bytes:
         assert c.outputs is not None
-        values: list = []
-        for name, typ in zip(c.outputs.names, c.outputs.types, strict=True):
-            val = self._value(name)
-            n = {_V6: 6, "VECTOR3D": 3, "VECTOR6INT32": 6, "VECTOR6UINT32": 6}.get(typ, 1)
-            if val is None:
-                val = (0,) * n if n > 1 else (False if typ == "BOOL" else 0)
+        now = self._values() if values is None else values
+        packer, layout = c.outputs.layout
+        flat: list = []
+        for name, n, zero in layout:
+            val = now.get(name, zero)
             if n > 1:
-                values.extend(val)
+                flat.extend(val)
             else:
-                values.append(val)
-        return _pack(b"U", bytes([c.output_id]) + struct.pack(c.outputs.fmt, *values))
+                flat.append(val)
+        return _pack(b"U", bytes([c.output_id]) + packer.pack(*flat))
 
     def _send(self, c: _RTDEClient, data: bytes) -> None:
         try:
