@@ -55,7 +55,7 @@ def arm():
     ctl = Controller()
     a = URArm("h", FREQ, control_factory=lambda h, f: ctl, receive_factory=lambda h, f: ctl, io_thread=True)
     a.connect()
-    a.ctl = ctl  # type: ignore[attr-defined]
+    a.ctl = ctl
     yield a
     a.disconnect()
 
