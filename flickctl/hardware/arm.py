@@ -601,10 +601,11 @@ SYNC_WAIT_PERIODS = 0.5
 """How long wait_period waits past the nominal period for the controller's next package: 1.5 periods in all, the
 backend's missed-deadline limit (hardware/cell.yaml ``deadline_factor``); a controller that sends nothing for longer
 is frozen or cut off, which the timestamp watch trips on within ``arm_stale_periods``."""
-PACKAGE_POLL_AHEAD_S = 0.0003
-"""wait_period sleeps in one piece until this long before the next package is due, then polls: the fake's packages
-reach ur_rtde's receive thread 0.2-0.5 ms (p50-p99) after their cycle began (measured, notes hwemu-figures.md), a
-cell's within its network's latency; polling earlier only costs CPU."""
+PACKAGE_POLL_AHEAD_S = 0.0005
+"""wait_period sleeps in one piece until this long before the next package is due (one period after the last one
+was seen), then polls. The next package comes earlier than that by as much as the last one came late: the fake's
+packages reach ur_rtde's receive interface 0.32 ms (p50) to 0.64 ms (p99) after their cycle began (measured at load
+1.8, hwemu-figures.md), a cell's within its network's latency. Polling earlier only costs CPU."""
 PACKAGE_POLL_S = 0.00005
 """The poll interval for the next package (a sleep each: the I/O thread needs the interpreter meanwhile); Linux
 sleeps about 50 us longer than asked (the default timer slack), so a package is seen within about 0.1 ms."""
