@@ -112,7 +112,7 @@ def fake_ur(n: int) -> None:
         with arm:
             base = baselines(n, arm._c)  # before the watchdog is armed: nothing waits for these periods
             arm.prepare()
-            periods, posts, starts = [], [], []
+            periods, posts, starts, seen_at = [], [], [], []
             targets = [0.2 + 1e-4 * k for k in range(n)]
             failed = None
             t_begin = time.perf_counter()
@@ -125,6 +125,7 @@ def fake_ur(n: int) -> None:
                     arm.command_speed_x(v, 4.0)
                     posts.append(time.perf_counter() - t0)
                     periods.append(arm.wait_period(tok))
+                    seen_at.append(arm._ts_arrival)  # the package that ended the period and when it was seen
                 arm.stop(4.0)
             except BackendError as e:
                 failed = f"the loop failed at period {len(periods)}: {e.reason}"
@@ -157,8 +158,13 @@ def fake_ur(n: int) -> None:
         big = [(a, b) for a, b in zip(w[:-1, 3], w[1:, 3], strict=True) if b - a > deadline_ms / 1e3]
         miss = [(s0, s0 + d) for s0, d in zip(starts, periods, strict=True) if d * 1e3 > deadline_ms]
         theirs = sum(any(a < e and b > s0 for a, b in big) for s0, e in miss)
-        print(f"missed periods of the arm's loop during a gap of the fake's packages (> {deadline_ms:g} ms): "
-              f"{theirs} of {len(miss)}")
+        sent = {round(t, 6): b for b, t in zip(w[:, 3], w[:, 4], strict=True)}
+        seen_late = sum(1 for (s0, e), (ts, at) in zip(
+            [(s0, s0 + d) for s0, d in zip(starts, periods, strict=True)], seen_at, strict=True)
+            if (e - s0) * 1e3 > deadline_ms and round(ts, 6) in sent and at - sent[round(ts, 6)] > 1e-3)
+        print(f"missed periods of the arm's loop: {len(miss)}; during a gap of the fake's packages (> "
+              f"{deadline_ms:g} ms): {theirs}; ended by a package the host saw > 1 ms after the fake sent it (the "
+              f"host's threads not running): {seen_late}")
         for what, d in (("woke past its due time", w[:, 1] - w[:, 0]), ("read the inputs, ran the script", w[:, 2]
                         - w[:, 1]), ("built and sent the packages", w[:, 3] - w[:, 2])):
             d = 1e3 * d
