@@ -60,6 +60,9 @@ def test_every_speed_target_reaches_the_controller(fake):
             arm.read()
             arm.command_speed_x(v, 4.0)
             arm.wait_period(tok)
+        # the loop's period ends on the controller's next package, not once the last command was surely read:
+        # let the controller run the cycles that read it
+        time.sleep(0.02)
         seen = {round(t, 9) for _, t in fake.speed_targets}
         got = sum(round(v, 9) in seen for v in speeds(500))
         assert got == 500, f"{got} of 500 speed targets reached the controller"
