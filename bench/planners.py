@@ -95,6 +95,14 @@ def latency(profile_file: str, planner: str, calls: int = 400) -> tuple[float, f
 BINS = ((0.0, 0.5), (0.5, 0.8), (0.8, 0.9), (0.9, 0.95), (0.95, 0.99), (0.99, 1.0001))
 
 
+def _bins(preds: list[tuple[float, bool]]):
+    """Per non-empty bin of BINS: (low, high, trials, mean predicted p_success, trials in the bucket)."""
+    for lo_b, hi_b in BINS:
+        sel = [(p, o) for p, o in preds if lo_b <= p < hi_b]
+        if sel:
+            yield lo_b, hi_b, len(sel), float(np.mean([p for p, _ in sel])), sum(o for _, o in sel)
+
+
 def pairs(trials: list[dict]) -> list[tuple[float, bool]]:
     """(predicted p_success, landed in the planned bucket) of every trial planned with odds (aborted ones left out)."""
     out = []
@@ -114,13 +122,7 @@ def reliability(preds: list[tuple[float, bool]]) -> list[str]:
              "| p_success bin | trials | mean predicted | observed | Wilson 95 % of the mean prediction | observed "
              "inside | Wilson 95 % of the observed | mean inside |",
              "|---|---|---|---|---|---|---|---|"]
-    for lo_b, hi_b in BINS:
-        sel = [(p, o) for p, o in preds if lo_b <= p < hi_b]
-        if not sel:
-            continue
-        n = len(sel)
-        mp = float(np.mean([p for p, _ in sel]))
-        obs = sum(o for _, o in sel)
+    for lo_b, hi_b, n, mp, obs in _bins(preds):
         lo, hi = wilson(round(mp * n), n)
         lo_o, hi_o = wilson(obs, n)
         few = "" if n >= 20 else " (under 20 trials)"
@@ -138,13 +140,8 @@ def reliability_figure(preds: list[tuple[float, bool]], path: str) -> None:
 
     fig, ax = plt.subplots(figsize=(5, 5))
     ax.plot([0, 1], [0, 1], color="0.6", lw=1, label="perfectly calibrated")
-    for lo_b, hi_b in BINS:
-        sel = [(p, o) for p, o in preds if lo_b <= p < hi_b]
-        if not sel:
-            continue
-        n = len(sel)
-        mp = float(np.mean([p for p, _ in sel]))
-        obs = sum(o for _, o in sel) / n
+    for _, _, n, mp, hits in _bins(preds):
+        obs = hits / n
         lo, hi = wilson(round(mp * n), n)
         ax.plot([mp, mp], [lo, hi], color="tab:blue", lw=6, alpha=0.3)
         ax.plot(mp, obs, "o", color="tab:red" if not lo <= obs <= hi else "black")

@@ -20,13 +20,19 @@ def _point(body_b: int, distance: float, force: float) -> tuple:
     return tuple(pt)
 
 
-def test_a_speculative_point_near_the_bar_is_not_a_landing_and_a_touch_is():
-    profile = load_profile("profiles/lab.yaml").profile
+def _released(plant: BulletPlant):
+    """The plant with disc24 placed and the object marked as having left the finger; its flight record."""
+    profile = plant.profile
     setup, _ = throw_setup(profile, "disc24", math.radians(30))
-    with BulletPlant(profile) as plant:
-        plant.reset(setup)
-        f = plant.flight
-        f.last_finger_contact_t = f.release_t = plant.t  # the object has left the finger
+    plant.reset(setup)
+    f = plant.flight
+    f.last_finger_contact_t = f.release_t = plant.t
+    return f
+
+
+def test_a_speculative_point_near_the_bar_is_not_a_landing_and_a_touch_is():
+    with BulletPlant(load_profile("profiles/lab.yaml").profile) as plant:
+        f = _released(plant)
         plant._getContactPoints = lambda body: [_point(plant.bar, 0.001, 0.0)]
         plant._observe()
         assert f.landing_t is None and f.landing_body is None
@@ -36,12 +42,8 @@ def test_a_speculative_point_near_the_bar_is_not_a_landing_and_a_touch_is():
 
 
 def test_a_penetrating_point_without_force_yet_is_a_landing():
-    profile = load_profile("profiles/lab.yaml").profile
-    setup, _ = throw_setup(profile, "disc24", math.radians(30))
-    with BulletPlant(profile) as plant:
-        plant.reset(setup)
-        f = plant.flight
-        f.last_finger_contact_t = f.release_t = plant.t
+    with BulletPlant(load_profile("profiles/lab.yaml").profile) as plant:
+        f = _released(plant)
         plant._getContactPoints = lambda body: [_point(plant.table, -0.0002, 0.0)]
         plant._observe()
         assert f.landing_body == "table"
