@@ -456,12 +456,24 @@ def _plan_once(
     plan.parabola = parabola.as_dict()
     plan.finger_model = model.hash
     plan.alpha_i_deg, plan.alpha_f_deg = math.degrees(a_i), math.degrees(a_f)
-    # a profile whose commandable box reaches past the one the model's flicks were drawn from: say so on each plan
-    # that goes there (LearnedFingerModel.outside_box)
-    why = model.outside_box(a_i, a_f)
+    warn_outside_box(plan, model, a_i, a_f)
+    return plan
+
+
+def warn_outside_box(plan: Plan, model: FingerModel | None, alpha_i: float | None = None,
+                     alpha_f: float | None = None) -> None:
+    """A profile whose commandable box reaches past the box the model's flicks were drawn from: say so on each plan
+    that goes there (``FingerModel.outside_box``), whichever planner chose the command. (α_i, α_f) in radians,
+    default the plan's own."""
+    if alpha_i is None or alpha_f is None:
+        if model is None or plan.alpha_i_deg is None or plan.alpha_f_deg is None:
+            return
+        alpha_i, alpha_f = math.radians(plan.alpha_i_deg), math.radians(plan.alpha_f_deg)
+    if model is None:
+        return
+    why = model.outside_box(alpha_i, alpha_f)
     if why:
         plan.notes.append(f"warning: {why}")
-    return plan
 
 
 def _step2(profile: Profile, name: str, obj, b, arm_speed: float | None, h: float, r: float,

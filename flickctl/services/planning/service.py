@@ -11,7 +11,7 @@ from pathlib import Path
 from ...domain.profile import LoadedProfile, load_profile
 from ...errors import PlanningError, ProfileError
 from ...support.provenance import provenance
-from .planner import plan_throw
+from .planner import plan_throw, warn_outside_box
 
 #: the planners a plan, a throw or a campaign can name (issue 16)
 PLANNERS = ("flickctl", "paper", "model")
@@ -61,14 +61,14 @@ def make_plan(profile: str | os.PathLike | LoadedProfile | None, object_name: st
 
             plan = plan_paper(lp.profile, object_name, model=model, bucket=bucket, height=height, range_=range_,
                               arm_speed=arm_speed)
-            _warn_outside_box(plan, model)
+            warn_outside_box(plan, model)
         elif planner == "flickctl" and model is not None and drag:  # --no-drag: the cascade without its drag term
             from .odds import odds_models, plan_odds
 
             tumble, scoop = odds_models(lp, model=model, store=store)
             plan = plan_odds(lp.profile, object_name, bucket=bucket, height=height, range_=range_,
                              arm_speed=arm_speed, model=model, tumble=tumble, scoop=scoop)
-            _warn_outside_box(plan, model)
+            warn_outside_box(plan, model)
         else:
             plan = plan_throw(lp.profile, object_name, bucket=bucket, height=height, range_=range_,
                               arm_speed=arm_speed, model=model, drag=drag)
@@ -83,16 +83,6 @@ def make_plan(profile: str | os.PathLike | LoadedProfile | None, object_name: st
     out["provenance"] = provenance(profile_hash=_profile_hash(lp.profile), model_hash=plan.finger_model)
     out["profile"] = str(lp.path)
     return out
-
-
-def _warn_outside_box(plan, model) -> None:
-    """A profile whose commandable box reaches past the box the model's flicks were drawn from: say so on each plan
-    that goes there, whichever planner chose the command (the cascade does this itself)."""
-    if model is None or plan.alpha_i_deg is None or plan.alpha_f_deg is None:
-        return
-    why = model.outside_box(math.radians(plan.alpha_i_deg), math.radians(plan.alpha_f_deg))
-    if why:
-        plan.notes.append(f"warning: {why}")
 
 
 _HASHES: dict[int, tuple[object, str]] = {}
