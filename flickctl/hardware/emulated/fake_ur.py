@@ -487,12 +487,17 @@ class FakeURController:
             self._stop_program()
 
     def _stop_program(self) -> None:
-        self.program_running = False
+        self._set_program(False, braking=PROGRAM_STOP_DECEL_MPS2)
+
+    def _set_program(self, running: bool, *, braking: float | None) -> None:
+        """The control script's run state: started (output int 0 = 1) or stopped, no speed command, no blocking stop,
+        no watchdog; ``braking`` the deceleration the arm stops at (None: no stop under way)."""
+        self.program_running = running
         self._speed_on = False
         self._blocking_stop = None
         self._wd_period = None
-        self._braking = PROGRAM_STOP_DECEL_MPS2
-        self._out_int0 = 0
+        self._braking = braking
+        self._out_int0 = 1 if running else 0
 
     def _script_cycle(self) -> None:
         if self._blocking_stop is not None:  # stopl(a) blocks the main loop until the TCP is at rest
@@ -818,14 +823,9 @@ class FakeURController:
             if not lines[0].startswith("def rtde_control"):
                 logger.warning("fake UR %s: only ur_rtde's control script is modelled, got %r", self.host, lines[0])
                 return
-            self.program_running = True
+            self._set_program(True, braking=None)
             self._executing = False
-            self._speed_on = False
-            self._blocking_stop = None
-            self._wd_period = None
-            self._braking = None
             self.watchdog_tripped = False
-            self._out_int0 = 1
 
 
 # --------------------------------------------------------------------------------------------------------------------
