@@ -46,6 +46,7 @@ import abc
 import logging
 import math
 import time
+import weakref
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 from typing import Any
@@ -353,11 +354,9 @@ class URArm(Arm):
             run()
             return errors
         # the real ur_rtde: after a lost link its stopScript and disconnect reconnect or join threads that are
-        # still reconnecting, for seconds: under a deadline, in a thread of their own, left behind if stuck
-        import threading
-
-        t = threading.Thread(target=run, name=f"ur-release-{self.host}", daemon=True)
-        t.start()
+        # still reconnecting, for seconds: under a deadline, in a thread of their own, left behind if stuck (and
+        # joined at exit)
+        t = _ur_thread(run, name=f"ur-release-{self.host}")
         t.join(IO_CLOSE_TIMEOUT_S)
         if t.is_alive():
             errors.append(self._error("disconnect", f"ur_rtde's stopScript/disconnect did not return within "
@@ -624,6 +623,55 @@ NO_CMD, so the last ``speedL`` must have been read by a controller cycle (2 ms) 
 network). A kick changes no motion (the script's speed thread keeps its target)."""
 
 
+EXIT_JOIN_S = 10.0
+"""How long the process, at exit, waits for threads still inside an ur_rtde call. A daemon thread that returns from
+a C++ call while the interpreter finalizes is ended by CPython 3.11 with ``pthread_exit``, whose forced unwind through
+ur_rtde's pybind11 frames calls ``std::terminate``: the process aborts (exit 134, measured with a ``disconnect()``
+in flight at exit, tests/test_ur_exit.py). A reconnect inside a call gives up after about 2 s, ``disconnect`` sleeps
+0.5 s per interface: 10 s covers both several times over."""
+
+_UR_THREADS: set[Any] = set()  # threads started here that call into ur_rtde, until they end
+_LIVE_IO: weakref.WeakSet[_ControlIO] = weakref.WeakSet()  # the control I/O threads' owners, closed at exit
+_exit_hook = False
+
+
+def _ur_thread(target: Any, name: str) -> Any:
+    """A daemon thread that calls into ur_rtde, started and registered so that the process joins it at exit
+    (:func:`_join_at_exit`, registered with :mod:`atexit` on first use) instead of aborting."""
+    import threading
+
+    def run() -> None:
+        try:
+            target()
+        finally:
+            _UR_THREADS.discard(threading.current_thread())
+
+    global _exit_hook
+    if not _exit_hook:
+        import atexit
+
+        atexit.register(_join_at_exit)
+        _exit_hook = True
+    t = threading.Thread(target=run, name=name, daemon=True)
+    _UR_THREADS.add(t)
+    t.start()
+    return t
+
+
+def _join_at_exit() -> None:
+    """At interpreter exit (atexit runs before daemon threads are cut off): close every open control I/O thread, then
+    wait up to :data:`EXIT_JOIN_S` for the threads still inside an ur_rtde call."""
+    deadline = time.perf_counter() + EXIT_JOIN_S
+    for io in list(_LIVE_IO):
+        io.close(timeout_s=max(0.0, deadline - time.perf_counter()))
+    for t in list(_UR_THREADS):
+        t.join(max(0.0, deadline - time.perf_counter()))
+    stuck = [t.name for t in _UR_THREADS if t.is_alive()]
+    if stuck:
+        logger.warning("at exit, still inside an ur_rtde call after %g s: %s (the process may abort)",
+                       EXIT_JOIN_S, ", ".join(stuck))
+
+
 class _ControlIO:
     """The control interface's calls in their own thread, with a queue of one: the newest command replaces one not
     yet sent (a speed target is only worth its period), a stop replaces anything. The loop never waits for ur_rtde:
@@ -652,8 +700,8 @@ class _ControlIO:
         self.period_ts: float | None = None  # the timestamp the host's current period started on (start_period)
         self._slot_ts: float | None = None  # ... and the one of the period that posted the command in the slot
         self.late = 0  # commands that went out after the next package had arrived (see URArm.wait_period)
-        self._thread = threading.Thread(target=self._run, name=f"ur-io-{arm.host}", daemon=True)
-        self._thread.start()
+        _LIVE_IO.add(self)
+        self._thread = _ur_thread(self._run, name=f"ur-io-{arm.host}")
 
     @property
     def busy(self) -> bool:

@@ -1,0 +1,29 @@
+"""Suite-wide checks."""
+
+from __future__ import annotations
+
+import sys
+import time
+
+import pytest
+
+
+@pytest.fixture(autouse=True)
+def _no_arm_left_connected():
+    """A test that leaves a URArm's control I/O thread running (an arm never disconnected) fails here, naming the
+    thread: the thread would go on calling ur_rtde until the process exits (see tests/test_ur_exit.py)."""
+    yield
+    arm = sys.modules.get("flickctl.hardware.arm")
+    if arm is None:
+        return
+    deadline = time.perf_counter() + 10.0  # a close in flight may wait for ur_rtde's reconnect (about 2 s)
+    while True:
+        alive = [io._thread.name for io in list(arm._LIVE_IO) if io._thread.is_alive() and io._closing]
+        left = [io._thread.name for io in list(arm._LIVE_IO) if io._thread.is_alive() and not io._closing]
+        if left:
+            for io in list(arm._LIVE_IO):
+                io.close(timeout_s=5.0)  # so one leak does not fail the tests after it
+            pytest.fail(f"the test left a URArm connected (control I/O thread {', '.join(left)} still running)")
+        if not alive or time.perf_counter() > deadline:
+            break
+        time.sleep(0.05)
