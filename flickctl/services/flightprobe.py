@@ -173,3 +173,69 @@ def tumble_flick(plant, lp, object_name: str, alpha_i: float, alpha_f: float, se
     vx = float(np.polyfit(t, np.asarray(xs), 1)[0])
     return {"pitch0": float(a0), "pitch_rate": float(w), "fit_rms": float(np.sqrt(np.mean(res * res))),
             "release_dt": float(rt - ft), "release_x": float(plant.flight.samples[0][1]), "vx": vx}
+
+
+def tumble_throw(plant, lp, object_name: str, alpha_i: float, alpha_f: float, arm_speed: float, seed: int, *,
+                 approach_speed: float | None = None, bar_x: float | None = None, placed: bool = False,
+                 min_window: float = 0.25) -> dict | None:
+    """One flight with the object's pitch sampled every control period from the release until it lands, on an open
+    table (the plant built with ``obstacles=False``: nothing cuts the flight short). ``placed``: a placed
+    calibration flick (arm still, ``run_placed_flick``); else a throw as a campaign makes it (``run_throw``: the scoop
+    at ``approach_speed``, the arm moving at ``arm_speed`` through the flick).
+
+    Returns None when it did not fly, else {pitch0 (at release, rad), pitch_rate (rad/s), fit_rms (rad) of the line
+    θ0 + ω·t over the flight from the release to where the centre of mass is past the bar's x (at least
+    ``min_window`` s, never past the landing), release_dt (release − flick command, s), release_x (the centre of
+    mass's x then, m), vx (its horizontal speed over the fit, m/s), and at the bar: bar_x (m), t_bar (time since the
+    release when the centre of mass crosses the bar's x, s; None if it never gets there), pitch_bar (the measured
+    pitch then, rad, unwrapped from the release's, so comparable with θ0 + ω·t_bar), z_bar (the centre of mass's
+    height then, m)}."""
+    from .controller import run_placed_flick
+
+    bx = lp.profile.cell.bar.x if bar_x is None else bar_x
+    ts: list[float] = []
+    th: list[float] = []
+    xs: list[float] = []
+    zs: list[float] = []
+
+    def hook(backend, state):
+        f = backend.flight
+        if f.release_t is None:
+            ts.clear()
+            th.clear()
+            xs.clear()
+            zs.clear()
+            return
+        if f.landing_t is not None:
+            return
+        pos, q = backend.object_pose()
+        ts.append(state.t - f.release_t)
+        th.append(pitch(q))
+        xs.append(pos[0])
+        zs.append(pos[2])
+
+    params = ThrowParams(alpha_i, alpha_f, 0.0 if placed else arm_speed, approach_speed=approach_speed)
+    run = run_placed_flick if placed else run_throw
+    ctl, _ = run(plant, lp.profile, object_name, params, seed=seed, on_step=hook)
+    ft, rt = ctl.log.events.get("flick"), plant.flight.release_t
+    if len(ts) < 10 or ft is None or rt is None or not plant.flight.samples:
+        return None
+    t, a, x, z = np.asarray(ts), np.unwrap(np.asarray(th)), np.asarray(xs), np.asarray(zs)
+    past = np.flatnonzero(x >= bx)
+    t_bar = pitch_bar = z_bar = None
+    if len(past) and past[0] > 0:
+        j = int(past[0])
+        f = (bx - x[j - 1]) / max(x[j] - x[j - 1], 1e-12)
+        t_bar = float(t[j - 1] + f * (t[j] - t[j - 1]))
+        pitch_bar = float(a[j - 1] + f * (a[j] - a[j - 1]))
+        z_bar = float(z[j - 1] + f * (z[j] - z[j - 1]))
+    t_end = max(min_window, (t_bar or 0.0) + 0.02)
+    sel = t <= t_end
+    if sel.sum() < 10:
+        return None
+    w, a0 = np.polyfit(t[sel], a[sel], 1)
+    res = a[sel] - (a0 + w * t[sel])
+    vx = float(np.polyfit(t[sel], x[sel], 1)[0])
+    return {"pitch0": float(a0), "pitch_rate": float(w), "fit_rms": float(np.sqrt(np.mean(res * res))),
+            "release_dt": float(rt - ft), "release_x": float(plant.flight.samples[0][1]), "vx": vx,
+            "bar_x": float(bx), "t_bar": t_bar, "pitch_bar": pitch_bar, "z_bar": z_bar}

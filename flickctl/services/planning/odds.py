@@ -143,7 +143,7 @@ class ScoopModel:
 # ---------------------------------------------------------------------------------------------------------------
 @dataclass
 class _Lin:
-    """y = c0 + c1·α_i + c2·α_f + c3·m (α in degrees, m in grams) with its residual std."""
+    """y = c0 + c1·x1 + c2·x2 + ... (here α in degrees, m in grams, the arm speed in m/s) with its residual std."""
 
     coef: np.ndarray
     std: float
@@ -158,18 +158,54 @@ class _Lin:
         dof = max(1, len(y) - A.shape[1])
         return cls(coef, float(math.sqrt(float(res @ res) / dof)))
 
-    def __call__(self, ai_deg, af_deg, m_g):
-        return self.coef[0] + self.coef[1] * ai_deg + self.coef[2] * af_deg + self.coef[3] * m_g
+    def __call__(self, *xs):
+        out = self.coef[0]
+        for c, x in zip(self.coef[1:], xs, strict=True):
+            out = out + c * x
+        return out
+
+
+#: an object gets a tumble fit of its own (else the pooled one) with at least this many flights of its own in
+#: tumble.csv and at least TUMBLE_OWN_MIN_BAR of them measured where they cross the bar: the fit has 5 coefficients
+#: (1, α_i, α_f, mass, arm speed), and its residual spread needs a few degrees of freedom beyond them
+TUMBLE_OWN_MIN = 12
+TUMBLE_OWN_MIN_BAR = 8
+
+
+@dataclass
+class TumbleSpread:
+    """The attitude spread at the bar of one fit: ``bar_sd`` [rad] the RMS residual of the measured pitch where the
+    flights crossed the bar's x against the fit's θ0 + ω·(x_bar − x_release)/v_x (over seeds and commands), at their
+    mean time since release ``t_bar`` [s]; ``rate_sd`` [rad/s] the pitch rate fit's residual std (it carries the spread
+    to a bar crossed earlier or later); ``z_sd`` [m] the centre of mass's height at the bar across seeds at one command
+    (None without repeated commands); ``n`` flights."""
+
+    bar_sd: float
+    t_bar: float
+    rate_sd: float
+    z_sd: float | None
+    n: int
+
+    def sd_at(self, t_bar) -> np.ndarray:
+        """The attitude's standard deviation [rad] at the time(s) since release ``t_bar`` [s]."""
+        return np.sqrt(self.bar_sd ** 2 + (self.rate_sd * (np.asarray(t_bar) - self.t_bar)) ** 2)
 
 
 @dataclass
 class TumbleModel:
-    """Pitch at release θ0, pitch rate ω and release delay τ as linear fits in (α_i, α_f, mass), per object measured
-    (≥ 6 flicks), else pooled over every measured object (its std widened by the spread between objects)."""
+    """The object's attitude in flight from tumble.csv (``bench/tumble.py``): pitch at release θ0, pitch rate ω and the
+    release point x_rel as linear fits in (α_i, α_f, mass, arm speed) over placed flicks and moving-arm throws, and the
+    release delay τ in (α_i, α_f, mass) over the placed flicks (what the stationary flights' τ means); per object with
+    enough flights of its own (``TUMBLE_OWN_MIN``), else pooled over every object (its std widened by the spread
+    between objects). With bar crossings in the file each fit carries its :class:`TumbleSpread` (a file without them:
+    None, and the planner keeps ``SPREAD['pitch_deg']``)."""
 
     per_object: dict[str, dict[str, _Lin]] = field(default_factory=dict)
     pooled: dict[str, _Lin] | None = None
     between: dict[str, float] = field(default_factory=dict)
+    spread: dict[str, TumbleSpread] = field(default_factory=dict)
+    pooled_spread: TumbleSpread | None = None
+    counts: dict[str, int] = field(default_factory=dict)
 
     @classmethod
     def load(cls, path) -> TumbleModel | None:
@@ -180,40 +216,116 @@ class TumbleModel:
         if len(rows) < 8:
             return None
 
-        def arrays(rs):
-            X = np.array([[float(r["alpha_i_deg"]), float(r["alpha_f_deg"]), 1e3 * float(r["mass_kg"])] for r in rs])
-            th0 = np.radians([float(r["pitch0_deg"]) for r in rs])
-            w = np.radians([float(r["pitch_rate_dps"]) for r in rs])
+        def num(r, k, default=None):
+            v = r.get(k)
+            return default if v is None or v == "" else float(v)
+
+        def X4(rs):
+            return np.array([[num(r, "alpha_i_deg"), num(r, "alpha_f_deg"), 1e3 * num(r, "mass_kg"),
+                              num(r, "arm_speed_mps", 0.0)] for r in rs])
+
+        def fits(rs) -> dict[str, _Lin]:
+            X = X4(rs)
+            out = {"pitch0": _Lin.fit(X, np.radians([num(r, "pitch0_deg") for r in rs])),
+                   "rate": _Lin.fit(X, np.radians([num(r, "pitch_rate_dps") for r in rs])),
+                   "x_rel": _Lin.fit(X, np.array([num(r, "release_x_m") for r in rs])),
+                   "vx": _Lin.fit(X, np.array([num(r, "vx_mps") for r in rs]))}
             # τ: the command to where the stationary flight passes the flick point (x = 0): the release delay less
-            # the time the released object takes from x = 0 to where it left the finger
-            tau = np.array([float(r["release_dt_s"]) - float(r["release_x_m"]) / max(0.1, float(r["vx_mps"]))
-                            for r in rs])
-            return X, {"pitch0": th0, "rate": w, "tau": tau}
+            # the time the released object takes from x = 0 to where it left the finger (placed flicks: arm still)
+            placed = [r for r in rs if r.get("kind", "placed") == "placed"] or rs
+            tau = np.array([num(r, "release_dt_s") - num(r, "release_x_m") / max(0.1, num(r, "vx_mps"))
+                            for r in placed])
+            out["tau"] = _Lin.fit(X4(placed)[:, :3], tau)
+            return out
+
+        def spread(rs, f) -> TumbleSpread | None:
+            bar = [r for r in rs if num(r, "pitch_bar_deg") is not None and num(r, "t_bar_s") is not None]
+            if len(bar) < TUMBLE_OWN_MIN_BAR:
+                return None
+            X = X4(bar)
+            cols = X.T
+            # the prediction as the planner makes it, from the command alone: the release point and the horizontal
+            # speed fitted too, so the residual holds the seeds' spread of the time to the bar (a faster or slower
+            # flight turns less or more by the bar) besides that of θ0 and ω
+            pred = f["pitch0"](*cols) + f["rate"](*cols) * (
+                np.array([num(r, "bar_x_m") for r in bar]) - f["x_rel"](*cols)) / np.maximum(0.1, f["vx"](*cols))
+            res = np.radians([num(r, "pitch_bar_deg") for r in bar]) - pred
+            dof = max(1, len(bar) - 5)
+            # the height at the bar across seeds at one command: the pooled within-command variance
+            groups: dict[tuple, list[float]] = {}
+            for r in bar:
+                if num(r, "z_bar_m") is not None and r.get("kind") == "throw":
+                    key = (r["object"], r["alpha_i_deg"], r["alpha_f_deg"], r["arm_speed_mps"])
+                    groups.setdefault(key, []).append(num(r, "z_bar_m"))
+            ss = sum(float(np.sum((np.array(g) - np.mean(g)) ** 2)) for g in groups.values() if len(g) > 1)
+            dz = sum(len(g) - 1 for g in groups.values() if len(g) > 1)
+            return TumbleSpread(bar_sd=float(math.sqrt(float(res @ res) / dof)),
+                                t_bar=float(np.mean([num(r, "t_bar_s") for r in bar])), rate_sd=f["rate"].std,
+                                z_sd=float(math.sqrt(ss / dz)) if dz > 0 else None, n=len(rs))
 
         m = cls()
-        X, ys = arrays(rows)
-        m.pooled = {k: _Lin.fit(X, y) for k, y in ys.items()}
+        m.pooled = fits(rows)
+        m.pooled_spread = spread(rows, m.pooled)
         names = sorted({r["object"] for r in rows})
-        offs: dict[str, list[float]] = {k: [] for k in ys}
+        offs: dict[str, list[float]] = {k: [] for k in m.pooled}
         for n in names:
             rs = [r for r in rows if r["object"] == n]
-            if len(rs) < 6:
+            m.counts[n] = len(rs)
+            has_bar = any(num(r, "pitch_bar_deg") is not None for r in rows)
+            # a file without bar crossings (the first format: placed flicks only) keeps its 6-flick rule
+            if len(rs) < (TUMBLE_OWN_MIN if has_bar else 6):
                 continue
-            Xn, yn = arrays(rs)
-            m.per_object[n] = {k: _Lin.fit(Xn, y) for k, y in yn.items()}
-            for k, y in yn.items():
-                offs[k].append(float(np.mean(y - m.pooled[k](Xn[:, 0], Xn[:, 1], Xn[:, 2]))))
+            own = fits(rs)
+            sp = spread(rs, own)
+            if has_bar and sp is None:
+                continue
+            m.per_object[n] = own
+            if sp is not None:
+                m.spread[n] = sp
+            X = X4(rs).T
+            offs["pitch0"].append(float(np.mean(np.radians([num(r, "pitch0_deg") for r in rs])
+                                                 - m.pooled["pitch0"](*X))))
+            offs["rate"].append(float(np.mean(np.radians([num(r, "pitch_rate_dps") for r in rs])
+                                               - m.pooled["rate"](*X))))
         m.between = {k: float(np.std(v)) if len(v) > 1 else 0.0 for k, v in offs.items()}
         return m
 
-    def predict(self, name: str, ai_deg, af_deg, m_g) -> tuple[dict[str, np.ndarray], dict[str, float]]:
-        """({pitch0, rate, tau} arrays, {their stds})."""
+    def source(self, name: str) -> str:
+        """``own`` when the object has a fit of its own, else ``pooled``."""
+        return "own" if name in self.per_object else "pooled"
+
+    def spread_of(self, name: str) -> TumbleSpread | None:
+        """The attitude spread at the bar the planner uses for ``name``: its own, else the pooled fit's."""
+        return self.spread.get(name) if name in self.per_object else self.pooled_spread
+
+    def predict(self, name: str, ai_deg, af_deg, m_g, v=0.0) -> tuple[dict[str, np.ndarray], dict[str, float]]:
+        """({pitch0, rate, x_rel, vx, tau} arrays, {their stds}) at the commands (α in degrees, mass in grams, arm speed
+        ``v`` in m/s)."""
+        x4 = (ai_deg, af_deg, m_g, v)
         fits = self.per_object.get(name)
         if fits is not None:
-            return ({k: f(ai_deg, af_deg, m_g) for k, f in fits.items()}, {k: f.std for k, f in fits.items()})
+            return ({k: f(*x4[: len(f.coef) - 1]) for k, f in fits.items()}, {k: f.std for k, f in fits.items()})
         assert self.pooled is not None
-        return ({k: f(ai_deg, af_deg, m_g) for k, f in self.pooled.items()},
+        return ({k: f(*x4[: len(f.coef) - 1]) for k, f in self.pooled.items()},
                 {k: math.hypot(f.std, self.between.get(k, 0.0)) for k, f in self.pooled.items()})
+
+
+def tumble_note(tumble: TumbleModel | None, name: str) -> str | None:
+    """The plan's note on the attitude model behind P(clears the bar): the object's own tumble fit or the pooled one
+    (and why), with the spread it used; None without tumble data (plan_odds says so itself)."""
+    if tumble is None:
+        return None
+    sp = tumble.spread_of(name)
+    spread = "" if sp is None else (f"; attitude at the bar +- {math.degrees(sp.bar_sd):.0f} deg"
+                                    + ("" if sp.z_sd is None else f", height +- {1e3 * sp.z_sd:.0f} mm"))
+    n = tumble.counts.get(name, 0)
+    if tumble.source(name) == "own":
+        head = f"tumble: {name}'s own fit ({n} flights in tumble.csv)"
+    else:
+        head = (f"tumble: the fit pooled over every object ({name} has {n} flights of its own in tumble.csv, fewer "
+                f"than the {TUMBLE_OWN_MIN} with {TUMBLE_OWN_MIN_BAR} bar crossings an own fit needs)")
+    return (head + spread + f"; the bar clearance stated is the body's {100 * (1 - BAR_TRUST):.0f} % quantile "
+            f"(>= 0 when P(clears the bar) >= {BAR_TRUST})")
 
 
 # ---------------------------------------------------------------------------------------------------------------
@@ -339,10 +451,13 @@ class ForwardModel:
         ai, af, v, approach = np.broadcast_arrays(*(np.asarray(a, dtype=float) for a in (ai, af, v, approach)))
         H, R, c, phi = self.stationary(ai, af)
         ai_d, af_d, m_g = np.degrees(ai), np.degrees(af), 1e3 * self.obj.mass
+        x_rel = None
+        spread = None
         if self.tumble is not None:
-            tm, ts = self.tumble.predict(self.name, ai_d, af_d, m_g)
-            tau, th0, w = tm["tau"], tm["pitch0"], tm["rate"]
+            tm, ts = self.tumble.predict(self.name, ai_d, af_d, m_g, v)
+            tau, th0, w, x_rel = tm["tau"], tm["pitch0"], tm["rate"], tm["x_rel"]
             s_rate = ts["rate"]
+            spread = self.tumble.spread_of(self.name)
         else:
             tau, th0, w, s_rate = np.full(ai.shape, DEFAULT_TAU_S), None, None, 0.0
         t, x, z, k = self.paths(H, R, c, phi, v, tau)
@@ -353,36 +468,21 @@ class ForwardModel:
         sig_land = np.sqrt(SPREAD["land_m"] ** 2 + (SPREAD["land_per_mps"] * v) ** 2 + 0.0125 ** 2 + s_r ** 2)
         half = b.opening_diameter / 2
         p_land = _phi((b.range + half - land) / sig_land) - _phi((b.range - half - land) / sig_land)
-        # the bar: the body's lowest point where it is over the bar's x-span, at the attitude the tumble model gives
-        bar = p.cell.bar
-        sig_z = np.sqrt(SPREAD["apex_m"] ** 2 + 0.002 ** 2 + s_h ** 2)
+        # the bar: the body's lowest point where it is over the bar's x-span, at the attitude the tumble model gives.
+        # The centre of mass's height there: the local fit's and a throw's spread of the apex (SPREAD, measured over
+        # every object), plus an object's own extra: its height at the bar across seeds at one command beyond the
+        # pooled objects' (tumble.csv's repeated throws; the off-centre nut27 flies lower or higher as its nut is
+        # turned, 8 mm against 4 mm for the rest), added in quadrature
+        s_apex = SPREAD["apex_m"]
+        if spread is not None and spread.z_sd is not None and self.tumble is not None:
+            ref = self.tumble.pooled_spread
+            z_ref = ref.z_sd if ref is not None and ref.z_sd is not None else 0.0
+            s_apex = math.sqrt(s_apex ** 2 + max(0.0, spread.z_sd ** 2 - z_ref ** 2))
+        sig_z = np.sqrt(s_apex ** 2 + 0.002 ** 2 + s_h ** 2)
         p_clear = np.ones(ai.shape)
         clear = np.full(ai.shape, np.inf)
         if p.cell.bar is not None:
-            # Gauss-Hermite over the attitude's spread (3 points): the phase at the bar is uncertain by the pitch
-            # spread plus the rate's over the time to the bar
-            t_bar = np.clip(_time_at(t, x, bar.x), 0.0, None)
-            sig_th = np.radians(SPREAD["pitch_deg"]) + s_rate * t_bar
-            nodes = ((-math.sqrt(3.0), 1 / 6), (0.0, 2 / 3), (math.sqrt(3.0), 1 / 6))
-            p_clear = np.zeros(ai.shape)
-            # the body over the bar: a dense window of samples round the time the centre of mass is at the bar
-            a_max = math.hypot(self.obj.footprint_length / 2, self.obj.thickness / 2) + math.hypot(*self.obj.com_offset)
-            vx_bar = np.maximum(0.2, np.gradient(x, axis=1).max(axis=1) / np.maximum(t[:, 1] - t[:, 0], 1e-9))
-            half_w = (bar.thickness / 2 + a_max) / vx_bar
-            tw = t_bar[:, None] + half_w[:, None] * np.linspace(-1.0, 1.0, 15)[None, :]
-            xw = _interp_rows(tw, t, x)
-            zw = _interp_rows(tw, t, z)
-            short = x.max(axis=1) < bar.x - bar.thickness / 2
-            for u, wgt in nodes:
-                if th0 is None:
-                    m = _bar_margin_radius(xw, zw, bar, self.obj.half_size)
-                else:
-                    assert w is not None  # the tumble model gives both
-                    theta = th0[:, None] + w[:, None] * tw + (u * sig_th)[:, None]
-                    m = _bar_margin(xw, zw, theta, bar, self.obj)
-                m = np.where(short, -np.inf, m)
-                p_clear = p_clear + wgt * _phi(np.clip(m / sig_z, -40, 40))
-                clear = m if u == 0.0 else clear
+            p_clear, clear = self._bar_odds(t, x, z, th0, w, x_rel, s_rate, spread, sig_z)
         ps, ps_sd = np.ones(ai.shape), np.zeros(ai.shape)
         if self.scoop is not None:
             for sp in np.unique(approach):
@@ -392,6 +492,52 @@ class ForwardModel:
         return Flights(ai, af, v, approach, H, land, clear, sig_land, sig_z, ps, ps_sd, p_clear,
                        np.where(ok, p_land, 0.0),
                        R, c, k, tau)
+
+    def _bar_odds(self, t, x, z, th0, w, x_rel, s_rate, spread, sig_z) -> tuple[np.ndarray, np.ndarray]:
+        """(P(clears the bar), the stated clearance [m]) of each path.
+
+        The margin of the body over the bar at an attitude is the smallest gap between its lowest point and the bar's
+        top over the samples where it overlaps the bar's x-span (``_bar_margin``); the attitude along the flight is
+        θ0 + ω·(x − x_rel)/v_x (the time since the release, from where the tumble data says the object leaves the
+        finger) plus an offset drawn from the attitude's spread at the bar: the object's own residual spread where its
+        flights crossed the bar (``TumbleSpread``), else the pooled fit's, else (a tumble file without bar crossings)
+        ``SPREAD['pitch_deg']`` plus the rate's std over the time to the bar. The margin is then normal about that
+        with the height's spread ``sig_z``. P(clear) integrates over both (Gauss-Hermite over the attitude,
+        ``BAR_NODES`` points).
+
+        The stated clearance (the plan's ``bar_clearance_m``, what "says it clears" reads) is not the nominal margin
+        but its ``1 − BAR_TRUST`` quantile under the same distribution: the clearance the body keeps in all but
+        ``1 − BAR_TRUST`` of the flights. So a plan states a clearance >= 0 exactly when its P(clears the bar) >=
+        BAR_TRUST."""
+        bar = self.profile.cell.bar
+        t_bar = np.clip(_time_at(t, x, bar.x), 0.0, None)
+        a_max = math.hypot(self.obj.footprint_length / 2, self.obj.thickness / 2) + math.hypot(*self.obj.com_offset)
+        vx_bar = np.maximum(0.2, np.gradient(x, axis=1).max(axis=1) / np.maximum(t[:, 1] - t[:, 0], 1e-9))
+        half_w = (bar.thickness / 2 + a_max) / vx_bar
+        # the body over the bar: a dense window of samples round the time the centre of mass is at the bar
+        tw = t_bar[:, None] + half_w[:, None] * np.linspace(-1.0, 1.0, 15)[None, :]
+        xw = _interp_rows(tw, t, x)
+        zw = _interp_rows(tw, t, z)
+        short = x.max(axis=1) < bar.x - bar.thickness / 2
+        if th0 is None:  # no tumble data: the bounding radius, whatever the attitude
+            margins = [_bar_margin_radius(xw, zw, bar, self.obj.half_size)]
+            weights = np.array([1.0])
+        else:
+            assert w is not None and x_rel is not None  # the tumble model gives all three
+            since = (xw - x_rel[:, None]) / vx_bar[:, None]  # time since the release at each sample
+            t_rel_bar = (bar.x - x_rel) / vx_bar
+            if spread is not None:
+                sig_th = spread.sd_at(t_rel_bar)
+            else:
+                sig_th = np.radians(SPREAD["pitch_deg"]) + s_rate * t_bar
+            nodes, weights = BAR_NODES
+            margins = [_bar_margin(xw, zw, th0[:, None] + w[:, None] * since + (u * sig_th)[:, None], bar, self.obj)
+                       for u in nodes]
+        M = np.where(short[None, :], -np.inf, np.array(margins))  # (nodes, N)
+        sz = np.asarray(sig_z)[None, :] if np.ndim(sig_z) else sig_z
+        p_clear = (weights[:, None] * _phi(np.clip(M / sz, -40, 40))).sum(axis=0)
+        return p_clear, _mixture_quantile(M, weights, np.broadcast_to(np.asarray(sig_z), M.shape[1:]),
+                                          1.0 - BAR_TRUST)
 
     def centre_speed(self, ai, af, approach=None) -> np.ndarray:
         """The arm speed that centres each command's landing on the bucket (two secant steps on v; landing is
@@ -525,6 +671,39 @@ def _bar_margin(x, z, theta, bar, obj) -> np.ndarray:
     over = np.abs(x - bar.x) <= bar.thickness / 2 + reach
     gap = np.where(over, z - depth - bar.height, np.inf)
     return gap.min(axis=1)
+
+
+#: the quantile of the attitude and height spread a plan trusts when it states its bar clearance: "clears" means the
+#: body clears in at least this share of flights (P(clears the bar) >= BAR_TRUST). 0.99: a campaign cell is 10 trials
+#: and a Table II campaign 14 cells, so a plan that says it clears should hit the bar in well under 1 of its 10
+BAR_TRUST = 0.99
+#: Gauss-Hermite nodes (in standard deviations) and weights for the attitude's spread at the bar: 7 points integrate
+#: the body's π-periodic depth below its centre of mass for spreads up to tens of degrees (3 points left the tails to
+#: a single node at ±1.7 σ)
+_gh_u, _gh_w = np.polynomial.hermite_e.hermegauss(7)
+BAR_NODES = (tuple(float(u) for u in _gh_u), _gh_w / _gh_w.sum())
+
+
+def _mixture_quantile(M: np.ndarray, weights: np.ndarray, sig: np.ndarray, q: float) -> np.ndarray:
+    """The ``q`` quantile of each column's margin distribution Σ_k weights_k·N(M[k], sig) (M: (nodes, N); −inf rows
+    are flights that fall short, +inf never over the bar): by bisection, 40 halvings (to 1e-12 of the bracket)."""
+    fin = np.where(np.isfinite(M), M, np.nan)
+    any_fin = np.isfinite(M).any(axis=0)
+    lo = np.where(any_fin, np.nanmin(np.where(any_fin[None, :], fin, 0.0), axis=0), 0.0) - 8.0 * sig
+    hi = np.where(any_fin, np.nanmax(np.where(any_fin[None, :], fin, 0.0), axis=0), 0.0) + 8.0 * sig
+    s = np.maximum(sig, 1e-9)[None, :]
+    for _ in range(40):
+        mid = 0.5 * (lo + hi)
+        cdf = (weights[:, None] * _phi(np.clip((mid[None, :] - M) / s, -40, 40))).sum(axis=0)
+        below = cdf < q
+        lo = np.where(below, mid, lo)
+        hi = np.where(below, hi, mid)
+    out = 0.5 * (lo + hi)
+    # the mass of flights that fall short (−inf) or never pass over the bar (+inf) decides the ends
+    p_short = (weights[:, None] * (M == -np.inf)).sum(axis=0)
+    p_never = (weights[:, None] * (M == np.inf)).sum(axis=0)
+    out = np.where(p_short >= q, -np.inf, out)
+    return np.where(p_never >= 1.0 - q - 1e-12, np.where(p_short >= q, -np.inf, np.inf), out)
 
 
 def _bar_margin_radius(x, z, bar, radius: float) -> np.ndarray:
@@ -673,6 +852,8 @@ def plan_odds(profile, object_name: str, *, bucket: str | None = None, height: f
              f"the bar) {best.p_clear[j]:.3f} x P(lands in the opening) {best.p_land[j]:.3f}"]
     if tumble is None:
         notes.append("no tumble data for this cell (tumble.csv): the bar clearance keeps the bounding radius")
+    elif (tn := tumble_note(tumble, object_name)) is not None:
+        notes.append(tn)
     cands = [{"alpha_i_deg": math.degrees(best.alpha_i[i]), "alpha_f_deg": math.degrees(best.alpha_f[i]),
               "arm_speed_mps": float(best.arm_speed[i]), "approach_speed_mps": float(best.approach_speed[i]),
               "p_success": float(best.p_success[i]), "p_scoop": float(best.p_scoop[i]),
