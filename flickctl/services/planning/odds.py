@@ -5,9 +5,12 @@ P(success) = P(scoop) · P(clears the bar) · P(lands inside the opening), each 
 
 - :class:`ScoopModel`: measured scoop outcomes (the scoop map, ``calibration/<cell>/scoop.csv``, and every campaign
   trial in a store) by object (else its shape class, else all) × approach speed × α_i; a Beta posterior per cell.
-- :class:`TumbleModel`: the object's attitude along the flight, measured in placed flicks
-  (``calibration/<cell>/tumble.csv``, ``bench/tumble.py``): pitch at release θ0 and pitch rate ω, each a linear fit
-  in (α_i, α_f, mass), per object when it was measured, else pooled; also the release delay τ after the command.
+- :class:`TumbleModel`: the object's attitude along the flight, measured in placed flicks and moving-arm throws
+  (``calibration/<cell>/tumble.csv``, ``bench/tumble.py``): pitch at release θ0, pitch rate ω and the release point,
+  each a linear fit in (α_i, α_f, mass, arm speed), per object with enough flights of its own, else pooled, with the
+  residual spread of the attitude (and the height) where the flights crossed the bar; also the release delay τ after
+  the command. P(clears the bar) integrates over that spread, and the plan's bar clearance is the body's clearance at
+  the quantile the plan trusts (``BAR_TRUST``), so it is >= 0 exactly when P(clears the bar) >= BAR_TRUST.
 - :class:`ForwardModel`: the flight of a command for an object at an arm speed, with a mean and a spread. Its mean is
   the calibration flicks' local fit (``CalibrationFlights``: apex, stationary range, c, drag area factor), then
   (item 3) the arm's motion from the command to the release: the fingertip is at the flick point when the command
@@ -64,7 +67,8 @@ SPREAD = {
     "apex_m": 0.006,  # apex of a thrown flight about the calibration flicks' local fit
     "land_m": 0.020,  # landing point at the arm still
     "land_per_mps": 0.010,  # extra landing spread per m/s of arm speed (release timing × v)
-    "pitch_deg": 12.0,  # the attitude at the bar about the tumble fit (release timing, scoop placement)
+    "pitch_deg": 12.0,  # the attitude at the bar about the tumble fit (release timing, scoop placement); only for a
+    # tumble.csv without bar crossings: one with them carries the measured spread (TumbleSpread)
 }
 
 
