@@ -210,6 +210,8 @@ class TumbleModel:
     spread: dict[str, TumbleSpread] = field(default_factory=dict)
     pooled_spread: TumbleSpread | None = None
     counts: dict[str, int] = field(default_factory=dict)
+    #: per object with a fit of its own: its throws' (α_i°, α_f°, arm speed, bar x, centre of mass height at the bar)
+    bar_rows: dict[str, np.ndarray] = field(default_factory=dict)
 
     @classmethod
     def load(cls, path) -> TumbleModel | None:
@@ -286,6 +288,9 @@ class TumbleModel:
             m.per_object[n] = own
             if sp is not None:
                 m.spread[n] = sp
+                m.bar_rows[n] = np.array([[num(r, "alpha_i_deg"), num(r, "alpha_f_deg"), num(r, "arm_speed_mps", 0.0),
+                                           num(r, "bar_x_m"), num(r, "z_bar_m")] for r in rs
+                                          if r.get("kind") == "throw" and num(r, "z_bar_m") is not None])
             X = X4(rs).T
             offs["pitch0"].append(float(np.mean(np.radians([num(r, "pitch0_deg") for r in rs])
                                                  - m.pooled["pitch0"](*X))))
@@ -473,12 +478,19 @@ class ForwardModel:
         half = b.opening_diameter / 2
         p_land = _phi((b.range + half - land) / sig_land) - _phi((b.range - half - land) / sig_land)
         # the bar: the body's lowest point where it is over the bar's x-span, at the attitude the tumble model gives.
-        # The centre of mass's height there: the local fit's and a throw's spread of the apex (SPREAD, measured over
-        # every object), plus an object's own extra: its height at the bar across seeds at one command beyond the
-        # pooled objects' (tumble.csv's repeated throws; the off-centre nut27 flies lower or higher as its nut is
-        # turned, 8 mm against 4 mm for the rest), added in quadrature
+        # The centre of mass's height there: the path's, lowered by how much lower than this forward model the
+        # object's own throws crossed the bar (tumble.csv, where they fly lower; a flight higher than predicted is not
+        # counted on), with the larger of SPREAD's apex spread (every object) and the object's own residual spread at
+        # the bar (the off-centre nut27 flies lower or higher as its nut is turned: 8 mm against 2.5-4.6 mm)
         s_apex = SPREAD["apex_m"]
-        if spread is not None and spread.z_sd is not None and self.tumble is not None:
+        z_bar_path = z
+        hb = self._height_at_bar()
+        if hb is not None:
+            fit, lowest = hb
+            z_bar_path = z + np.clip(fit(ai_d, af_d, v), min(lowest, 0.0), 0.0)[:, None]
+            s_apex = max(s_apex, fit.std)
+        elif spread is not None and spread.z_sd is not None and self.tumble is not None:
+            # no throws of its own: the seeds' spread at one command beyond the pooled objects', in quadrature
             ref = self.tumble.pooled_spread
             z_ref = ref.z_sd if ref is not None and ref.z_sd is not None else 0.0
             s_apex = math.sqrt(s_apex ** 2 + max(0.0, spread.z_sd ** 2 - z_ref ** 2))
@@ -486,7 +498,7 @@ class ForwardModel:
         p_clear = np.ones(ai.shape)
         clear = np.full(ai.shape, np.inf)
         if p.cell.bar is not None:
-            p_clear, clear = self._bar_odds(t, x, z, th0, w, x_rel, s_rate, spread, sig_z)
+            p_clear, clear = self._bar_odds(t, x, z_bar_path, th0, w, x_rel, s_rate, spread, sig_z)
         ps, ps_sd = np.ones(ai.shape), np.zeros(ai.shape)
         if self.scoop is not None:
             for sp in np.unique(approach):
@@ -496,6 +508,33 @@ class ForwardModel:
         return Flights(ai, af, v, approach, H, land, clear, sig_land, sig_z, ps, ps_sd, p_clear,
                        np.where(ok, p_land, 0.0),
                        R, c, k, tau)
+
+    def _height_at_bar(self) -> tuple[_Lin, float] | None:
+        """How much higher [m] the object's own measured throws (tumble.csv) crossed the bar's x than this forward
+        model's path for the same command: a linear fit in (α_i°, α_f°, arm speed) of the residual, with its std
+        (2.5-4.6 mm by object, 8.2 mm for nut27), and the lowest residual measured (the fit is not extrapolated below
+        it). None for an object without throws of its own. Computed against the
+        forward model as it is, so a better forward model shrinks it by itself. Cached per tumble data and flights."""
+        if self.tumble is None or self.name not in self.tumble.bar_rows:
+            return None
+        key = ("zbar", id(self.tumble), id(self.flights), id(self.profile), self.name)
+        hit = _CACHE.get(key)
+        if hit is not None and hit[0] is self.tumble:
+            return hit[1]
+        rows = self.tumble.bar_rows[self.name]
+        out = None
+        if len(rows) >= TUMBLE_OWN_MIN_BAR:
+            ai, af, v, bx, zb = rows.T
+            H, R, c, phi = self.stationary(np.radians(ai), np.radians(af))
+            t, x, z, _ = self.paths(H, R, c, phi, v, self._tau(np.radians(ai), np.radians(af)))
+            zp = np.empty(len(rows))
+            for level in np.unique(bx):
+                sel = bx == level
+                zp[sel] = _interp_rows(_time_at(t[sel], x[sel], float(level))[:, None], t[sel], z[sel])[:, 0]
+            res = zb - zp
+            out = (_Lin.fit(np.column_stack([ai, af, v]), res), float(res.min()))
+        _CACHE[key] = (self.tumble, out)
+        return out
 
     def _bar_odds(self, t, x, z, th0, w, x_rel, s_rate, spread, sig_z) -> tuple[np.ndarray, np.ndarray]:
         """(P(clears the bar), the stated clearance [m]) of each path.
@@ -868,8 +907,9 @@ def plan_odds(profile, object_name: str, *, bucket: str | None = None, height: f
     clear = _fin(best.clearance[j])
     # a plan that does not put the object in the bucket says why, plainly
     if clear is None or clear < 0:
-        notes.append(f"no command clears the bar with this object's body: the best passes "
-                     f"{-(clear or 0.0):.3f} m too low over the bar (P(clears the bar) {best.p_clear[j]:.2f})")
+        notes.append(f"no command clears the bar with this object's body in {100 * BAR_TRUST:.0f} % of flights: in "
+                     f"the worst {100 * (1 - BAR_TRUST):.0f} % the best passes {-(clear or 0.0):.3f} m too low over "
+                     f"the bar (P(clears the bar) {best.p_clear[j]:.3f})")
     elif best.p_land[j] < 0.5:
         notes.append(f"no command lands inside bucket {b.name!r}'s opening with even odds (P(lands in the opening) "
                      f"{best.p_land[j]:.2f})")
