@@ -35,7 +35,8 @@ def cell60():
 
 def rows_for(name: str, mass: float, n_cmd: int, repeats: int, pitch_sd: float, z_sd: float, seed: int) -> list[dict]:
     """Tumble rows of one object as bench/tumble.py writes them: the same constant-rate tumble for every object (a
-    plausible lab one), scattered at the bar by ``pitch_sd`` [deg] in attitude and ``z_sd`` [m] in height across seeds."""
+    plausible lab one), scattered at the bar by ``pitch_sd`` [deg] in attitude and ``z_sd`` [m] in height across
+    seeds."""
     g = np.random.default_rng(seed)
     out = []
     for c in range(n_cmd):
@@ -114,8 +115,9 @@ def test_the_stated_clearance_is_the_quantile_the_plan_trusts(cell60, files):
 def test_the_plan_says_which_tumble_fit_it_used(cell60, files):
     model = load_model(cell60, required=True)
     _, scoop = odds.odds_models(cell60, model=model)
+    pooled_note = "pooled over every object (nut27 has 4 flights of its own"
     for file, want, not_want in ((files[0], "nut27's own fit (16 flights", "pooled"),
-                                 (files[1], "pooled over every object (nut27 has 4 flights of its own", "nut27's own fit")):
+                                 (files[1], pooled_note, "nut27's own fit")):
         plan = odds.plan_odds(cell60.profile, "nut27", bucket="bucket2", model=model,
                               tumble=odds.TumbleModel.load(file), scoop=scoop)
         note = next(n for n in plan.notes if n.startswith("tumble: "))

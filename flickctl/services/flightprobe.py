@@ -11,6 +11,9 @@ Per throw it records:
 - the object's attitude where its centre of mass crosses the bar's x: the world-z components of its three body axes
   (third row of its rotation matrix), from which :func:`depth_below` gives how far the body reaches below its centre
   of mass for any object's geometry.
+
+:func:`tumble_throw` (``bench/tumble.py``, calibration/<cell>/tumble.csv) samples the pitch of a placed flick or a
+moving-arm throw on the open table from the release to the landing, and where the flight crosses the bar's x.
 """
 
 from __future__ import annotations
@@ -132,47 +135,6 @@ def pitch(q) -> float:
     x, y, z, w = (float(v) for v in q)
     nx, nz = 2 * (x * z + w * y), 1 - 2 * (x * x + y * y)
     return math.atan2(nx, nz)
-
-
-def tumble_flick(plant, lp, object_name: str, alpha_i: float, alpha_f: float, seed: int,
-                 window: float = 0.25) -> dict | None:
-    """A placed calibration flick (arm still, ``run_placed_flick``) with the object's pitch sampled every control
-    period for ``window`` seconds after release. Returns {pitch0 (at release, rad), pitch_rate (rad/s), fit_rms (of
-    the straight-line fit θ0 + ω·t, rad), release_dt (release − flick command, s), release_x (the centre of mass's x
-    then, m), vx (its horizontal speed over the window, m/s)} or None when it did not fly. A flat object in free
-    flight turns at a constant rate (no torque but drag's, small over 0.25 s), so two numbers describe its attitude
-    along the flight."""
-    from .controller import run_placed_flick
-
-    ts: list[float] = []
-    th: list[float] = []
-    xs: list[float] = []
-
-    def hook(backend, state):
-        f = backend.flight
-        if f.release_t is None:
-            ts.clear()
-            th.clear()
-            xs.clear()
-            return
-        if f.landing_t is not None or state.t - f.release_t > window:
-            return
-        pos, q = backend.object_pose()
-        ts.append(state.t - f.release_t)
-        th.append(pitch(q))
-        xs.append(pos[0])
-
-    ctl, _ = run_placed_flick(plant, lp.profile, object_name, ThrowParams(alpha_i, alpha_f, 0.0), seed=seed,
-                              on_step=hook)
-    ft, rt = ctl.log.events.get("flick"), plant.flight.release_t
-    if len(ts) < 10 or ft is None or rt is None or not plant.flight.samples:
-        return None
-    t, a = np.asarray(ts), np.unwrap(np.asarray(th))
-    w, a0 = np.polyfit(t, a, 1)
-    res = a - (a0 + w * t)
-    vx = float(np.polyfit(t, np.asarray(xs), 1)[0])
-    return {"pitch0": float(a0), "pitch_rate": float(w), "fit_rms": float(np.sqrt(np.mean(res * res))),
-            "release_dt": float(rt - ft), "release_x": float(plant.flight.samples[0][1]), "vx": vx}
 
 
 def tumble_throw(plant, lp, object_name: str, alpha_i: float, alpha_f: float, arm_speed: float, seed: int, *,
