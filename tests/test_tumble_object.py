@@ -150,3 +150,26 @@ def test_a_probed_throw_turns_at_a_constant_rate_to_the_bar():
     assert r["t_bar"] == pytest.approx((r["bar_x"] - r["release_x"]) / r["vx"], rel=0.03)
     assert r["pitch_bar"] == pytest.approx(r["pitch0"] + r["pitch_rate"] * r["t_bar"], abs=math.radians(1.0))
     assert math.degrees(r["pitch_rate"]) < -1000.0  # it tumbles backwards, over 1000 deg/s
+
+
+def test_an_object_measured_flying_lower_than_the_forward_model_is_planned_lower_over_the_bar(cell60, files):
+    # nut27's measured heights at the bar set on the forward model's paths (with their scatter), or 2 cm below, or
+    # 2 cm above them
+    base = odds.TumbleModel.load(files[0])
+    fm = odds.ForwardModel(cell60.profile, "nut27", load_model(cell60, required=True).flights, tumble=base, scoop=None)
+    fit, _ = fm._height_at_bar()
+    rows = base.bar_rows["nut27"]
+    on_path = rows[:, 4] - fit(rows[:, 0], rows[:, 1], rows[:, 2])  # the forward model's height there, plus scatter
+    models = []
+    for dz in (0.0, -0.02, 0.02):
+        t = odds.TumbleModel.load(files[0])
+        t.bar_rows["nut27"] = np.column_stack([rows[:, :4], on_path + dz])
+        models.append(t)
+    b, a, c = (candidates(cell60, t) for t in models)
+    sel = np.isfinite(b.clearance) & np.isfinite(a.clearance) & (b.p_clear > 0.05)
+    assert sel.sum() >= 10
+    # 2 cm lower at the bar: the stated clearance drops by that, and so do the odds
+    assert np.median(b.clearance[sel] - a.clearance[sel]) == pytest.approx(0.02, abs=0.003)
+    assert np.all(a.p_clear[sel] <= b.p_clear[sel] + 1e-9) and np.any(a.p_clear[sel] < b.p_clear[sel] - 0.05)
+    # flying higher than predicted is not counted on
+    assert np.all(c.clearance[sel] <= b.clearance[sel] + 1e-3)
