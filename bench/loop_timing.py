@@ -95,92 +95,142 @@ def baselines(n: int, control) -> list[tuple[str, list[float]]]:
             ("bare loop, sleep to deadline-1 ms + spin", _bare_loop(n, sleep_spin(0.001)))]
 
 
-def fake_ur(n: int) -> None:
-    """The arm's loop against the fake UR (see the module docstring), with the OS's baselines before it."""
-    import os
+def read_lags(period_ts, targets, speed_targets) -> dict:
+    """For each period, how many controller cycles after the package the period started on the controller took its
+    speed target (1: the next cycle, as it should; None: never taken)."""
+    import collections
+
+    taken = {round(v, 9): ts for ts, v in speed_targets}
+    out: collections.Counter = collections.Counter()
+    for ts0, v in zip(period_ts, targets, strict=True):
+        ts = taken.get(round(v, 9))
+        out[None if ts is None or ts0 is None else round((ts - ts0) / 0.002)] += 1
+    return dict(out)
+
+
+def arm_loop(ur, hw, n: int, *, nagle: bool = False) -> dict:
+    """``n`` periods of the arm's loop against ``ur`` (a FakeURProcess), one speed target each; the fake's bulk
+    state (every speed target, 20,000 cycle records: about 30 ms of json.loads) is read only after the arm is
+    disconnected: a parse that long holds the GIL, the arm's I/O thread cannot feed the RTDE watchdog meanwhile
+    (8 ms at 125 Hz), and the controller stops the program (what the bench once reported as a trip at the end)."""
     import time
 
     from flickctl.errors import BackendError
     from flickctl.hardware.arm import URArm
+
+    arm = URArm(ur.host, hw.arm.frequency, watchdog_min_frequency=hw.arm.watchdog_frequency, tcp_nodelay=not nagle)
+    out: dict = {"failed": None}
+    with arm:
+        arm.prepare()
+        periods, posts, starts, seen_at, period_ts = [], [], [], [], []
+        targets = [0.2 + 1e-4 * k for k in range(n)]
+        t_begin = time.perf_counter()
+        try:
+            for v in targets:
+                tok = arm.start_period()
+                starts.append(time.perf_counter())
+                period_ts.append(tok.ts)
+                arm.read()
+                t0 = time.perf_counter()
+                arm.command_speed_x(v, 4.0)
+                posts.append(time.perf_counter() - t0)
+                periods.append(arm.wait_period(tok))
+                seen_at.append(arm._ts_arrival)  # the package that ended the period and when it was seen
+            arm.stop(4.0)
+        except BackendError as e:
+            out["failed"] = f"the loop failed at period {len(periods)}: {e.reason}"
+        t_end = time.perf_counter()
+        out["tripped_in_loop"] = ur.watchdog_tripped
+        time.sleep(0.1)  # the arm held at rest by the I/O thread, as between two throws
+        out["tripped_while_held"] = ur.watchdog_tripped
+        out.update(timeouts=arm.sync_timeouts, late=arm.late_sends, nodelay=arm.nodelay)
+    n = len(periods)
+    targets = targets[:n]
+    speed_targets = ur.speed_targets
+    seen = {round(t, 9) for _, t in speed_targets}
+    out.update(n=n, periods=periods, posts=posts, starts=starts, seen_at=seen_at,
+               got=sum(round(v, 9) in seen for v in targets), lags=read_lags(period_ts[:n], targets, speed_targets),
+               walls=[w for w in ur.cycle_walls if t_begin <= w[1] <= t_end], nagle=nagle)
+    return out
+
+
+def report_arm_loop(name: str, r: dict, deadline_ms: float) -> None:
+    print(_line(name, r["periods"], deadline_ms))
+    n, nodelay, lags = r["n"], r["nodelay"], r["lags"]
+    sockets = ("left as ur_rtde opens them (Nagle on)" if r["nagle"]
+               else f"set to TCP_NODELAY: {nodelay[1]} of {nodelay[0]}")
+    c = np.asarray(r["posts"]) * 1e6
+    print(f"  command_speed_x in the loop: p50 {np.percentile(c, 50):.0f} us  p99 {np.percentile(c, 99):.0f} us  "
+          f"max {c.max():.0f} us")
+    print(f"  speed targets taken by the controller: {r['got']} of {n}; sends that left after the next package had "
+          f"arrived (replaced by the next command): {r['late']}; waits for the next package that ran out: "
+          f"{r['timeouts']}; RTDE watchdog tripped: in the loop {r['tripped_in_loop']}, while the arm was held at "
+          f"rest after it {r['tripped_while_held']}")
+    print(f"  cycles from the period's package to the controller's read of its command: "
+          f"{', '.join(f'{k}: {v}' for k, v in sorted(lags.items(), key=lambda kv: (kv[0] is None, kv[0] or 0)))} "
+          f"({100 * lags.get(1, 0) / max(1, n):.1f} % in the next cycle); ur_rtde's sockets {sockets}")
+    walls = r["walls"]
+    if len(walls) > 2:
+        w = np.asarray(walls)  # due, began, read, sent, time_s (FakeURController.cycle_walls)
+        print("  " + _line("the fake's own cycle (packages sent to sent)", np.diff(w[:, 3]), deadline_ms))
+        # a missed period of the arm's loop that a gap of the fake's packages (> the deadline) overlaps: the fake
+        # sent no package in time, which a real controller does not do
+        big = [(a, b) for a, b in zip(w[:-1, 3], w[1:, 3], strict=True) if b - a > deadline_ms / 1e3]
+        spans = [(s0, s0 + d) for s0, d in zip(r["starts"], r["periods"], strict=True)]
+        miss = [(s0, e) for s0, e in spans if (e - s0) * 1e3 > deadline_ms]
+        theirs = sum(any(a < e and b > s0 for a, b in big) for s0, e in miss)
+        sent = {round(t, 6): b for b, t in zip(w[:, 3], w[:, 4], strict=True)}
+        seen_late = sum(1 for (s0, e), (ts, at) in zip(spans, r["seen_at"], strict=True)
+                        if (e - s0) * 1e3 > deadline_ms and round(ts, 6) in sent and at - sent[round(ts, 6)] > 1e-3)
+        print(f"  missed periods of the arm's loop: {len(miss)}; during a gap of the fake's packages (> "
+              f"{deadline_ms:g} ms): {theirs}; ended by a package the host saw > 1 ms after the fake sent it (the "
+              f"host's threads not running): {seen_late}")
+        for what, d in (("woke past its due time", w[:, 1] - w[:, 0]), ("read the inputs, ran the script", w[:, 2]
+                        - w[:, 1]), ("built and sent the packages", w[:, 3] - w[:, 2])):
+            d = 1e3 * d
+            print(f"  the fake's cycle {what}: p50 {np.percentile(d, 50):.3f} ms, p99 {np.percentile(d, 99):.3f} ms, "
+                  f"max {d.max():.3f} ms")
+    if r["failed"]:
+        print("  " + r["failed"])
+
+
+def fake_ur(n: int, nagle: bool = False) -> None:
+    """The arm's loop against the fake UR (see the module docstring), with the OS's baselines before it."""
+    import os
+
+    import rtde_control
+
     from flickctl.hardware.emulated.fake_ur import FakeURProcess
 
     hw = load_hardware("hardware/cell.yaml")
     deadline_ms = hw.watchdog.deadline_factor * 2.0
     load0 = os.getloadavg()
     with FakeURProcess() as ur:
-        arm = URArm(ur.host, hw.arm.frequency, watchdog_min_frequency=hw.arm.watchdog_frequency)
-        with arm:
-            base = baselines(n, arm._c)  # before the watchdog is armed: nothing waits for these periods
-            arm.prepare()
-            periods, posts, starts, seen_at = [], [], [], []
-            targets = [0.2 + 1e-4 * k for k in range(n)]
-            failed = None
-            t_begin = time.perf_counter()
-            try:
-                for v in targets:
-                    tok = arm.start_period()
-                    starts.append(time.perf_counter())
-                    arm.read()
-                    t0 = time.perf_counter()
-                    arm.command_speed_x(v, 4.0)
-                    posts.append(time.perf_counter() - t0)
-                    periods.append(arm.wait_period(tok))
-                    seen_at.append(arm._ts_arrival)  # the package that ended the period and when it was seen
-                arm.stop(4.0)
-            except BackendError as e:
-                failed = f"the loop failed at period {len(periods)}: {e.reason}"
-            t_end = time.perf_counter()
-            n = len(periods)
-            targets = targets[:n]
-            seen = {round(t, 9) for _, t in ur.speed_targets}
-            got = sum(round(v, 9) in seen for v in targets)
-            tripped = ur.watchdog_tripped
-            timeouts = arm.sync_timeouts
-            late = arm.late_sends
-            walls = [w for w in ur.cycle_walls if t_begin <= w[1] <= t_end]
+        c = rtde_control.RTDEControlInterface(ur.host, hw.arm.frequency)
+        try:
+            base = baselines(n, c)  # no watchdog armed: nothing waits for these periods
+        finally:
+            c.stopScript()
+            c.disconnect()
+    with FakeURProcess() as ur:
+        r = arm_loop(ur, hw, n, nagle=nagle)
     load1 = os.getloadavg()
     print(f"load average {load0[0]:.2f} before, {load1[0]:.2f} after, on {os.cpu_count()} CPUs; {n} periods each; "
           f"goal: p99 jitter <= {GOAL_JITTER_MS} ms and < {100 * GOAL_MISSED} % missed (> {deadline_ms:g} ms)")
     for name, p in base:
         print(_line(name, p, deadline_ms))
-    print(_line("arm loop (URArm, ur_rtde, fake UR)", periods, deadline_ms))
-    c = np.asarray(posts) * 1e6
-    print(f"command_speed_x in the loop: p50 {np.percentile(c, 50):.0f} us  p99 {np.percentile(c, 99):.0f} us  "
-          f"max {c.max():.0f} us")
-    print(f"speed targets taken by the controller: {got} of {n}; sends that left after the next package had arrived "
-          f"(replaced by the next command): {late}; waits for the next package that ran out: {timeouts}; RTDE "
-          f"watchdog tripped: {tripped}")
-    if len(walls) > 2:
-        w = np.asarray(walls)  # due, began, read, sent, time_s (FakeURController.cycle_walls)
-        print(_line("the fake's own cycle (packages sent to sent)", np.diff(w[:, 3]), deadline_ms))
-        # a missed period of the arm's loop that a gap of the fake's packages (> the deadline) overlaps: the fake
-        # sent no package in time, which a real controller does not do
-        big = [(a, b) for a, b in zip(w[:-1, 3], w[1:, 3], strict=True) if b - a > deadline_ms / 1e3]
-        miss = [(s0, s0 + d) for s0, d in zip(starts, periods, strict=True) if d * 1e3 > deadline_ms]
-        theirs = sum(any(a < e and b > s0 for a, b in big) for s0, e in miss)
-        sent = {round(t, 6): b for b, t in zip(w[:, 3], w[:, 4], strict=True)}
-        seen_late = sum(1 for (s0, e), (ts, at) in zip(
-            [(s0, s0 + d) for s0, d in zip(starts, periods, strict=True)], seen_at, strict=True)
-            if (e - s0) * 1e3 > deadline_ms and round(ts, 6) in sent and at - sent[round(ts, 6)] > 1e-3)
-        print(f"missed periods of the arm's loop: {len(miss)}; during a gap of the fake's packages (> "
-              f"{deadline_ms:g} ms): {theirs}; ended by a package the host saw > 1 ms after the fake sent it (the "
-              f"host's threads not running): {seen_late}")
-        for what, d in (("woke past its due time", w[:, 1] - w[:, 0]), ("read the inputs, ran the script", w[:, 2]
-                        - w[:, 1]), ("built and sent the packages", w[:, 3] - w[:, 2])):
-            d = 1e3 * d
-            print(f"the fake's cycle {what}: p50 {np.percentile(d, 50):.3f} ms, p99 {np.percentile(d, 99):.3f} ms, "
-                  f"max {d.max():.3f} ms")
-    if failed:
-        print(failed)
+    report_arm_loop("arm loop (URArm, ur_rtde, fake UR)", r, deadline_ms)
 
 
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__)
     ap.add_argument("--throws", type=int, default=3)
     ap.add_argument("--fake-ur", type=int, default=0, metavar="N")
+    ap.add_argument("--nagle", action="store_true", help="with --fake-ur: leave ur_rtde's sockets as it opens them "
+                    "(Nagle's algorithm on, TCP_NODELAY not set: the figure before rt19)")
     args = ap.parse_args()
     if args.fake_ur:
-        fake_ur(args.fake_ur)
+        fake_ur(args.fake_ur, nagle=args.nagle)
         return
     lp = load_profile("profiles/lab.yaml")
     hw = load_hardware("hardware/cell.yaml")

@@ -38,6 +38,14 @@ bindings release the GIL in the control calls (a second thread runs during ``spe
 constructor. Hence: one ``speedL`` per period and no kick after it; the watchdog armed per throw
 (:meth:`URArm.prepare`); the control calls in their own thread (:class:`_ControlIO`); stops as ``speedL(0)``
 (:meth:`URArm.stop`); the loop paced by the controller's data packages (:meth:`URArm.wait_period`).
+
+Nagle's algorithm: ur_rtde 1.6.5 sets ``TCP_NODELAY`` on a socket and then connects with boost::asio's
+``connect()``, which closes that socket and connects a fresh one without the option (strace of the constructor:
+``socket() = 8; setsockopt(8, TCP_NODELAY, 1); close(8); socket() = 8; connect(8, ...:30004)``; getsockopt on the
+connected sockets: 0). With Nagle on, a command sent while the one before is not yet acknowledged waits for that
+ACK, which the controller sends with its next data package: every command then reaches the controller one 2 ms
+cycle late, and stays so once two sends fall in one cycle (rt19-figures.md). :func:`set_tcp_nodelay` sets the
+option on ur_rtde's connected sockets from this process (:meth:`URArm.connect`, :meth:`URArm.prepare`).
 """
 
 from __future__ import annotations
@@ -45,6 +53,9 @@ from __future__ import annotations
 import abc
 import logging
 import math
+import os
+import socket
+import stat
 import time
 import weakref
 from collections.abc import Callable, Sequence
@@ -195,6 +206,51 @@ class _Period:
     ts: float | None  # the controller's timestamp of the latest package at the period's start (I/O thread only)
 
 
+def _host_addresses(host: str) -> set[str]:
+    try:
+        return {info[4][0] for info in socket.getaddrinfo(host, None, proto=socket.IPPROTO_TCP)}
+    except OSError:
+        return set()
+
+
+def set_tcp_nodelay(host: str) -> tuple[int, int]:
+    """Set ``TCP_NODELAY`` on every TCP socket of this process connected to ``host`` (ur_rtde's, which it opens
+    without it: see the module docstring); returns ``(sockets found, sockets that had Nagle on)``. Each socket is
+    reached through a duplicate of its descriptor (the option belongs to the socket, not the descriptor), found in
+    ``/proc/self/fd`` (Linux) or ``/dev/fd``; ``(0, 0)`` where neither lists them."""
+    addresses = _host_addresses(host)
+    fd_dir = next((d for d in ("/proc/self/fd", "/dev/fd") if os.path.isdir(d)), None)
+    if not addresses or fd_dir is None:
+        return 0, 0
+    found = fixed = 0
+    for name in os.listdir(fd_dir):
+        try:
+            fd = int(name)
+            if not stat.S_ISSOCK(os.fstat(fd).st_mode):
+                continue
+            dup = os.dup(fd)
+        except (ValueError, OSError):
+            continue  # not a descriptor number, or closed since the listing
+        try:
+            sock = socket.socket(fileno=dup)
+        except OSError:
+            os.close(dup)
+            continue
+        with sock:
+            try:
+                if sock.family not in (socket.AF_INET, socket.AF_INET6) or sock.type != socket.SOCK_STREAM:
+                    continue
+                if sock.getpeername()[0] not in addresses:
+                    continue
+                found += 1
+                if not sock.getsockopt(socket.IPPROTO_TCP, socket.TCP_NODELAY):
+                    sock.setsockopt(socket.IPPROTO_TCP, socket.TCP_NODELAY, 1)
+                    fixed += 1
+            except OSError:
+                continue  # not connected (a listener, or closed meanwhile)
+    return found, fixed
+
+
 # --------------------------------------------------------------------------------------------------------------------
 # UR over ur_rtde
 
@@ -231,6 +287,7 @@ class URArm(Arm):
         stall_s: float | None = None,
         hold_after_periods: int | None = None,
         kick_after_periods: float | None = None,
+        tcp_nodelay: bool = True,
     ):
         if not (isinstance(frequency, (int, float)) and math.isfinite(frequency) and frequency > 0):
             raise BackendError(f"must be a positive number of Hz, got {frequency!r}", field="frequency")
@@ -265,6 +322,8 @@ class URArm(Arm):
         self.watchdog_armed_hz: float | None = None  # the RTDE watchdog set by the last prepare()
         self._ts_arrival: tuple[float, float] = (-1.0, 0.0)  # a controller timestamp and when it was first seen
         self.sync_timeouts = 0  # periods whose wait for the controller's next package ran out (see wait_period)
+        self.tcp_nodelay = bool(tcp_nodelay)  # False: leave ur_rtde's sockets as it opens them (a bench's "before")
+        self.nodelay: tuple[int, int] = (0, 0)  # sockets to the arm found by the last check, how many it set in all
 
     # -- errors -----------------------------------------------------------------------------------------------------
 
@@ -314,6 +373,8 @@ class URArm(Arm):
                 self._r = receive_factory(self.host, self.frequency)
             except UR_RTDE_ERRORS as exc:
                 raise self._error("RTDEReceiveInterface", f"{type(exc).__name__}: {exc}") from exc
+            self.nodelay = (0, 0)
+            self._nodelay()
             # no watchdog yet: it is armed per throw (prepare()), so idle time after connect cannot trip it
             if self.io_thread:
                 self._io = _ControlIO(self, self.hold_decel_mps2)
@@ -321,6 +382,16 @@ class URArm(Arm):
             for err in self._release(stop_script=True):  # the first failure is the one worth reporting
                 logger.warning("UR arm at %s: releasing after a failed connect: %s", self.host, err.reason)
             raise
+
+    def _nodelay(self) -> None:
+        """TCP_NODELAY on ur_rtde's sockets to the arm (see :func:`set_tcp_nodelay`); :attr:`nodelay` records what
+        was found, for ``hardware check``."""
+        if not self.tcp_nodelay:
+            return
+        found, fixed = set_tcp_nodelay(self.host)
+        self.nodelay = (found, self.nodelay[1] + fixed)
+        if fixed:
+            logger.debug("UR arm at %s: TCP_NODELAY set on %d of %d sockets", self.host, fixed, found)
 
     def _release(self, *, stop_script: bool) -> list[BackendError]:
         errors: list[BackendError] = []
@@ -554,6 +625,7 @@ class URArm(Arm):
                                       "after the upload")
                 time.sleep(0.01)
         call("setWatchdog", self.watchdog_min_frequency)
+        self._nodelay()  # again: a socket ur_rtde opened since connect (a reconnect) has Nagle on
         self.watchdog_armed_hz = self.watchdog_min_frequency
         if self._io is not None:
             self._io.armed = True

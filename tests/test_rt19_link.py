@@ -1,0 +1,126 @@
+"""The arm's link to the controller (rt19): TCP_NODELAY on ur_rtde's sockets, against the real ur_rtde 1.6.5 and the
+fake UR controller.
+
+ur_rtde 1.6.5 sets TCP_NODELAY on a socket and then connects with boost::asio's connect(), which closes it and
+connects a fresh one without the option: Nagle's algorithm is on, and a command sent while the one before is not yet
+acknowledged waits for the controller's next package (one 2 ms cycle late, rt19-figures.md). URArm sets the option.
+The default-run tests read the option off the sockets (no timing); the realtime one measures the cycle.
+"""
+
+from __future__ import annotations
+
+import os
+import socket
+import time
+
+import pytest
+import rtde_control  # ur-rtde 1.6.5, a test dependency (the test extra): missing, this module errors, never skips
+
+from flickctl.hardware.arm import URArm, set_tcp_nodelay
+from flickctl.hardware.config import load_hardware
+from flickctl.hardware.emulated.fake_ur import FakeURProcess
+
+HW = load_hardware("hardware/cell.yaml")
+F = HW.arm.frequency
+
+
+@pytest.fixture
+def fake():
+    ur = FakeURProcess()
+    yield ur
+    ur.close()
+
+
+def sockets_to(host: str) -> dict[int, int]:
+    """This process's TCP sockets connected to ``host``: descriptor -> its TCP_NODELAY."""
+    out = {}
+    for name in os.listdir("/proc/self/fd"):
+        fd = int(name)
+        try:
+            s = socket.socket(fileno=os.dup(fd))
+        except OSError:
+            continue
+        with s:
+            try:
+                if s.type == socket.SOCK_STREAM and s.getpeername()[0] == host:
+                    out[fd] = s.getsockopt(socket.IPPROTO_TCP, socket.TCP_NODELAY)
+            except OSError:
+                pass
+    return out
+
+
+def set_nodelay(fd: int, on: bool) -> None:
+    with socket.socket(fileno=os.dup(fd)) as s:
+        s.setsockopt(socket.IPPROTO_TCP, socket.TCP_NODELAY, int(on))
+
+
+def test_ur_rtde_leaves_nagle_on(fake):
+    # the library's behaviour the guard below answers (if a later ur_rtde keeps the option, this test says so)
+    c = rtde_control.RTDEControlInterface(fake.host, F)
+    try:
+        socks = sockets_to(fake.host)
+        assert len(socks) >= 3, socks  # RTDE, dashboard, script
+        assert not any(socks.values()), f"TCP_NODELAY already set by ur_rtde: {socks}"
+    finally:
+        c.stopScript()
+        c.disconnect()
+
+
+def test_the_arm_sets_tcp_nodelay_on_every_socket_to_the_controller(fake):
+    with URArm(fake.host, F, watchdog_min_frequency=HW.arm.watchdog_frequency) as arm:
+        socks = sockets_to(fake.host)
+        assert len(socks) >= 4, socks  # control RTDE, receive RTDE, dashboard, script
+        assert all(socks.values()), f"Nagle still on: {socks}"
+        assert arm.nodelay == (len(socks), len(socks))
+
+
+def test_prepare_sets_it_again_on_a_socket_opened_since(fake):
+    # a socket ur_rtde opened after connect (its reconnect) comes without the option: the next prepare() sets it
+    with URArm(fake.host, F, watchdog_min_frequency=HW.arm.watchdog_frequency) as arm:
+        fd = next(iter(sockets_to(fake.host)))
+        set_nodelay(fd, False)
+        arm.prepare()
+        assert sockets_to(fake.host)[fd] == 1
+        assert arm.nodelay[1] == arm.nodelay[0] + 1
+
+
+def test_set_tcp_nodelay_touches_only_sockets_to_that_host():
+    with socket.create_server(("127.0.0.1", 0)) as srv:
+        with socket.create_connection(srv.getsockname()) as mine:
+            assert set_tcp_nodelay("127.0.0.254") == (0, 0)  # nothing connected there
+            assert mine.getsockopt(socket.IPPROTO_TCP, socket.TCP_NODELAY) == 0
+            assert set_tcp_nodelay("127.0.0.1") == (1, 1)
+            assert mine.getsockopt(socket.IPPROTO_TCP, socket.TCP_NODELAY) == 1
+
+
+def read_cycles(arm: URArm, fake, n: int) -> list[int | None]:
+    """Run ``n`` periods with a distinct speed target each; for each, how many controller cycles after the package
+    the period started on the controller took it (None: never)."""
+    sent = []
+    for k in range(n):
+        v = 0.2 + 1e-4 * k
+        tok = arm.start_period()
+        arm.read()
+        arm.command_speed_x(v, 4.0)
+        arm.wait_period(tok)
+        sent.append((tok.ts, v))
+    time.sleep(0.02)
+    taken = {round(v, 9): ts for ts, v in fake.speed_targets}
+    return [None if round(v, 9) not in taken else round((taken[round(v, 9)] - ts0) / 0.002) for ts0, v in sent]
+
+
+@pytest.mark.realtime
+def test_each_command_is_read_by_the_next_controller_cycle(fake):
+    # the machine's scheduling relaxed as in test_ur_fake (a shared box deschedules a process for 10 ms); each run
+    # starts with two sends in one cycle (a command, then a kick once it is out), the start of the late state
+    arm = URArm(fake.host, F, watchdog_min_frequency=10.0, sync_wait_periods=10.0, stall_s=0.1, hold_after_periods=40)
+    with arm:
+        arm.prepare()
+        tok = arm.start_period()
+        arm.command_speed_x(0.1, 4.0)
+        assert arm._io.wait_idle(1.0)
+        arm.kick_watchdog()
+        arm.wait_period(tok)
+        cycles = read_cycles(arm, fake, 500)
+    nxt = sum(c == 1 for c in cycles)
+    assert nxt >= 450, f"{nxt} of 500 read in the next cycle: {sorted(set(cycles), key=str)}"
