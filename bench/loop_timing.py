@@ -108,7 +108,7 @@ def read_lags(period_ts, targets, speed_targets) -> dict:
     return dict(out)
 
 
-def arm_loop(ur, hw, n: int, *, nagle: bool = False) -> dict:
+def arm_loop(ur, hw, n: int, *, nagle: bool = False, realtime: bool = False) -> dict:
     """``n`` periods of the arm's loop against ``ur`` (a FakeURProcess), one speed target each; the fake's bulk
     state (every speed target, 20,000 cycle records: about 30 ms of json.loads) is read only after the arm is
     disconnected: a parse that long holds the GIL, the arm's I/O thread cannot feed the RTDE watchdog meanwhile
@@ -118,7 +118,10 @@ def arm_loop(ur, hw, n: int, *, nagle: bool = False) -> dict:
     from flickctl.errors import BackendError
     from flickctl.hardware.arm import URArm
 
-    arm = URArm(ur.host, hw.arm.frequency, watchdog_min_frequency=hw.arm.watchdog_frequency, tcp_nodelay=not nagle)
+    rt = hw.realtime if realtime else None
+    arm = URArm(ur.host, hw.arm.frequency, watchdog_min_frequency=hw.arm.watchdog_frequency, tcp_nodelay=not nagle,
+                rt_priority=rt.priority if rt is not None and rt.policy == "fifo" else None,
+                spin_s=rt.spin if rt is not None else 0.0)
     out: dict = {"failed": None}
     with arm:
         arm.prepare()
@@ -143,7 +146,8 @@ def arm_loop(ur, hw, n: int, *, nagle: bool = False) -> dict:
         out["tripped_in_loop"] = ur.watchdog_tripped
         time.sleep(0.1)  # the arm held at rest by the I/O thread, as between two throws
         out["tripped_while_held"] = ur.watchdog_tripped
-        out.update(timeouts=arm.sync_timeouts, late=arm.late_sends, nodelay=arm.nodelay)
+        out.update(timeouts=arm.sync_timeouts, late=arm.late_sends, nodelay=arm.nodelay,
+                   scheduling={k: v.detail for k, v in arm.scheduling.items()})
     n = len(periods)
     targets = targets[:n]
     speed_targets = ur.speed_targets
@@ -166,6 +170,8 @@ def report_arm_loop(name: str, r: dict, deadline_ms: float) -> None:
           f"arrived (replaced by the next command): {r['late']}; waits for the next package that ran out: "
           f"{r['timeouts']}; RTDE watchdog tripped: in the loop {r['tripped_in_loop']}, while the arm was held at "
           f"rest after it {r['tripped_while_held']}")
+    if r["scheduling"]:
+        print("  scheduling: " + "; ".join(f"{k}: {v}" for k, v in r["scheduling"].items()))
     print(f"  cycles from the period's package to the controller's read of its command: "
           f"{', '.join(f'{k}: {v}' for k, v in sorted(lags.items(), key=lambda kv: (kv[0] is None, kv[0] or 0)))} "
           f"({100 * lags.get(1, 0) / max(1, n):.1f} % in the next cycle); ur_rtde's sockets {sockets}")
@@ -194,8 +200,42 @@ def report_arm_loop(name: str, r: dict, deadline_ms: float) -> None:
         print("  " + r["failed"])
 
 
-def fake_ur(n: int, nagle: bool = False) -> None:
-    """The arm's loop against the fake UR (see the module docstring), with the OS's baselines before it."""
+def fifo_baselines(n: int, hw) -> tuple[str, list[tuple[str, list[float]]]]:
+    """The bare loops again with this thread under SCHED_FIFO at hardware/cell.yaml's realtime.priority (restored
+    afterwards): plain sleep, and sleep to realtime.spin before the deadline plus a spin."""
+    import time
+
+    from flickctl.hardware.realtime import restore_thread, set_thread_fifo
+
+    spin = hw.realtime.spin
+
+    def sleep(t0: float, deadline: float) -> None:
+        left = deadline - time.perf_counter()
+        if left > 0:
+            time.sleep(left)
+
+    def sleep_spin(t0: float, deadline: float) -> None:
+        left = deadline - time.perf_counter() - spin
+        if left > 0:
+            time.sleep(left)
+        while time.perf_counter() < deadline:
+            pass
+
+    res = set_thread_fifo(hw.realtime.priority, "bench thread")
+    try:
+        out = [(f"bare loop, time.sleep, {'SCHED_FIFO' if res.applied else 'FIFO refused'}", _bare_loop(n, sleep)),
+               (f"bare loop, sleep + {spin * 1e3:g} ms spin, {'SCHED_FIFO' if res.applied else 'FIFO refused'}",
+                _bare_loop(n, sleep_spin))]
+    finally:
+        restore_thread(res)
+    return res.detail, out
+
+
+def fake_ur(n: int, nagle: bool = False, realtime: bool = False) -> None:
+    """The arm's loop against the fake UR (see the module docstring), with the OS's baselines before it; with
+    ``realtime``, the baselines and the arm's loop again under hardware/cell.yaml's ``realtime`` (SCHED_FIFO, the
+    spin), side by side in this run, the fake's cycle thread under SCHED_FIFO in both (it stands for a controller,
+    which no host process deschedules)."""
     import os
 
     import rtde_control
@@ -204,7 +244,8 @@ def fake_ur(n: int, nagle: bool = False) -> None:
 
     hw = load_hardware("hardware/cell.yaml")
     deadline_ms = hw.watchdog.deadline_factor * 2.0
-    load0 = os.getloadavg()
+    fake_kw = {"rt_priority": min(hw.realtime.priority + 5, 98)} if realtime else {}
+    loads = [os.getloadavg()[0]]
     with FakeURProcess() as ur:
         c = rtde_control.RTDEControlInterface(ur.host, hw.arm.frequency)
         try:
@@ -212,14 +253,29 @@ def fake_ur(n: int, nagle: bool = False) -> None:
         finally:
             c.stopScript()
             c.disconnect()
-    with FakeURProcess() as ur:
-        r = arm_loop(ur, hw, n, nagle=nagle)
-    load1 = os.getloadavg()
-    print(f"load average {load0[0]:.2f} before, {load1[0]:.2f} after, on {os.cpu_count()} CPUs; {n} periods each; "
-          f"goal: p99 jitter <= {GOAL_JITTER_MS} ms and < {100 * GOAL_MISSED} % missed (> {deadline_ms:g} ms)")
+    if realtime:
+        detail, more = fifo_baselines(n, hw)
+        base += more
+    loads.append(os.getloadavg()[0])
+    runs = [("arm loop (URArm, ur_rtde, fake UR)", False)] + ([("arm loop, realtime (cell.yaml)", True)] if realtime
+                                                              else [])
+    results = []
+    for name, rt in runs:
+        with FakeURProcess(**fake_kw) as ur:
+            results.append((name, arm_loop(ur, hw, n, nagle=nagle, realtime=rt), ur.scheduling))
+        loads.append(os.getloadavg()[0])
+    print(f"load average (1 min) {' -> '.join(f'{x:.2f}' for x in loads)} (before, after the bare loops, after each "
+          f"arm loop), on {os.cpu_count()} CPUs; {n} periods each; goal: p99 jitter <= {GOAL_JITTER_MS} ms and < "
+          f"{100 * GOAL_MISSED} % missed (> {deadline_ms:g} ms)")
+    if realtime:
+        rc = hw.realtime
+        print(f"hardware/cell.yaml realtime: policy {rc.policy}, priority {rc.priority}, spin {rc.spin * 1e3:g} ms; "
+              f"this thread: {detail}")
     for name, p in base:
         print(_line(name, p, deadline_ms))
-    report_arm_loop("arm loop (URArm, ur_rtde, fake UR)", r, deadline_ms)
+    for name, r, fake_sched in results:
+        report_arm_loop(name, r, deadline_ms)
+        print(f"  the fake's cycle thread: {fake_sched}")
 
 
 def main() -> None:
@@ -228,9 +284,11 @@ def main() -> None:
     ap.add_argument("--fake-ur", type=int, default=0, metavar="N")
     ap.add_argument("--nagle", action="store_true", help="with --fake-ur: leave ur_rtde's sockets as it opens them "
                     "(Nagle's algorithm on, TCP_NODELAY not set: the figure before rt19)")
+    ap.add_argument("--realtime", action="store_true", help="with --fake-ur: also the bare loops and the arm's loop "
+                    "under hardware/cell.yaml's realtime scheduling, side by side in the same run")
     args = ap.parse_args()
     if args.fake_ur:
-        fake_ur(args.fake_ur, nagle=args.nagle)
+        fake_ur(args.fake_ur, nagle=args.nagle, realtime=args.realtime)
         return
     lp = load_profile("profiles/lab.yaml")
     hw = load_hardware("hardware/cell.yaml")

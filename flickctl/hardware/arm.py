@@ -63,6 +63,7 @@ from dataclasses import dataclass
 from typing import Any
 
 from flickctl.errors import BackendError
+from flickctl.hardware.realtime import SchedulingResult, restore_thread, set_thread_fifo, thread_ids
 
 __all__ = [
     "Arm",
@@ -208,7 +209,7 @@ class _Period:
 
 def _host_addresses(host: str) -> set[str]:
     try:
-        return {info[4][0] for info in socket.getaddrinfo(host, None, proto=socket.IPPROTO_TCP)}
+        return {str(info[4][0]) for info in socket.getaddrinfo(host, None, proto=socket.IPPROTO_TCP)}
     except OSError:
         return set()
 
@@ -288,6 +289,8 @@ class URArm(Arm):
         hold_after_periods: int | None = None,
         kick_after_periods: float | None = None,
         tcp_nodelay: bool = True,
+        rt_priority: int | None = None,
+        spin_s: float = 0.0,
     ):
         if not (isinstance(frequency, (int, float)) and math.isfinite(frequency) and frequency > 0):
             raise BackendError(f"must be a positive number of Hz, got {frequency!r}", field="frequency")
@@ -322,6 +325,14 @@ class URArm(Arm):
         self.watchdog_armed_hz: float | None = None  # the RTDE watchdog set by the last prepare()
         self._ts_arrival: tuple[float, float] = (-1.0, 0.0)  # a controller timestamp and when it was first seen
         self.sync_timeouts = 0  # periods whose wait for the controller's next package ran out (see wait_period)
+        # real-time scheduling (hardware/cell.yaml realtime, flickctl/hardware/realtime.py): the loop thread and the
+        # I/O thread under SCHED_FIFO at rt_priority, ur_rtde's receive threads one above; None: the OS's default
+        self.rt_priority = None if rt_priority is None else int(rt_priority)
+        self.spin_s = float(spin_s)  # the end of each wait for the next package busy-polled (with the I/O thread)
+        if not (math.isfinite(self.spin_s) and 0.0 <= self.spin_s < self.period_s):
+            raise BackendError(f"must be in [0, the period {self.period_s:g} s), got {spin_s!r}", field="spin")
+        self.scheduling: dict[str, SchedulingResult] = {}  # what set_thread_fifo did, per thread (hardware check)
+        self._loop_sched: tuple[int, SchedulingResult] | None = None  # the loop thread's id and its result
         self.tcp_nodelay = bool(tcp_nodelay)  # False: leave ur_rtde's sockets as it opens them (a bench's "before")
         self.nodelay: tuple[int, int] = (0, 0)  # sockets to the arm found by the last check, how many it set in all
 
@@ -364,6 +375,7 @@ class URArm(Arm):
         if self.connected:
             return
         control_factory, receive_factory = self._factories()
+        threads_before = thread_ids() if self.rt_priority is not None else set()
         try:
             try:
                 self._c = control_factory(self.host, self.frequency)
@@ -375,6 +387,12 @@ class URArm(Arm):
                 raise self._error("RTDEReceiveInterface", f"{type(exc).__name__}: {exc}") from exc
             self.nodelay = (0, 0)
             self._nodelay()
+            if self.rt_priority is not None:
+                # the threads ur_rtde's constructors started (its receive threads) one above the loop: a loop polling
+                # for the next package never holds off the thread that delivers it (see flickctl/hardware/realtime)
+                for tid in sorted(thread_ids() - threads_before):
+                    self.scheduling[f"ur_rtde thread {tid}"] = set_thread_fifo(
+                        min(self.rt_priority + 1, 98), f"ur_rtde thread {tid}", tid=tid)
             # no watchdog yet: it is armed per throw (prepare()), so idle time after connect cannot trip it
             if self.io_thread:
                 self._io = _ControlIO(self, self.hold_decel_mps2)
@@ -441,11 +459,19 @@ class URArm(Arm):
         """
         if self._c is None and self._r is None:
             return
+        self._lower_loop_thread()
         errors = self._release(stop_script=True)
         for err in errors[1:]:
             logger.warning("UR arm at %s: disconnect: %s", self.host, err.reason)
         if errors:
             raise errors[0]
+
+    def _lower_loop_thread(self) -> None:
+        import threading
+
+        if self._loop_sched is not None and self._loop_sched[0] == threading.get_ident():
+            restore_thread(self._loop_sched[1])
+            self._loop_sched = None
 
     @property
     def connected(self) -> bool:
@@ -551,8 +577,13 @@ class URArm(Arm):
                 self.sync_timeouts += 1
                 return
             # ur_rtde's receive interface asks for packages at the loop's frequency (URArm passes it on)
-            due = self._ts_arrival[1] + self.period_s - PACKAGE_POLL_AHEAD_S
-            time.sleep(max(PACKAGE_POLL_S, min(due, limit) - now))
+            expected = self._ts_arrival[1] + self.period_s
+            if self.spin_s > 0.0 and now >= min(expected, limit) - self.spin_s:
+                continue  # the end of the wait busy-polled (hardware/cell.yaml realtime.spin)
+            due = min(expected - PACKAGE_POLL_AHEAD_S, limit)
+            if self.spin_s > 0.0:
+                due = min(due, expected - self.spin_s, limit - self.spin_s)  # never sleep into the spin
+            time.sleep(max(PACKAGE_POLL_S, due - now) if now < due else PACKAGE_POLL_S)
 
     # -- motion -----------------------------------------------------------------------------------------------------
 
@@ -626,9 +657,25 @@ class URArm(Arm):
                 time.sleep(0.01)
         call("setWatchdog", self.watchdog_min_frequency)
         self._nodelay()  # again: a socket ur_rtde opened since connect (a reconnect) has Nagle on
+        self._raise_loop_thread()
         self.watchdog_armed_hz = self.watchdog_min_frequency
         if self._io is not None:
             self._io.armed = True
+
+    def _raise_loop_thread(self) -> None:
+        """The thread that runs the throws (it calls prepare) under SCHED_FIFO at :attr:`rt_priority`, once; given
+        back its scheduling at disconnect (when that thread disconnects)."""
+        import threading
+
+        if self.rt_priority is None or (self._loop_sched is not None
+                                        and self._loop_sched[0] == threading.get_ident()):
+            return
+        result = set_thread_fifo(self.rt_priority, "control loop thread")
+        self.scheduling["control loop thread"] = result
+        self._loop_sched = (threading.get_ident(), result)
+        if not result.applied:
+            logger.warning("UR arm at %s: the control loop runs with the OS's default scheduling: %s", self.host,
+                           result.detail)
 
     def _call_via_io(self, method: str, *args: Any) -> None:
         """A control call made by the I/O thread, waited for (prepare: its calls wait for the script)."""
@@ -841,6 +888,12 @@ class _ControlIO:
 
     def _run(self) -> None:
         period = self.arm.period_s
+        if self.arm.rt_priority is not None:  # as the loop: a command posted is sent at once (realtime.py)
+            result = set_thread_fifo(self.arm.rt_priority, "arm I/O thread")
+            self.arm.scheduling["arm I/O thread"] = result
+            if not result.applied:
+                logger.warning("UR arm at %s: the arm's I/O thread runs with the OS's default scheduling: %s",
+                               self.arm.host, result.detail)
         while True:
             with self._cv:
                 while self._slot is None and not self._closing:

@@ -115,6 +115,20 @@ class Watchdog(_Model):
     max_missed_deadlines: Annotated[int, Field(ge=0)] = Field(5, description="Misses per throw before a stop.")
 
 
+class RealtimeConfig(_Model):
+    policy: Literal["fifo", "none"] = Field(
+        "none", description="fifo: the control loop and the arm's I/O thread under SCHED_FIFO at `priority`, "
+        "ur_rtde's receive threads one above (flickctl/hardware/realtime.py); none: the OS's default scheduling. "
+        "Where the host does not permit it, the cell runs with the default and `hardware check` warns.")
+    priority: Annotated[int, Field(ge=1, le=98)] = Field(
+        80, description="SCHED_FIFO priority of the loop and the I/O thread (1-98: ur_rtde's threads take one "
+        "more; 99 is left to the kernel's own threads).")
+    spin: Annotated[Time, Field(ge=0), within(
+        "time", hi=0.001, unit="ms", why="half a 2 ms period: a longer spin costs a real-time thread's CPU for "
+        "nothing, since the next package is due one period after the last")] = Field(
+        0.0, description="The end of each wait for the controller's next package busy-polled instead of slept [s].")
+
+
 class HardwareConfig(_Model):
     can: CanBus = Field(default_factory=CanBus, description="The finger motors' CAN bus.")
     motors: tuple[Motor, Motor] = Field(description="Motor 1 (θ1, proximal) and motor 2 (θ2, crank).")
@@ -125,6 +139,8 @@ class HardwareConfig(_Model):
     sensor: SensorConfig = Field(description="The IR proximity sensor.")
     limits: Limits = Field(default_factory=Limits, description="Limits enforced at the port.")
     watchdog: Watchdog = Field(default_factory=Watchdog, description="Faults that stop the cell.")
+    realtime: RealtimeConfig = Field(default_factory=RealtimeConfig, description="The host's scheduling of the "
+                                     "control threads.")
 
     @model_validator(mode="after")
     def _distinct_nodes(self) -> HardwareConfig:

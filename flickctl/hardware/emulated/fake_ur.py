@@ -194,11 +194,16 @@ class FakeURController:
     """
 
     def __init__(self, *, axis: Sequence[float] = (1.0, 0.0, 0.0), origin: Sequence[float] = (0.0, 0.0, 0.0),
-                 x0: float = 0.0, host: str | None = None, lockstep: bool = False, external_tcp: bool = False):
+                 x0: float = 0.0, host: str | None = None, lockstep: bool = False, external_tcp: bool = False,
+                 rt_priority: int | None = None):
         n = math.sqrt(sum(float(c) ** 2 for c in axis))
         self.axis = tuple(float(c) / n for c in axis)
         self.origin = tuple(float(c) for c in origin)
         self.lockstep = bool(lockstep)
+        # the cycle thread under SCHED_FIFO (a bench: the fake stands for a controller, which no host process
+        # deschedules); None: the OS's default. What was done: self.scheduling
+        self.rt_priority = rt_priority
+        self.scheduling = "OS default"
         self.external_tcp = bool(external_tcp)
         self.stalled = False
         self._free = 0  # free_run(True) minus free_run(False): > 0 lets a lockstep controller cycle on its own
@@ -363,6 +368,11 @@ class FakeURController:
     # -- the controller cycle ------------------------------------------------------------------------------------
 
     def _run_cycles(self) -> None:
+        if self.rt_priority is not None:
+            from flickctl.hardware.realtime import set_thread_fifo
+
+            result = set_thread_fifo(self.rt_priority, "fake UR cycle thread")
+            self.scheduling = result.detail
         next_t = time.perf_counter()
         while not self._closed.is_set():
             now = time.perf_counter()
@@ -837,7 +847,7 @@ class FakeURController:
 
 _QUERIES = ("host", "time_s", "cycles", "program_running", "watchdog_tripped", "watchdog_frequency", "speed_targets",
             "commands_seen", "scripts_received", "tcp", "frozen", "link_up", "commanded_speed", "commanded_accel",
-            "stalled", "inputs_received", "cycle_walls")
+            "stalled", "inputs_received", "cycle_walls", "scheduling")
 _ACTIONS = ("freeze", "unfreeze", "drop_link", "restore_link", "set_tcp", "text_message", "cycle_begin", "cycle_end",
             "free_run", "set_stalled")
 
