@@ -245,7 +245,8 @@ def print_checks(rows: list[dict]) -> None:
     t.add_column("result", no_wrap=True)
     t.add_column("detail", overflow="fold")
     for r in rows:
-        t.add_row(escape(r["check"]), "[green]ok[/]" if r["ok"] else "[red]FAIL[/]", escape(r["detail"]))
+        result = "[red]FAIL[/]" if not r["ok"] else "[yellow]warn[/]" if r.get("warning") else "[green]ok[/]"
+        t.add_row(escape(r["check"]), result, escape(r["detail"]))
     console.print(t)
 
 

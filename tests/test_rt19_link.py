@@ -124,3 +124,19 @@ def test_each_command_is_read_by_the_next_controller_cycle(fake):
         cycles = read_cycles(arm, fake, 500)
     nxt = sum(c == 1 for c in cycles)
     assert nxt >= 450, f"{nxt} of 500 read in the next cycle: {sorted(set(cycles), key=str)}"
+
+
+def test_the_threads_ur_rtde_starts_run_one_above_the_loop(fake):
+    from flickctl.hardware import realtime
+
+    probe = realtime.set_thread_fifo(1, "probe")  # this thread: given back its scheduling at once
+    realtime.restore_thread(probe)
+    if not probe.applied:
+        pytest.skip(f"this host does not permit SCHED_FIFO: {probe.detail}")
+    with URArm(fake.host, F, watchdog_min_frequency=HW.arm.watchdog_frequency, rt_priority=80) as arm:
+        started = {k: v for k, v in arm.scheduling.items() if k.startswith("ur_rtde thread")}
+        assert len(started) >= 2, arm.scheduling  # the receive threads of the control and the receive interface
+        for name in started:
+            tid = int(name.rsplit(" ", 1)[1])
+            assert realtime.current_policy(tid) == (os.SCHED_FIFO, 81), name
+        assert realtime.current_policy() == (os.SCHED_OTHER, 0)  # connect leaves the calling thread alone

@@ -78,8 +78,10 @@ def open_backend(profile: Profile, hw: HardwareConfig, *, emulate: bool = False,
         return can.Bus(interface=hw.can.interface, channel=hw.can.channel, bitrate=hw.can.bitrate)
 
     a = hw.arm
+    rt = hw.realtime
     arm = URArm(a.host, frequency=a.frequency, x_axis=a.x_axis, x_origin=a.x_origin,
-                watchdog_min_frequency=a.watchdog_frequency, hold_decel_mps2=profile.arm.max_acceleration)
+                watchdog_min_frequency=a.watchdog_frequency, hold_decel_mps2=profile.arm.max_acceleration,
+                rt_priority=rt.priority if rt.policy == "fifo" else None, spin_s=rt.spin)
     sensor = IRSensor(hw.sensor.port, baudrate=hw.sensor.baudrate, stale_after_s=hw.sensor.stale_after)
     return HardwareBackend(profile, hw, bus_factory=bus_factory, arm=arm, sensor=sensor)
 
@@ -93,6 +95,28 @@ def open_from_profile(lp, *, noise=None, settings=None, hardware=None, emulate: 
 
     return open_backend(lp.world if emulate else lp.profile, load_hardware(hardware), emulate=emulate, noise=noise,
                         settings=settings, realtime=realtime)
+
+
+def scheduling_row(hw: HardwareConfig, arm, *, emulated: bool = False) -> dict:
+    """The ``hardware check`` line for the control threads' scheduling (hardware/cell.yaml ``realtime``): never a
+    failure; a ``warning`` where SCHED_FIFO was asked for and the host refused it (the cell then runs with the OS's
+    default scheduling, and misses more periods: rt19-figures.md)."""
+    rt = hw.realtime
+    done = getattr(arm, "scheduling", {}) or {}
+    if rt.policy == "none":
+        return {"check": "real-time scheduling", "ok": True, "detail": "the OS's default (hardware file realtime."
+                f"policy none); spin {rt.spin * 1e3:g} ms"}
+    if emulated or not done:
+        return {"check": "real-time scheduling", "ok": True, "detail": f"SCHED_FIFO {rt.priority} asked; "
+                + ("the emulated cell runs on the OS's default scheduling" if emulated
+                   else "not applied yet (the first throw's prepare applies it)")}
+    refused = {k: v.detail for k, v in done.items() if not v.applied}
+    parts = "; ".join(f"{k}: {v.detail}" for k, v in done.items())
+    if refused:
+        return {"check": "real-time scheduling", "ok": True, "warning": True,
+                "detail": f"WARNING: running with the OS's default scheduling for {', '.join(refused)}: "
+                f"{next(iter(refused.values()))}; spin {rt.spin * 1e3:g} ms"}
+    return {"check": "real-time scheduling", "ok": True, "detail": f"{parts}; spin {rt.spin * 1e3:g} ms"}
 
 
 def preflight(backend, profile: Profile, periods: int = 50) -> list[dict]:
@@ -153,6 +177,7 @@ def preflight(backend, profile: Profile, periods: int = 50) -> list[dict]:
         row("arm timestamp", dts >= 0.5 * periods * CONTROL_PERIOD,
             f"controller time advanced {dts * 1e3:.1f} ms in {periods} periods "
             f"({periods * CONTROL_PERIOD * 1e3:.0f} ms)")
+        rows.append(scheduling_row(hw, backend.arm, emulated=backend.world is not None))
         axes = getattr(backend.world, "axes", None) if backend.world is not None else None
         wd = hw.watchdog.odrive_timeout
         if axes:
