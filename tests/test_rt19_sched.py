@@ -142,8 +142,11 @@ def test_without_realtime_nothing_is_raised():
 def test_the_end_of_the_wait_for_the_package_is_spun_not_slept(monkeypatch):
     # spin 10 ms of the 50 ms cycle: no sleep may reach into the last 10 ms before the package is due (one cycle
     # after the last one was seen); before the spin, the wait polled with 50 us sleeps up to the package
+    # (the spin runs only where the loop thread got SCHED_FIFO: granted here without asking the OS)
     spin = 0.01
-    arm = make_arm(spin_s=spin)
+    monkeypatch.setattr(arm_mod, "set_thread_fifo", lambda prio, what, tid=0: realtime.SchedulingResult(
+        True, what, f"SCHED_FIFO priority {prio} (not asked of the OS: test)"))
+    arm = make_arm(spin_s=spin, rt_priority=80)
     late: list[float] = []
     real_sleep = time.sleep
 
@@ -155,6 +158,7 @@ def test_the_end_of_the_wait_for_the_package_is_spun_not_slept(monkeypatch):
         real_sleep(d)
 
     with arm:
+        arm.prepare()
         tok = arm.start_period()
         arm.wait_period(tok)  # the first period: a package arrival seen
         monkeypatch.setattr(arm_mod.time, "sleep", sleep)
@@ -163,8 +167,29 @@ def test_the_end_of_the_wait_for_the_package_is_spun_not_slept(monkeypatch):
             arm.command_speed_x(0.1, 4.0)
             dt = arm.wait_period(tok)
             assert dt < 1.5 * CYCLE
-        monkeypatch.undo()
+        monkeypatch.setattr(arm_mod.time, "sleep", real_sleep)
     assert not late, f"{len(late)} sleeps reached into the spin, by up to {max(late) * 1e3:.2f} ms"
+
+
+def test_without_sched_fifo_the_wait_does_not_spin(monkeypatch):
+    # where the OS refuses SCHED_FIFO, the wait polls with sleeps (about 10 polls in its last 0.5 ms); a spin of
+    # 10 ms would poll the timestamp thousands of times
+    refuse(monkeypatch)
+    with make_arm(spin_s=0.01, rt_priority=80) as arm:
+        arm.prepare()
+        tok = arm.start_period()
+        arm.wait_period(tok)
+        polls = [0]
+        ts = arm._r.getTimestamp
+
+        def counted():
+            polls[0] += 1
+            return ts()
+
+        monkeypatch.setattr(arm._r, "getTimestamp", counted, raising=False)
+        tok = arm.start_period()
+        arm.wait_period(tok)
+    assert 0 < polls[0] < 200, f"{polls[0]} polls in one period"
 
 
 def test_hardware_check_reports_the_scheduling_line():

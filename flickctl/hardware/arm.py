@@ -567,6 +567,10 @@ class URArm(Arm):
         io = self._io
         assert io is not None and token.ts is not None
         limit = token.wall_start + (1.0 + self.sync_wait_periods) * self.period_s
+        # the spin only under SCHED_FIFO: a loop thread spinning at the OS's default scheduling competes for the CPU
+        # with the thread that delivers the package (300 periods at load 2.5 without CAP_SYS_NICE: 17 % missed
+        # with the spin, 7 % without; rt19-figures.md)
+        spin = self.spin_s if self._loop_sched is not None and self._loop_sched[1].applied else 0.0
         while True:
             now = time.perf_counter()
             ts = self._timestamp(now)
@@ -578,11 +582,11 @@ class URArm(Arm):
                 return
             # ur_rtde's receive interface asks for packages at the loop's frequency (URArm passes it on)
             expected = self._ts_arrival[1] + self.period_s
-            if self.spin_s > 0.0 and now >= min(expected, limit) - self.spin_s:
+            if spin > 0.0 and now >= min(expected, limit) - spin:
                 continue  # the end of the wait busy-polled (hardware/cell.yaml realtime.spin)
             due = min(expected - PACKAGE_POLL_AHEAD_S, limit)
-            if self.spin_s > 0.0:
-                due = min(due, expected - self.spin_s, limit - self.spin_s)  # never sleep into the spin
+            if spin > 0.0:
+                due = min(due, expected - spin, limit - spin)  # never sleep into the spin
             time.sleep(max(PACKAGE_POLL_S, due - now) if now < due else PACKAGE_POLL_S)
 
     # -- motion -----------------------------------------------------------------------------------------------------
