@@ -152,7 +152,7 @@ def arm_loop(ur, hw, n: int, *, nagle: bool = False, realtime: bool = False) -> 
     targets = targets[:n]
     speed_targets = ur.speed_targets
     seen = {round(t, 9) for _, t in speed_targets}
-    out.update(n=n, periods=periods, posts=posts, starts=starts, seen_at=seen_at,
+    out.update(n=n, periods=periods, posts=posts[:n], starts=starts[:n], seen_at=seen_at[:n],
                got=sum(round(v, 9) in seen for v in targets), lags=read_lags(period_ts[:n], targets, speed_targets),
                walls=[w for w in ur.cycle_walls if t_begin <= w[1] <= t_end], nagle=nagle)
     return out
