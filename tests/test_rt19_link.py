@@ -78,10 +78,27 @@ def test_prepare_sets_it_again_on_a_socket_opened_since(fake):
     # a socket ur_rtde opened after connect (its reconnect) comes without the option: the next prepare() sets it
     with URArm(fake.host, F, watchdog_min_frequency=HW.arm.watchdog_frequency) as arm:
         fd = next(iter(sockets_to(fake.host)))
+        set_at_connect = arm.nodelay[1]
         set_nodelay(fd, False)
         arm.prepare()
         assert sockets_to(fake.host)[fd] == 1
-        assert arm.nodelay[1] == arm.nodelay[0] + 1
+        assert arm.nodelay[1] >= set_at_connect + 1
+
+
+def test_an_emulated_cell_s_arm_gets_it_too():
+    # the emulated cell's factories connect ur_rtde to the fake's loopback address, not to the hardware file's host:
+    # the sockets the constructors opened are found by their descriptors
+    from flickctl.hardware.emulated.ur_link import URLink
+
+    link = URLink(axis=HW.arm.x_axis, origin=HW.arm.x_origin, lockstep=False)
+    try:
+        arm = URArm(HW.arm.host, F, watchdog_min_frequency=HW.arm.watchdog_frequency, io_thread=True,
+                    control_factory=link.control_factory, receive_factory=link.receive_factory)
+        with arm:
+            socks = sockets_to(link.fake.host)
+            assert len(socks) >= 4 and all(socks.values()), socks
+    finally:
+        link.close()
 
 
 def test_set_tcp_nodelay_touches_only_sockets_to_that_host():

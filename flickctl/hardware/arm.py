@@ -214,42 +214,83 @@ def _host_addresses(host: str) -> set[str]:
         return set()
 
 
-def set_tcp_nodelay(host: str) -> tuple[int, int]:
-    """Set ``TCP_NODELAY`` on every TCP socket of this process connected to ``host`` (ur_rtde's, which it opens
-    without it: see the module docstring); returns ``(sockets found, sockets that had Nagle on)``. Each socket is
-    reached through a duplicate of its descriptor (the option belongs to the socket, not the descriptor), found in
-    ``/proc/self/fd`` (Linux) or ``/dev/fd``; ``(0, 0)`` where neither lists them."""
-    addresses = _host_addresses(host)
-    fd_dir = next((d for d in ("/proc/self/fd", "/dev/fd") if os.path.isdir(d)), None)
-    if not addresses or fd_dir is None:
-        return 0, 0
-    found = fixed = 0
+def _fd_dir() -> str | None:
+    return next((d for d in ("/proc/self/fd", "/dev/fd") if os.path.isdir(d)), None)
+
+
+def _tcp_sockets() -> dict[int, socket.socket]:
+    """This process's connected TCP sockets, each as a duplicate of its descriptor (the caller closes them): the
+    options belong to the socket, not the descriptor. Listed from /proc/self/fd (Linux) or /dev/fd; empty where
+    neither lists them."""
+    fd_dir = _fd_dir()
+    out: dict[int, socket.socket] = {}
+    if fd_dir is None:
+        return out
+    dups: set[int] = set()  # this scan's own duplicates (the listing's own descriptor may come back as one)
     for name in os.listdir(fd_dir):
         try:
             fd = int(name)
-            if not stat.S_ISSOCK(os.fstat(fd).st_mode):
+            if fd in dups or not stat.S_ISSOCK(os.fstat(fd).st_mode):
                 continue
             dup = os.dup(fd)
         except (ValueError, OSError):
             continue  # not a descriptor number, or closed since the listing
+        dups.add(dup)
         try:
             sock = socket.socket(fileno=dup)
         except OSError:
             os.close(dup)
             continue
+        try:
+            if sock.family in (socket.AF_INET, socket.AF_INET6) and sock.type == socket.SOCK_STREAM:
+                sock.getpeername()  # connected
+                out[fd] = sock
+                continue
+        except OSError:
+            pass
+        sock.close()
+    return out
+
+
+def tcp_socket_fds() -> set[int]:
+    """The descriptors of this process's connected TCP sockets (see :func:`_tcp_sockets`)."""
+    socks = _tcp_sockets()
+    for s in socks.values():
+        s.close()
+    return set(socks)
+
+
+def set_tcp_nodelay(peers: str | set[str], fds: set[int] | None = None) -> tuple[int, int]:
+    """Set ``TCP_NODELAY`` on every TCP socket of this process connected to ``peers`` (a host name or a set of
+    addresses), or on the sockets ``fds``; returns ``(sockets found, sockets that had Nagle on)``. ur_rtde opens
+    its sockets without it (see the module docstring)."""
+    addresses = _host_addresses(peers) if isinstance(peers, str) else set(peers)
+    found = fixed = 0
+    for fd, sock in _tcp_sockets().items():
         with sock:
             try:
-                if sock.family not in (socket.AF_INET, socket.AF_INET6) or sock.type != socket.SOCK_STREAM:
-                    continue
-                if sock.getpeername()[0] not in addresses:
+                if not ((fds is not None and fd in fds) or sock.getpeername()[0] in addresses):
                     continue
                 found += 1
                 if not sock.getsockopt(socket.IPPROTO_TCP, socket.TCP_NODELAY):
                     sock.setsockopt(socket.IPPROTO_TCP, socket.TCP_NODELAY, 1)
                     fixed += 1
             except OSError:
-                continue  # not connected (a listener, or closed meanwhile)
+                continue  # closed meanwhile
     return found, fixed
+
+
+def tcp_peers(fds: set[int]) -> set[str]:
+    """The addresses the sockets ``fds`` are connected to."""
+    out: set[str] = set()
+    for fd, sock in _tcp_sockets().items():
+        with sock:
+            if fd in fds:
+                try:
+                    out.add(str(sock.getpeername()[0]))
+                except OSError:
+                    pass
+    return out
 
 
 # --------------------------------------------------------------------------------------------------------------------
@@ -335,6 +376,7 @@ class URArm(Arm):
         self._loop_sched: tuple[int, SchedulingResult] | None = None  # the loop thread's id and its result
         self.tcp_nodelay = bool(tcp_nodelay)  # False: leave ur_rtde's sockets as it opens them (a bench's "before")
         self.nodelay: tuple[int, int] = (0, 0)  # sockets to the arm found by the last check, how many it set in all
+        self._peers: set[str] = set()  # the addresses ur_rtde's sockets lead to (connect)
 
     # -- errors -----------------------------------------------------------------------------------------------------
 
@@ -376,6 +418,7 @@ class URArm(Arm):
             return
         control_factory, receive_factory = self._factories()
         threads_before = thread_ids() if self.rt_priority is not None else set()
+        sockets_before = tcp_socket_fds() if self.tcp_nodelay else set()
         try:
             try:
                 self._c = control_factory(self.host, self.frequency)
@@ -386,6 +429,10 @@ class URArm(Arm):
             except UR_RTDE_ERRORS as exc:
                 raise self._error("RTDEReceiveInterface", f"{type(exc).__name__}: {exc}") from exc
             self.nodelay = (0, 0)
+            # the sockets ur_rtde's constructors opened, and where they lead (the host, or the address an emulated
+            # cell's factories connect to instead): prepare() checks the sockets to those addresses again
+            self._peers = _host_addresses(self.host) | (tcp_peers(tcp_socket_fds() - sockets_before)
+                                                        if self.tcp_nodelay else set())
             self._nodelay()
             if self.rt_priority is not None:
                 # the threads ur_rtde's constructors started (its receive threads) one above the loop: a loop polling
@@ -406,7 +453,7 @@ class URArm(Arm):
         was found, for ``hardware check``."""
         if not self.tcp_nodelay:
             return
-        found, fixed = set_tcp_nodelay(self.host)
+        found, fixed = set_tcp_nodelay(self._peers)
         self.nodelay = (found, self.nodelay[1] + fixed)
         if fixed:
             logger.debug("UR arm at %s: TCP_NODELAY set on %d of %d sockets", self.host, fixed, found)
