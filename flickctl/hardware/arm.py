@@ -629,8 +629,10 @@ class URArm(Arm):
                 return
             # ur_rtde's receive interface asks for packages at the loop's frequency (URArm passes it on)
             expected = self._ts_arrival[1] + self.period_s
-            if spin > 0.0 and now >= min(expected, limit) - spin:
-                continue  # the end of the wait busy-polled (hardware/cell.yaml realtime.spin)
+            if spin > 0.0 and min(expected, limit) - spin <= now < expected + spin:
+                continue  # the end of the wait busy-polled (hardware/cell.yaml realtime.spin), for at most 2 x spin:
+                # a package later than that is not waited for at a real-time priority (the fake, or a controller's
+                # sender, may need this CPU to send it)
             due = min(expected - PACKAGE_POLL_AHEAD_S, limit)
             if spin > 0.0:
                 due = min(due, expected - spin, limit - spin)  # never sleep into the spin
@@ -706,9 +708,11 @@ class URArm(Arm):
                     raise self._error("reuploadScript", f"the control script is not running {PREPARE_TIMEOUT_S:g} s "
                                       "after the upload")
                 time.sleep(0.01)
-        call("setWatchdog", self.watchdog_min_frequency)
+        # before the watchdog is armed: from setWatchdog on, nothing may keep the host silent until the I/O thread
+        # is armed below (its kicks feed the watchdog)
         self._nodelay()  # again: a socket ur_rtde opened since connect (a reconnect) has Nagle on
         self._raise_loop_thread()
+        call("setWatchdog", self.watchdog_min_frequency)
         self.watchdog_armed_hz = self.watchdog_min_frequency
         if self._io is not None:
             self._io.armed = True
