@@ -157,3 +157,51 @@ def test_the_threads_ur_rtde_starts_run_one_above_the_loop(fake):
             tid = int(name.rsplit(" ", 1)[1])
             assert realtime.current_policy(tid) == (os.SCHED_FIFO, 81), name
         assert realtime.current_policy() == (os.SCHED_OTHER, 0)  # connect leaves the calling thread alone
+
+
+class _Recording:
+    """ur_rtde's two interfaces, recording the control calls (each returns at once, as on success)."""
+
+    def __init__(self):
+        self.calls: list[str] = []
+
+    def getTimestamp(self) -> float:  # noqa: N802 - ur_rtde's name
+        return 0.002 * int(time.perf_counter() / 0.002)
+
+    def __getattr__(self, name):
+        def method(*args):
+            self.calls.append(name)
+            if name in ("getActualTCPPose", "getActualTCPSpeed"):
+                return [0.0] * 6
+            return None if name in ("waitPeriod", "disconnect", "stopScript") else True
+
+        return method
+
+
+def test_prepare_ends_with_a_kick_after_arming_the_watchdog():
+    # after setWatchdog (a non-realtime command: "done", then ur_rtde's clear) ur_rtde's next command waits inside
+    # the call for the script's "ready": prepare takes that wait with a kick, so the throw's first speedL goes out
+    # at once (the realtime test below measures it)
+    ctl = _Recording()
+    with URArm("h", F, control_factory=lambda h, f: ctl, receive_factory=lambda h, f: ctl, io_thread=True) as arm:
+        arm.prepare()
+        assert arm._io.wait_idle(1.0)
+        tail = [c for c in ctl.calls if c in ("setWatchdog", "kickWatchdog", "speedL")]
+        assert tail[-2:] == ["setWatchdog", "kickWatchdog"], ctl.calls
+
+
+@pytest.mark.realtime
+def test_the_first_speedL_after_prepare_does_not_wait_for_the_script(fake):
+    # measured through ur_rtde itself: without the kick, the first speedL after setWatchdog blocked 1.2-3.8 ms (it
+    # then left after the next package and the second command overwrote it); any other speedL returns in ~0.05 ms
+    arm = URArm(fake.host, F, watchdog_min_frequency=10.0, stall_s=0.1, hold_after_periods=40)
+    with arm:
+        arm.prepare()
+        c = arm._c
+        io = arm._io
+        io.pause()  # the I/O thread sends nothing meanwhile (the control interface is not thread-safe)
+        assert io.wait_idle(1.0)
+        t0 = time.perf_counter()
+        assert c.speedL([0.0] * 6, 1.0, 1.0 / F)
+        took = time.perf_counter() - t0
+    assert took < 0.0005, f"the first speedL took {took * 1e3:.2f} ms"

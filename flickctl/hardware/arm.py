@@ -713,6 +713,12 @@ class URArm(Arm):
         self._nodelay()  # again: a socket ur_rtde opened since connect (a reconnect) has Nagle on
         self._raise_loop_thread()
         call("setWatchdog", self.watchdog_min_frequency)
+        # and a kick, waited for: after a non-realtime command (setWatchdog: "done", then ur_rtde's clear) ur_rtde's
+        # next command waits inside the call until the script shows "ready" on the control connection's next
+        # package. Left to the throw's first speedL, that wait (1.2-3.8 ms, measured) sent it after the next
+        # package, where the second speedL overwrote it (the throw's first speed target lost in 7 of 8 runs
+        # against the fake). The kick waits it out here and feeds the just-armed watchdog.
+        call("kickWatchdog")
         self.watchdog_armed_hz = self.watchdog_min_frequency
         if self._io is not None:
             self._io.armed = True
