@@ -205,3 +205,27 @@ def test_the_first_speedL_after_prepare_does_not_wait_for_the_script(fake):
         assert c.speedL([0.0] * 6, 1.0, 1.0 / F)
         took = time.perf_counter() - t0
     assert took < 0.0005, f"the first speedL took {took * 1e3:.2f} ms"
+
+
+def test_prepare_returns_just_after_a_fresh_package():
+    # the throw's first period starts on a package that has just arrived, with a whole cycle for its command (on
+    # a package the receive interface had before setWatchdog's kick, the first command met the second in one
+    # cycle). A scripted controller with a 50 ms cycle, prepare called half a cycle after a package.
+    cycle = 0.05
+
+    class Slow(_Recording):
+        t0 = time.perf_counter()
+
+        def getTimestamp(self) -> float:  # noqa: N802 - ur_rtde's name
+            return 0.002 * int((time.perf_counter() - self.t0) / cycle)
+
+    ctl = Slow()
+    with URArm("h", 1.0 / cycle, control_factory=lambda h, f: ctl, receive_factory=lambda h, f: ctl,
+               io_thread=True) as arm:
+        ts = ctl.getTimestamp()
+        while ctl.getTimestamp() == ts:
+            time.sleep(0.0005)
+        time.sleep(0.5 * cycle)
+        arm.prepare()
+        phase = (time.perf_counter() - ctl.t0) % cycle
+    assert phase < 0.25 * cycle, f"prepare returned {phase * 1e3:.1f} ms after the last package"

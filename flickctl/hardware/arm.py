@@ -722,6 +722,18 @@ class URArm(Arm):
         self.watchdog_armed_hz = self.watchdog_min_frequency
         if self._io is not None:
             self._io.armed = True
+            self._await_fresh_package()
+
+    def _await_fresh_package(self) -> None:
+        """Return just after the receive interface shows a package newer than the one it had on entry (at most 1.5
+        periods): the throw's first period then starts on a fresh package, with a whole cycle for its command."""
+        ts0 = self._timestamp(time.perf_counter())
+        deadline = time.perf_counter() + 1.5 * self.period_s
+        while ts0 is not None and time.perf_counter() < deadline:
+            ts = self._timestamp(time.perf_counter())
+            if ts is None or ts > ts0:
+                return
+            time.sleep(PACKAGE_POLL_S)
 
     def _raise_loop_thread(self) -> None:
         """The thread that runs the throws (it calls prepare) under SCHED_FIFO at :attr:`rt_priority`, once; given
