@@ -164,6 +164,9 @@ def plan(
                                 "steps) or model (the calibrated look-up)."),
     explain: bool = typer.Option(False, "--explain", help="With --planner flickctl: print the five best commands "
                                  "with their odds."),
+    store: Path | None = typer.Option(None, "--store", help="Trial store whose campaign trials feed the flickctl "
+                                      "planner's scoop model, as batch's do (default runs/flickctl.sqlite, or "
+                                      "$FLICKCTL_STORE; a missing file adds nothing).", show_default=False),
     as_json: bool = typer.Option(False, "--json", help="Print one JSON object instead of a table."),
 ) -> None:
     """Plan a throw: apex, flight time, arm speed, landing point and bar clearance (the two-step planner).
@@ -176,7 +179,7 @@ def plan(
     r = _quantity_option(range_, "length", "--range")
     v = _quantity_option(arm_speed, "speed", "--arm-speed")
     result = make_plan(profile, object, bucket=bucket, height=h, range_=r, arm_speed=v, drag=not no_drag,
-                       planner=planner)
+                       planner=planner, store=_scoop_store(store))
     _show(result, as_json, "print_plan")
     if explain and not as_json:
         _show(result, False, "print_candidates")
@@ -220,6 +223,10 @@ def throw(
                                  "every result."),
     planner: str = typer.Option("flickctl", "--planner", help="With a target: flickctl (the highest odds), paper "
                                 "(the paper's two steps) or model (the calibrated look-up)."),
+    store: Path | None = typer.Option(None, "--store", help="With a target: the trial store whose campaign trials "
+                                      "feed the flickctl planner's scoop model, as batch's do (default "
+                                      "runs/flickctl.sqlite, or $FLICKCTL_STORE; read only, the throws are not "
+                                      "recorded in it).", show_default=False),
 ) -> None:
     """Throw an object and measure where it lands (apex, range, bucket): with given finger parameters, or planned.
 
@@ -260,7 +267,8 @@ def throw(
             run_throws(profile, object, ai, af, v, backend=backend, seed=seed, trials=trials, noise=not no_noise,
                        noise_file=noise, trace=trace, plot=plot, video=video, on_result=on_result,
                        hardware=hardware, emulate=emulate, realtime=realtime, enter_outcome=enter, bucket=bucket,
-                       height=h, range_=r, stop=stop, fidelity=fidelity, planner=planner)
+                       height=h, range_=r, stop=stop, fidelity=fidelity, planner=planner,
+                       store=_scoop_store(store))
     except KeyboardInterrupt:  # the second Ctrl-C: the finished throws are still shown (and plotted by run_throws)
         aborted = True
     finally:
@@ -430,6 +438,14 @@ def _show(data, as_json: bool, printer: str) -> None:
 def _note(line: str) -> None:
     """A line for the person at the terminal, on stderr (stdout carries only the result)."""
     sys.stderr.write(line + "\n")
+
+
+def _scoop_store(store: Path | None) -> Path:
+    """The store whose trials feed plan's and throw's scoop model: the one batch writes (``--store``, else the
+    default store), so a plan on the command line and a campaign's plan see the same scoop outcomes."""
+    from .api import default_store_path
+
+    return store if store is not None else default_store_path()
 
 
 def _store_path(store) -> str:

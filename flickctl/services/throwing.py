@@ -158,13 +158,15 @@ def run_throws(profile, object_name: str, alpha_i: float | None, alpha_f: float 
                plot=None, video=None, on_result=None, hardware=None, emulate: bool = False, realtime: bool = False,
                enter_outcome=None, bucket: str | None = None, height: float | None = None,
                range_: float | None = None, stop=lambda: False, fidelity: str = "reference",
-               planner: str = "flickctl") -> list[dict]:
+               planner: str = "flickctl", store=None) -> list[dict]:
     """Throw ``trials`` times with fixed finger parameters; trial k uses seed + k.
 
     Each finished trial is handed to ``on_result`` (and appended to ``trace``) before the next one starts, so an
     interrupted run keeps what it finished. ``stop()`` is polled before each trial (the CLI sets it on Ctrl-C): when
     it is true no further trial starts. ``plot`` is drawn from the trials that finished, however the run ends (a
-    stop, an exception, a KeyboardInterrupt). Returns the trials as JSON-ready dicts.
+    stop, an exception, a KeyboardInterrupt). Returns the trials as JSON-ready dicts. ``store`` (a trial store's
+    path): its campaign trials feed the flickctl planner's scoop model for a target (read only; throws are not
+    recorded in it).
     """
     from ..support.paths import check_output_file
 
@@ -181,7 +183,7 @@ def run_throws(profile, object_name: str, alpha_i: float | None, alpha_f: float 
         if alpha_i is not None or alpha_f is not None:
             raise PlanningError("give either --alpha-i/--alpha-f or a target (--bucket, or --height/--range)")
         plan = make_plan(lp, object_name, bucket=bucket, height=height, range_=range_, arm_speed=arm_speed,
-                         require_model=True, planner=planner)
+                         require_model=True, planner=planner, store=store)
         if plan["alpha_i_deg"] is None:
             raise PlanningError("the planner gave no finger parameters")
         alpha_i, alpha_f = planned_angles(lp, plan)

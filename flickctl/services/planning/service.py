@@ -47,7 +47,9 @@ def make_plan(profile: str | os.PathLike | LoadedProfile | None, object_name: st
               store=None) -> dict:
     """Plan a throw and return it as a JSON-ready dict. ``planner``: ``flickctl`` (the default: the command with
     the highest odds, :func:`.odds.plan_odds`), ``paper`` (the paper's two steps, :func:`.paper.plan_paper`) or
-    ``model`` (the calibrated look-up cascade, :func:`.planner.plan_throw`)."""
+    ``model`` (the calibrated look-up cascade, :func:`.planner.plan_throw`). ``store``: a trial store's path whose
+    campaign trials of this finger model feed the flickctl planner's scoop model (:func:`.odds.odds_models`; the
+    CLI's plan and throw pass the store batch writes); None reads only the scoop map."""
     lp = profile if isinstance(profile, LoadedProfile) else load_profile(profile)
     if bucket is not None and (range_ is not None and height is None):
         raise PlanningError("with --bucket, --range needs --height too")
