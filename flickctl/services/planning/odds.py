@@ -402,8 +402,10 @@ class ForwardModel:
         self.flights = flights
         self.tumble = tumble
         self.scoop = scoop
-        trained = [o for o in profile.objects.values() if o.trained] or [self.obj]
-        self.cal_obj = trained[0]  # the calibration flicks' object geometry (the training discs share it)
+        trained = [(n, o) for n, o in profile.objects.items() if o.trained] or [(obj_name, self.obj)]
+        # the calibration flicks' object geometry (the training discs share it), and its name for the tumble model
+        self.cal_name, self.cal_obj = next(((n, o) for n, o in trained if n == obj_name),
+                                           min(trained, key=lambda no: abs(no[1].mass - self.obj.mass)))
 
     def fit_spread(self, ai: np.ndarray, af: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """(apex, stationary range) standard deviations [m] of the local fit at each command: how far the
@@ -429,10 +431,17 @@ class ForwardModel:
             f = np.column_stack([f3, np.full(len(ai), 2.0 / math.pi)])
         return f[:, 0], f[:, 1], f[:, 2], np.clip(f[:, 3], 0.0, 1.0)
 
-    def paths(self, H, R, c, phi, v, tau):
+    def paths(self, H, R, c, phi, v, tau, attitude=None):
         """Sampled paths (t, x, z), shape (N, S): the stationary calibrated flight, the arm's v·(t + τ), and the
-        first-order drag displacement of this object at this launch less the calibration disc's at the stationary
-        one."""
+        drag of this object at this launch less the calibration disc's at the stationary one.
+
+        With ``attitude`` (θ0, ω, and the calibration disc's θ0, ω: the tumble model's pitch along the flight) the
+        drag is the plant's attitude-dependent law integrated along both flights (:func:`_attitude_drag`), each
+        launched at the speed the stationary flight had before drag took its share: the calibration flicks' apex and
+        range are measured with drag in them, so the vacuum launch that reaches them (R/T) is slower than the real
+        one by the drag's loss over the flight (about 2 cm of 46 for disc24's (22°, −6°)), and the extra drag of the
+        faster, moving-arm launch grows with the real speed. Without it (no tumble data), one drag constant
+        k = ½ρ·Cd·φ·(face + side)/m per flight at the calibration flicks' area factor φ, to first order."""
         H, R, c, phi, v, tau = (np.asarray(a, dtype=float) for a in (H, R, c, phi, v, tau))
         c = np.minimum(c, H - 0.01)
         T = np.sqrt(2.0 * (H - c) / G) + np.sqrt(2.0 * H / G)
@@ -447,12 +456,36 @@ class ForwardModel:
         co = self.cal_obj
         k_cal = 0.5 * AIR_DENSITY * co.drag_coefficient * phi * (co.face_area + co.footprint_length * co.thickness) \
             / self.obj.mass
-        dx1, dz1 = _drag_unit(vx0 + v, vz0, t)
         dx0, dz0 = _drag_unit(vx0, vz0, t)
+        if attitude is not None:
+            th0, w, th0_cal, w_cal = attitude
+            # the launch before drag: the first-order loss of the calibration flight added back (its range at T and
+            # its apex at the vacuum apex time), then both flights integrated with the attitude drag
+            j_ap = np.clip(np.rint(np.sqrt(2.0 * (H - c) / G) / T * (self.SAMPLES - 1) / 1.25).astype(int), 1,
+                           self.SAMPLES - 1)
+            j_t = min(self.SAMPLES - 1, int(round((self.SAMPLES - 1) / 1.25)))
+            r_ = np.arange(len(T))
+            vx_l = vx0 - k_cal * dx0[:, j_t] / T
+            vz_l = np.sqrt(np.maximum(vz0 * vz0 - 2.0 * G * k_cal * dz0[r_, j_ap], 1e-6))
+            d1x, d1z = _attitude_drag(vx_l + v, vz_l, t, self.obj, self.obj.mass, th0, w)
+            d0x, d0z = _attitude_drag(vx_l, vz_l, t, co, self.obj.mass, th0_cal, w_cal)
+            return t, x + d1x - d0x, z + d1z - d0z, k_obj
+        dx1, dz1 = _drag_unit(vx0 + v, vz0, t)
         k_obj = k_cal + DRAG_SCALE * (k_obj - k_cal)
         x = x + k_obj[:, None] * dx1 - k_cal[:, None] * dx0
         z = z + k_obj[:, None] * dz1 - k_cal[:, None] * dz0
         return t, x, z, k_obj
+
+    def attitude(self, ai, af):
+        """(θ0, ω of this object, θ0, ω of the calibration disc at this mass) for each command, from the tumble
+        model; None without tumble data."""
+        if self.tumble is None:
+            return None
+        ai_d, af_d = np.degrees(ai), np.degrees(af)
+        m = np.full(np.shape(ai_d), 1e3 * self.obj.mass)
+        tm = self.tumble.predict(self.name, ai_d, af_d, m)[0]
+        tc = tm if self.cal_obj is self.obj else self.tumble.predict(self.cal_name, ai_d, af_d, m)[0]
+        return tm["pitch0"], tm["rate"], tc["pitch0"], tc["rate"]
 
     def evaluate(self, ai, af, v, approach, *, arm_max: float | None = None) -> Flights:
         """The odds of each candidate (α_i, α_f [rad], arm speed, approach speed [m/s]) into ``self.bucket``."""
@@ -469,7 +502,7 @@ class ForwardModel:
             spread = self.tumble.spread_of(self.name)
         else:
             tau, th0, w, s_rate = np.full(ai.shape, DEFAULT_TAU_S), None, None, 0.0
-        t, x, z, k = self.paths(H, R, c, phi, v, tau)
+        t, x, z, k = self.paths(H, R, c, phi, v, tau, self.attitude(ai, af))
         b = self._bucket
         # landing: where the path comes down through the rim plane
         land = _crossing(x, z, b.rim_height)
@@ -602,7 +635,7 @@ class ForwardModel:
     def _landing(self, ai, af, v):
         H, R, c, phi = self._stat_cache(ai, af)
         tau = self._tau(ai, af)
-        _, x, z, _ = self.paths(H, R, c, phi, v, tau)
+        _, x, z, _ = self.paths(H, R, c, phi, v, tau, self.attitude(ai, af))
         return _crossing(x, z, self._bucket.rim_height)
 
     def _tau(self, ai, af):
@@ -651,6 +684,51 @@ def fit_residuals(flights):
             out = CalibrationFlights(np.column_stack([rows[good, :3], res[good] ** 2]))
     _CACHE[key] = (flights, out)
     return out
+
+
+#: integration steps of the attitude drag (:func:`_attitude_drag`) per sample interval of a forward-model path (the
+#: path's ~15 ms samples would turn a 1,500 °/s tumble 22° a step; four sub-steps turn it 5.6°)
+DRAG_SUBSTEPS = 4
+
+
+def _attitude_drag(vx0, vz0, t, obj, mass: float, theta0, omega):
+    """(δx, δz) [m] of each flight (rows of ``t``, uniform, from 0) against its vacuum path, with the plant's drag law
+    (sim/plant.py ``_apply_drag``): a force ½ρ·Cd·A(t)·|u|·u against the velocity u, A(t) = |cos β|·face +
+    |sin β|·side, β the angle between the face normal and u. The normal turns in the flight plane at the tumble
+    model's pitch θ(t) = θ0 + ω·t (the angle of the normal from world z, positive toward +x; flightprobe.pitch),
+    so A follows the attitude the object really flies in against the direction it really moves: a flatter, faster
+    flight (a moving arm) meets the face at other angles than the steep stationary one, which one drag constant
+    cannot say (the measured k of disc24's (22°, −6°) flick: 0.068 /m at the arm still, 0.081 at 0.5 m/s, 0.089 at
+    1.0 m/s, seeds 4300-4303). Semi-implicit Euler, :data:`DRAG_SUBSTEPS` per sample interval."""
+    n, s = t.shape
+    h = (t[:, 1] - t[:, 0]) / DRAG_SUBSTEPS
+    cd = 0.5 * AIR_DENSITY * obj.drag_coefficient / mass
+    face, side = obj.face_area, obj.footprint_length * obj.thickness
+    ux = np.array(np.broadcast_to(np.asarray(vx0, dtype=float), (n,)))
+    uz = np.array(np.broadcast_to(np.asarray(vz0, dtype=float), (n,)))
+    ux0, uz0 = ux.copy(), uz.copy()
+    th0 = np.broadcast_to(np.asarray(theta0, dtype=float), (n,))
+    w = np.broadcast_to(np.asarray(omega, dtype=float), (n,))
+    x = np.zeros(n)
+    z = np.zeros(n)
+    dx = np.zeros((n, s))
+    dz = np.zeros((n, s))
+    tt = np.zeros(n)
+    for j in range(1, s):
+        for _ in range(DRAG_SUBSTEPS):
+            sp = np.hypot(ux, uz)
+            th = th0 + w * tt
+            cos_b = np.abs(np.sin(th) * ux + np.cos(th) * uz) / np.maximum(sp, 1e-9)
+            area = cos_b * face + np.sqrt(np.maximum(0.0, 1.0 - cos_b * cos_b)) * side
+            k = cd * area * sp
+            ux = ux - h * k * ux
+            uz = uz - h * (G + k * uz)
+            x = x + h * ux
+            z = z + h * uz
+            tt = tt + h
+        dx[:, j] = x - ux0 * tt
+        dz[:, j] = z - (uz0 * tt - 0.5 * G * tt * tt)
+    return dx, dz
 
 
 def _drag_unit(vx0, vz0, t):
@@ -930,41 +1008,108 @@ def plan_odds(profile, object_name: str, *, bucket: str | None = None, height: f
 
 
 def _plan_explicit(profile, object_name: str, *, bucket, height, range_, arm_speed, model, tumble):
-    """An explicit (height, range[, arm speed]) target: the calibrated look-up (the cascade) for the flight, with
-    the arm's travel between the command and the release (item 3 of issue 16). The flight passes the flick point τ
-    after the command (the tumble data's release delay, 0.018-0.028 s in the lab's placed flicks), and meanwhile a
-    moving arm has carried the fingertip v·τ further; so a flight meant to land at R + v·T is asked for a stationary
-    range R − v·τ, and lands v·τ further than that flight's own R − v·τ + v·T, i.e. at the target."""
-    from .planner import plan_throw
+    """An explicit (height, range[, arm speed]) target: the calibrated look-up (the cascade) picks the command, and
+    the forward model (:class:`ForwardModel`) says where its flight lands at this arm speed (item 3 of issue 16).
+
+    The target is the paper's: the flight of apex H and stationary range R, landing at R + v·T with the arm moving.
+    Its landing on the table is predicted with the forward model's pieces, each as the plant shows it: the flight
+    passes the flick point τ after the command and the arm has meanwhile carried the fingertip v·τ further (τ from
+    the tumble data's release delay, 0.018-0.031 s in the lab's placed flicks; the moving-arm probes release at the
+    same delay after the command and v·Δt further, 3.5 cm at 1 m/s: /work/notes/odds3-figures.md), so the target is
+    asked of a stationary range R − v·τ; the faster launch's extra drag with the attitude the object tumbles in
+    (``paths``); and the touch-down of the body, not of its centre of mass's parabola (:func:`_contact_x`). The
+    command is then chosen round the look-up's answer by that forward model: the one whose calibrated apex and
+    predicted landing are nearest the target's (each in units of Table I's goal)."""
+    from .planner import plan_throw, warn_outside_box
 
     v = 0.0 if arm_speed is None else float(arm_speed)
-    tau = 0.0
-    if v != 0.0 and height is not None and range_ is not None and model is not None and bucket is None:
-        obj = profile.object(object_name)
-        if tumble is not None:
-            # τ at the command the uncorrected request asks for (it varies by a few ms across the box)
-            first = plan_throw(profile, object_name, height=height, range_=range_, arm_speed=arm_speed, model=model)
-            tau = float(tumble.predict(object_name, np.array([first.alpha_i_deg]), np.array([first.alpha_f_deg]),
-                                       np.array([1e3 * obj.mass]))[0]["tau"][0])
-        else:
-            tau = DEFAULT_TAU_S
-    if tau > 0.0 and range_ - v * tau > 0.0:
-        plan = plan_throw(profile, object_name, bucket=bucket, height=height, range_=range_ - v * tau,
-                          arm_speed=arm_speed, model=model)
-        carried = v * tau
-        plan.target_range_m = range_
-        plan.target_landing_m = (plan.target_landing_m or 0.0) + carried
-        plan.predicted_range_m = plan.predicted_range_m + carried
-        plan.notes.insert(0, f"the arm carries the release {100 * carried:.1f} cm further (v {v:.2f} m/s x the "
-                             f"release delay {1e3 * tau:.0f} ms): the flight is asked for a stationary range "
-                             f"{range_ - carried:.3f} m")
-    else:
+    if bucket is not None or height is None or range_ is None or model is None or model.flights is None:
         plan = plan_throw(profile, object_name, bucket=bucket, height=height, range_=range_, arm_speed=arm_speed,
                           model=model)
+        return _explicit_notes(plan)
+    obj = profile.object(object_name)
+    fm = ForwardModel(profile, object_name, model.flights, tumble=tumble, scoop=None)
+    fin = profile.finger
+
+    def taus(A, F):
+        if tumble is None:
+            return np.full(len(A), DEFAULT_TAU_S)
+        return tumble.predict(object_name, np.degrees(A), np.degrees(F), np.full(len(A), 1e3 * obj.mass))[0]["tau"]
+
+    def land(h, r, A, F, tau, *, body: bool):
+        """Where flights of stationary apex h and range r land on the table at arm speed v, with the commands'
+        (α_i, α_f [rad]) launch height, drag area, attitude and release delay τ: where the body touches down
+        (``body``), or where the centre of mass's path crosses z = 0, the convention of the stationary range R
+        itself (the calibration flicks' fitted parabola is cut at z = 0), so that a target R at the arm still
+        lands at R, as in the paper's Table I."""
+        _, _, c, phi = fm.stationary(A, F)
+        t, x, z, _ = fm.paths(h, r, c, phi, np.full(len(A), v), tau, fm.attitude(A, F))
+        return _contact_x(fm, A, F, t, x, z) if body else _crossing(x, z, 0.0)
+
+    first = plan_throw(profile, object_name, height=height, range_=range_, arm_speed=arm_speed, model=model)
+    # the commands round the look-up's answer (±3°, 0.25° apart, inside the commandable box); each is scored by
+    # its calibrated apex against H and its predicted landing against the target flight's, in units of the goals
+    # of Table I (issue 16: 1.0 cm apex, 2.0 cm landing), so that a target outside the box trades apex for range
+    (lo, hi), (lo_f, hi_f) = fin.alpha_i_range, fin.alpha_f_range
+    d = np.radians(np.arange(-3.0, 3.001, 0.25))
+    A, F = (g.ravel() for g in np.meshgrid(math.radians(first.alpha_i_deg) + d, math.radians(first.alpha_f_deg) + d,
+                                           indexing="ij"))
+    A, F = np.clip(A, lo, hi), np.clip(F, lo_f, hi_f)
+    tau = taus(A, F)
+    H_e, R_e, _, _ = fm.stationary(A, F)
+    ok = np.isfinite(H_e) & np.isfinite(R_e)
+    pred = land(H_e, R_e, A, F, tau, body=True)
+    target = land(np.full(len(A), height), np.maximum(range_ - v * tau, 0.01), A, F, tau, body=False)
+    cost = ((H_e - height) / 0.010) ** 2 + ((pred - target) / 0.020) ** 2
+    cost = np.where(ok & np.isfinite(pred) & np.isfinite(target), cost, np.inf)
+    j = int(np.argmin(cost))
+    plan = first
+    if not math.isfinite(float(cost[j])):
+        return _explicit_notes(plan)
+    ai, af = math.degrees(A[j]), math.degrees(F[j])
+    _, _, c_j, _ = fm.stationary(A[j:j + 1], F[j:j + 1])
+    plan.alpha_i_deg, plan.alpha_f_deg = ai, af
+    plan.predicted_height_m, plan.stationary_range_m = float(H_e[j]), float(R_e[j])
+    plan.launch_c_m = float(c_j[0])
+    bar = profile.cell.bar
+    if bar is not None:  # the bar as the cascade reports it for a free flight, for the command now chosen
+        path = ballistics.planned_flight(float(H_e[j]), float(R_e[j]), min(float(c_j[0]), float(H_e[j]) - 0.01), v,
+                                         plan.drag_k_per_m)
+        clear = ballistics.bar_clearance(path, bar.x, bar.height, bar.thickness, obj.half_size)
+        plan.bar_clearance_m = None if math.isinf(clear) else float(clear)
+    plan.target_range_m = range_
+    plan.target_landing_m = float(target[j])
+    plan.predicted_range_m = float(pred[j])
+    carried = v * float(tau[j])
+    plan.notes.insert(0, f"the forward model's command (alpha_i {ai:.2f} deg, alpha_f {af:.2f} deg: calibrated apex "
+                         f"{H_e[j]:.3f} m, stationary range {R_e[j]:.3f} m) lands at {pred[j]:.3f} m; the target "
+                         f"flight (apex {height:.3f} m, stationary range {range_:.3f} m less the arm's carry "
+                         f"{100 * carried:.1f} cm over the release delay {1e3 * tau[j]:.0f} ms) at {target[j]:.3f} m "
+                         "(drag with the tumble's attitude; the command's landing where its body touches down)")
+    warn_outside_box(plan, model)
+    return _explicit_notes(plan)
+
+
+def _explicit_notes(plan):
     plan.planner = "flickctl"
     plan.notes.insert(0, "planner 'flickctl': an explicit target is planned by the calibrated look-up (the odds "
                          "are for a bucket)")
     return plan
+
+
+def _contact_x(fm: ForwardModel, ai, af, t, x, z) -> np.ndarray:
+    """x of the centre of mass where each path's body first touches the table (z = 0): the centre of mass then
+    stands the body's reach below it (``depth_and_reach`` at the attitude the tumble model gives for that time),
+    not at z = 0 where the calibration flicks' fitted parabola is cut (their stationary range). The flatter landing
+    of a moving arm's flight turns the same depth into a longer x: at 1 m/s about 0.5 cm (disc24, z ≈ 1.7 cm at
+    touch-down, descent slope 4.5 at the arm still, 1.8 at 1 m/s; seeds 4300-4305). Without tumble data the
+    parabola's own z = 0."""
+    att = fm.attitude(ai, af)
+    if att is None:
+        return _crossing(x, z, 0.0)
+    th = att[0][:, None] + att[1][:, None] * t
+    depth = depth_and_reach(fm.obj, th)[0]
+    return _crossing(x, z - depth, 0.0)
 
 
 def _fin(v) -> float | None:
