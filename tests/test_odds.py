@@ -194,10 +194,13 @@ def test_explicit_target_aims_short_by_the_arm_travel_to_the_release(lab):
                            tumble=tumble, scoop=scoop)
     moving = odds.plan_odds(lab.profile, "disc24", height=0.5, range_=0.5, arm_speed=1.0, model=model,
                             tumble=tumble, scoop=scoop)
-    assert not any("carries the release" in n for n in still.notes)
-    note = next(n for n in moving.notes if "carries the release" in n)
+    # at the arm still the target flight lands at its stationary range (the calibration flicks' convention)
+    assert still.target_landing_m == pytest.approx(0.5, abs=1e-3)
+    note = next(n for n in moving.notes if "release delay" in n)
     tau_ms = float(note.split("release delay ")[1].split(" ms")[0])
     assert 15 <= tau_ms <= 45  # the placed flicks' release delay
-    asked = float(note.split("stationary range ")[1].split(" m")[0])
-    assert asked == pytest.approx(0.5 - 1.0 * tau_ms / 1e3, abs=0.0015)
+    # the arm carries the release v·τ further, so the command flies a stationary range about v·τ shorter
+    assert still.stationary_range_m - moving.stationary_range_m == pytest.approx(tau_ms / 1e3, abs=0.012)
+    # and the forward model lands it on the target flight's landing
+    assert moving.predicted_range_m == pytest.approx(moving.target_landing_m, abs=0.01)
     assert moving.target_range_m == pytest.approx(0.5)

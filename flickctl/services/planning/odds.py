@@ -59,14 +59,21 @@ def _phi(x):
     return 0.5 * (1.0 + np.sign(x) * y)
 
 
-#: the spread a throw adds to the calibration flicks' own (the noise model's effect on the release, the scoop's
-#: placement on the blade, the arm's speed tracking), as standard deviations. Measured on development campaigns
-#: (the Table II campaign at seeds 2000-2139 in the lab cell and on the 0.60 m bar cell; never the bench seeds):
-#: landing residuals of the forward model against the thrown trials (notes: odds-figures.md)
+#: the spread a throw adds to the forward model's mean (standard deviations), measured on development seeds: the
+#: Table II plans' commands (lab cell, the seven objects x both buckets) thrown 16 times each on the open table,
+#: seeds 5000-5111 and 5200-5311 (``bench/launch.py``; /work/notes/odds3-figures.md, "Spread"), against the
+#: forward model of this file:
 SPREAD = {
-    "apex_m": 0.006,  # apex of a thrown flight about the calibration flicks' local fit
-    "land_m": 0.020,  # landing point at the arm still
-    "land_per_mps": 0.010,  # extra landing spread per m/s of arm speed (release timing × v)
+    # the apex's spread (P(clears the bar)'s, sig_z): the first session's 0.6 cm kept, as P(bar) is branch nut12's
+    # part; measured here for the record: the apex's trial-to-trial sd about its cell's mean, pooled 0.40 cm (nut27
+    # 0.9 cm, the others 0.16-0.32 cm)
+    "apex_m": 0.006,
+    # where the centre of mass comes down through the rim plane, its trial-to-trial sd about its cell's mean: pooled
+    # 2.06 cm over the 14 cells (0.67-3.11 cm each; nut27 2.7-3.1), no trend with the arm's speed over 0.55-1.25
+    # m/s (an earlier run of the same 14 x 16 throws: 1.95 cm, a fit var = a + b·v² gave b = −2e-6, nothing): the
+    # release's noise, not the arm's speed
+    "land_m": 0.0206,
+    "land_per_mps": 0.0,
     "pitch_deg": 12.0,  # the attitude at the bar about the tumble fit (release timing, scoop placement); only for a
     # tumble.csv without bar crossings: one with them carries the measured spread (TumbleSpread)
 }
@@ -338,6 +345,38 @@ def tumble_note(tumble: TumbleModel | None, name: str) -> str | None:
 
 
 # ---------------------------------------------------------------------------------------------------------------
+@dataclass
+class LaunchOffsets:
+    """Per object, how far its flights land beyond the forward model's prediction, measured in the plant
+    (``calibration/<cell>/launch.csv``, ``bench/launch.py``): (offset, its uncertainty) [m].
+
+    The calibration flicks were flown by the training discs (70 × 16 mm); an object of another shape flies its own
+    launch off the same command: pcb1, pcb2 and thin19 (82-84 mm long on the 70 mm blade) land 3.6-4.4 cm and the
+    carton 2.7 cm beyond the model, at both buckets' arm speeds alike (0.7-1.25 m/s), while their apex is within
+    1 cm; their drag is as modelled (pcb1's measured k is 1.78× disc24's at the same command, the model's 1.74×), so
+    the difference is at the launch (placed flicks, tumble.csv: pcb1 leaves the finger 0.4-1.2 cm further forward
+    than disc24 and up to 11 % faster). The offset shifts the object's whole path; its uncertainty (the mean's
+    standard error and the spread between the two buckets' means) is added to the landing spread. An object not
+    in the file has no offset: the training discs' own geometry (disc24, disc35, nut27 measure +0.05 to +0.53 cm)."""
+
+    rows: dict[str, tuple[float, float]] = field(default_factory=dict)
+
+    @classmethod
+    def load(cls, path) -> LaunchOffsets | None:
+        p = Path(path)
+        if not p.is_file():
+            return None
+        m = cls()
+        with p.open(newline="") as f:
+            for r in csv.DictReader(f):
+                se, between = float(r["offset_se_m"]), float(r["between_buckets_m"])
+                m.rows[r["object"]] = (float(r["offset_m"]), math.hypot(se, between))
+        return m
+
+    def get(self, name: str) -> tuple[float, float] | None:
+        return self.rows.get(name)
+
+
 def object_k(obj, phi) -> np.ndarray:
     """The object's quadratic drag constant k = ½ρ·Cd·φ·(face + side)/m [1/m] at the drag area factor φ."""
     side = obj.footprint_length * obj.thickness
@@ -395,8 +434,12 @@ class ForwardModel:
 
     SAMPLES = 56
 
-    def __init__(self, profile, obj_name: str, flights, *, tumble: TumbleModel | None, scoop: ScoopModel | None):
+    def __init__(self, profile, obj_name: str, flights, *, tumble: TumbleModel | None, scoop: ScoopModel | None,
+                 launch: LaunchOffsets | None = None):
         self.profile = profile
+        off = None if launch is None else launch.get(obj_name)
+        #: the object's measured landing offset against this model and its uncertainty [m] (:class:`LaunchOffsets`)
+        self.launch_x, self.launch_sd = (0.0, 0.0) if off is None else off
         self.name = obj_name
         self.obj = profile.object(obj_name)
         self.flights = flights
@@ -469,22 +512,23 @@ class ForwardModel:
             vz_l = np.sqrt(np.maximum(vz0 * vz0 - 2.0 * G * k_cal * dz0[r_, j_ap], 1e-6))
             d1x, d1z = _attitude_drag(vx_l + v, vz_l, t, self.obj, self.obj.mass, th0, w)
             d0x, d0z = _attitude_drag(vx_l, vz_l, t, co, self.obj.mass, th0_cal, w_cal)
-            return t, x + d1x - d0x, z + d1z - d0z, k_obj
+            return t, x + d1x - d0x + self.launch_x, z + d1z - d0z, k_obj
         dx1, dz1 = _drag_unit(vx0 + v, vz0, t)
         k_obj = k_cal + DRAG_SCALE * (k_obj - k_cal)
-        x = x + k_obj[:, None] * dx1 - k_cal[:, None] * dx0
+        x = x + k_obj[:, None] * dx1 - k_cal[:, None] * dx0 + self.launch_x
         z = z + k_obj[:, None] * dz1 - k_cal[:, None] * dz0
         return t, x, z, k_obj
 
-    def attitude(self, ai, af):
-        """(θ0, ω of this object, θ0, ω of the calibration disc at this mass) for each command, from the tumble
-        model; None without tumble data."""
+    def attitude(self, ai, af, v=0.0):
+        """(θ0, ω of this object at arm speed ``v``, θ0, ω of the calibration disc at this mass with the arm still:
+        the calibration flicks' own) for each command, from the tumble model; None without tumble data."""
         if self.tumble is None:
             return None
         ai_d, af_d = np.degrees(ai), np.degrees(af)
         m = np.full(np.shape(ai_d), 1e3 * self.obj.mass)
-        tm = self.tumble.predict(self.name, ai_d, af_d, m)[0]
-        tc = tm if self.cal_obj is self.obj else self.tumble.predict(self.cal_name, ai_d, af_d, m)[0]
+        vv = np.array(np.broadcast_to(np.asarray(v, dtype=float), np.shape(ai_d)))
+        tm = self.tumble.predict(self.name, ai_d, af_d, m, vv)[0]
+        tc = self.tumble.predict(self.cal_name, ai_d, af_d, m, np.zeros(np.shape(ai_d)))[0]
         return tm["pitch0"], tm["rate"], tc["pitch0"], tc["rate"]
 
     def evaluate(self, ai, af, v, approach, *, arm_max: float | None = None) -> Flights:
@@ -502,12 +546,13 @@ class ForwardModel:
             spread = self.tumble.spread_of(self.name)
         else:
             tau, th0, w, s_rate = np.full(ai.shape, DEFAULT_TAU_S), None, None, 0.0
-        t, x, z, k = self.paths(H, R, c, phi, v, tau, self.attitude(ai, af))
+        t, x, z, k = self.paths(H, R, c, phi, v, tau, self.attitude(ai, af, v))
         b = self._bucket
         # landing: where the path comes down through the rim plane
         land = _crossing(x, z, b.rim_height)
         s_h, s_r = self.fit_spread(ai, af)
-        sig_land = np.sqrt(SPREAD["land_m"] ** 2 + (SPREAD["land_per_mps"] * v) ** 2 + 0.0125 ** 2 + s_r ** 2)
+        sig_land = np.sqrt(SPREAD["land_m"] ** 2 + (SPREAD["land_per_mps"] * v) ** 2 + s_r ** 2
+                           + self.launch_sd ** 2)
         half = b.opening_diameter / 2
         p_land = _phi((b.range + half - land) / sig_land) - _phi((b.range - half - land) / sig_land)
         # the bar: the body's lowest point where it is over the bar's x-span, at the attitude the tumble model gives.
@@ -559,7 +604,8 @@ class ForwardModel:
         if len(rows) >= TUMBLE_OWN_MIN_BAR:
             ai, af, v, bx, zb = rows.T
             H, R, c, phi = self.stationary(np.radians(ai), np.radians(af))
-            t, x, z, _ = self.paths(H, R, c, phi, v, self._tau(np.radians(ai), np.radians(af)))
+            t, x, z, _ = self.paths(H, R, c, phi, v, self._tau(np.radians(ai), np.radians(af)),
+                                    self.attitude(np.radians(ai), np.radians(af), v))
             zp = np.empty(len(rows))
             for level in np.unique(bx):
                 sel = bx == level
@@ -635,7 +681,7 @@ class ForwardModel:
     def _landing(self, ai, af, v):
         H, R, c, phi = self._stat_cache(ai, af)
         tau = self._tau(ai, af)
-        _, x, z, _ = self.paths(H, R, c, phi, v, tau, self.attitude(ai, af))
+        _, x, z, _ = self.paths(H, R, c, phi, v, tau, self.attitude(ai, af, v))
         return _crossing(x, z, self._bucket.rim_height)
 
     def _tau(self, ai, af):
@@ -868,6 +914,18 @@ def odds_models(lp, *, model=None, store=None) -> tuple[TumbleModel | None, Scoo
     return tumble, _CACHE[skey]
 
 
+def launch_offsets(lp) -> LaunchOffsets | None:
+    """The cell's measured launch offsets (``calibration/<name>/launch.csv`` beside the finger model), read once."""
+    from .service import model_path
+
+    mp = model_path(lp)
+    folder = mp.parent if mp is not None else Path(lp.path).parent
+    key = ("launch", str(folder))
+    if key not in _CACHE:
+        _CACHE[key] = LaunchOffsets.load(folder / "launch.csv")
+    return _CACHE[key]
+
+
 def store_trials(store, model_hash: str) -> list[dict]:
     """The trials (``object`` and ``result``) of every campaign in ``store`` planned with the model ``model_hash``
     (by its stored snapshot), read-only."""
@@ -884,14 +942,15 @@ def store_trials(store, model_hash: str) -> list[dict]:
 
 
 def best_commands(profile, obj_name: str, bucket: str, model, *, tumble: TumbleModel | None, scoop: ScoopModel,
-                  top: int = 5, step_deg: float = 1.0) -> Flights:
+                  top: int = 5, step_deg: float = 1.0, launch: LaunchOffsets | None = None) -> Flights:
     """The ``top`` candidates with the highest P(success) into ``bucket``, best first (see the module's docstring).
     Cached per (model, profile, object, bucket)."""
-    key = ("best", model.hash, id(profile), obj_name, bucket, id(tumble), id(scoop), top)
+    key = ("best", model.hash, id(profile), obj_name, bucket, id(tumble), id(scoop), id(launch), top)
     hit = _CACHE.get(key)
     if hit is not None:
         return hit
-    fm = ForwardModel(profile, obj_name, model.flights, tumble=tumble, scoop=scoop).for_bucket(bucket)
+    fm = ForwardModel(profile, obj_name, model.flights, tumble=tumble, scoop=scoop,
+                      launch=launch).for_bucket(bucket)
     f = profile.finger
     (lo, hi), (lo_f, hi_f) = f.alpha_i_range, f.alpha_f_range
     st = math.radians(step_deg)
@@ -944,7 +1003,7 @@ def best_commands(profile, obj_name: str, bucket: str, model, *, tumble: TumbleM
 
 def plan_odds(profile, object_name: str, *, bucket: str | None = None, height: float | None = None,
               range_: float | None = None, arm_speed: float | None = None, model, tumble: TumbleModel | None,
-              scoop: ScoopModel, top: int = 5):
+              scoop: ScoopModel, top: int = 5, launch: LaunchOffsets | None = None):
     """``planner: flickctl``: the command most likely to put the object in ``bucket`` (a Plan carrying p_success, its
     three factors and the ``top`` best candidates). An explicit (height, range[, arm speed]) target is a free flight,
     not a bucket: it is planned by the calibrated look-up (the cascade) and its plan says so."""
@@ -954,12 +1013,12 @@ def plan_odds(profile, object_name: str, *, bucket: str | None = None, height: f
     check_envelope(profile, object_name)
     if bucket is None or height is not None or range_ is not None:
         return _plan_explicit(profile, object_name, bucket=bucket, height=height, range_=range_,
-                              arm_speed=arm_speed, model=model, tumble=tumble)
+                              arm_speed=arm_speed, model=model, tumble=tumble, launch=launch)
     if arm_speed is not None:
         raise PlanningError("--arm-speed is computed for a bucket target; give it only with --height/--range")
     if model is None or model.flights is None:
         raise PlanningError("planner 'flickctl' needs a finger model with its calibration flights (planner.model)")
-    best = best_commands(profile, object_name, bucket, model, tumble=tumble, scoop=scoop, top=top)
+    best = best_commands(profile, object_name, bucket, model, tumble=tumble, scoop=scoop, top=top, launch=launch)
     b = profile.cell.bucket(bucket)
     obj = profile.object(object_name)
     if len(best.p_success) == 0 or not best.p_success[0] > 0.0:
@@ -1007,7 +1066,7 @@ def plan_odds(profile, object_name: str, *, bucket: str | None = None, height: f
     )
 
 
-def _plan_explicit(profile, object_name: str, *, bucket, height, range_, arm_speed, model, tumble):
+def _plan_explicit(profile, object_name: str, *, bucket, height, range_, arm_speed, model, tumble, launch=None):
     """An explicit (height, range[, arm speed]) target: the calibrated look-up (the cascade) picks the command, and
     the forward model (:class:`ForwardModel`) says where its flight lands at this arm speed (item 3 of issue 16).
 
@@ -1028,7 +1087,7 @@ def _plan_explicit(profile, object_name: str, *, bucket, height, range_, arm_spe
                           model=model)
         return _explicit_notes(plan)
     obj = profile.object(object_name)
-    fm = ForwardModel(profile, object_name, model.flights, tumble=tumble, scoop=None)
+    fm = ForwardModel(profile, object_name, model.flights, tumble=tumble, scoop=None, launch=launch)
     fin = profile.finger
 
     def taus(A, F):
@@ -1043,17 +1102,21 @@ def _plan_explicit(profile, object_name: str, *, bucket, height, range_, arm_spe
         itself (the calibration flicks' fitted parabola is cut at z = 0), so that a target R at the arm still
         lands at R, as in the paper's Table I."""
         _, _, c, phi = fm.stationary(A, F)
-        t, x, z, _ = fm.paths(h, r, c, phi, np.full(len(A), v), tau, fm.attitude(A, F))
-        return _contact_x(fm, A, F, t, x, z) if body else _crossing(x, z, 0.0)
+        t, x, z, _ = fm.paths(h, r, c, phi, np.full(len(A), v), tau, fm.attitude(A, F, v))
+        # the target is the paper's flight, not this object's: without the object's launch offset
+        return _contact_x(fm, A, F, t, x, z, v) if body else _crossing(x, z, 0.0) - fm.launch_x
 
     first = plan_throw(profile, object_name, height=height, range_=range_, arm_speed=arm_speed, model=model)
     # the commands round the look-up's answer (±3°, 0.25° apart, inside the commandable box); each is scored by
     # its calibrated apex against H and its predicted landing against the target flight's, in units of the goals
     # of Table I (issue 16: 1.0 cm apex, 2.0 cm landing), so that a target outside the box trades apex for range
     (lo, hi), (lo_f, hi_f) = fin.alpha_i_range, fin.alpha_f_range
+    if first.alpha_i_deg is None or first.alpha_f_deg is None:
+        return _explicit_notes(first)
     d = np.radians(np.arange(-3.0, 3.001, 0.25))
-    A, F = (g.ravel() for g in np.meshgrid(math.radians(first.alpha_i_deg) + d, math.radians(first.alpha_f_deg) + d,
-                                           indexing="ij"))
+    gi = math.radians(first.alpha_i_deg) + d
+    gf = math.radians(first.alpha_f_deg) + d
+    A, F = np.repeat(gi, len(gf)), np.tile(gf, len(gi))
     A, F = np.clip(A, lo, hi), np.clip(F, lo_f, hi_f)
     tau = taus(A, F)
     H_e, R_e, _, _ = fm.stationary(A, F)
@@ -1097,14 +1160,14 @@ def _explicit_notes(plan):
     return plan
 
 
-def _contact_x(fm: ForwardModel, ai, af, t, x, z) -> np.ndarray:
+def _contact_x(fm: ForwardModel, ai, af, t, x, z, v=0.0) -> np.ndarray:
     """x of the centre of mass where each path's body first touches the table (z = 0): the centre of mass then
     stands the body's reach below it (``depth_and_reach`` at the attitude the tumble model gives for that time),
     not at z = 0 where the calibration flicks' fitted parabola is cut (their stationary range). The flatter landing
     of a moving arm's flight turns the same depth into a longer x: at 1 m/s about 0.5 cm (disc24, z ≈ 1.7 cm at
     touch-down, descent slope 4.5 at the arm still, 1.8 at 1 m/s; seeds 4300-4305). Without tumble data the
     parabola's own z = 0."""
-    att = fm.attitude(ai, af)
+    att = fm.attitude(ai, af, v)
     if att is None:
         return _crossing(x, z, 0.0)
     th = att[0][:, None] + att[1][:, None] * t

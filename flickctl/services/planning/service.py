@@ -65,11 +65,11 @@ def make_plan(profile: str | os.PathLike | LoadedProfile | None, object_name: st
                               arm_speed=arm_speed)
             warn_outside_box(plan, model)
         elif planner == "flickctl" and model is not None and drag:  # --no-drag: the cascade without its drag term
-            from .odds import odds_models, plan_odds
+            from .odds import launch_offsets, odds_models, plan_odds
 
             tumble, scoop = odds_models(lp, model=model, store=store)
             plan = plan_odds(lp.profile, object_name, bucket=bucket, height=height, range_=range_,
-                             arm_speed=arm_speed, model=model, tumble=tumble, scoop=scoop)
+                             arm_speed=arm_speed, model=model, tumble=tumble, scoop=scoop, launch=launch_offsets(lp))
             warn_outside_box(plan, model)
         else:
             plan = plan_throw(lp.profile, object_name, bucket=bucket, height=height, range_=range_,
