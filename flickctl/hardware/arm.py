@@ -458,6 +458,12 @@ class URArm(Arm):
         if fixed:
             logger.debug("UR arm at %s: TCP_NODELAY set on %d of %d sockets", self.host, fixed, found)
 
+    def _link_up(self, iface: Any) -> bool:
+        try:
+            return bool(iface.isConnected())
+        except UR_RTDE_ERRORS:
+            return False
+
     def _release(self, *, stop_script: bool) -> list[BackendError]:
         errors: list[BackendError] = []
         if self._io is not None:
@@ -473,8 +479,15 @@ class URArm(Arm):
         self._c = self._r = None
         steps: list[tuple[Any, str]] = []
         if c is not None:
-            if stop_script:
+            if stop_script and self._link_up(c):
                 steps.append((c, "stopScript"))
+            elif stop_script:
+                # ur_rtde 1.6.5's stopScript on a lost link reconnects in a loop that never gives up (measured
+                # against the fake with its link dropped: still inside the call after 15 s; disconnect returns in
+                # 0.5 s). The script cannot be reached to stop it: the controller's RTDE watchdog stops it once our
+                # packages stop (armed per throw, see prepare)
+                logger.warning("UR arm at %s: the control link is lost: not stopping the control script over it "
+                               "(the controller's RTDE watchdog stops it)", self.host)
             steps.append((c, "disconnect"))
         if r is not None and r is not c:
             steps.append((r, "disconnect"))
