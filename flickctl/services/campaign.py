@@ -14,6 +14,10 @@ Format (pydantic, unknown keys are errors)::
       - {object: disc24, bucket: bucket1}                         # planned throw into a bucket
       - {object: disc24, height: 30 cm, range: 30 cm, arm_speed: 0.2 m/s}   # planned to a target
       - {object: disc24, alpha_i: 20 deg, alpha_f: 0 deg, arm_speed: 0.5 m/s}  # fixed finger parameters
+      - {object: disc24, bucket: bucket1, world: {mass: 26.4 g}}  # the plant's disc weighs 10 % over the catalog
+
+``world:`` (backend sim only) changes the simulated object of a cell (its mass, centre-of-mass offset, drag
+coefficient) while the planner and the controller keep the catalog's: a wrong catalog with a known truth.
 
 Every trial is committed to the store when it finishes; ``--resume ID`` runs only the missing ones, with the seeds
 they were planned with, so an interrupted campaign ends with the same results as an uninterrupted one.
@@ -25,20 +29,32 @@ import math
 import signal
 from collections.abc import Callable
 from pathlib import Path
-from typing import Annotated, Literal
+from typing import Annotated, Literal, TypeAlias
 
-from pydantic import BaseModel, ConfigDict, Field, model_validator
+from pydantic import (
+    BaseModel,
+    BeforeValidator,
+    ConfigDict,
+    Field,
+    PlainSerializer,
+    ValidationError,
+    ValidationInfo,
+    model_validator,
+)
 
 from ..domain.profile import (
     ALPHA_MAX_DEG,
     ARM_SPEED_MAX,
     BAR_HEIGHT_MAX,
+    OBJECT_MASS_BOUND,
     RANGE_MAX,
     LoadedProfile,
+    ObjectSpec,
+    format_validation_error,
     load_profile,
     validate_file,
 )
-from ..domain.units import Angle, Length, Speed, within
+from ..domain.units import FILE_CONTEXT, Angle, Length, Speed, parse_quantity, within
 from ..errors import FlickctlError, PlanningError
 from ..support.yamlfile import plain, read_yaml
 from .planning.service import load_model, make_plan, planned_angles
@@ -46,6 +62,65 @@ from .planning.service import load_model, make_plan, planned_angles
 
 class CampaignError(FlickctlError):
     """A campaign file that cannot be used."""
+
+
+def _unit_in_file(dimension: str):
+    """The parser of a quantity that must carry its unit in a campaign file ("26.4 g", "2 mm"), SI floats in code:
+    a world override states the truth a correction is measured against, and a bare 0.0264 next to the profile's
+    "24 g" is too easily grams read as kilograms."""
+
+    def parse(v: object, info: ValidationInfo) -> float:
+        ctx = info.context
+        in_file = isinstance(ctx, dict) and ctx.get("source") == FILE_CONTEXT["source"]
+        return parse_quantity(v, dimension, require_unit=in_file)
+
+    return parse
+
+
+_FileMass: TypeAlias = Annotated[float, BeforeValidator(_unit_in_file("mass")),
+                                 PlainSerializer(lambda v: float(v), return_type=float)]
+_FileLength: TypeAlias = Annotated[float, BeforeValidator(_unit_in_file("length")),
+                                   PlainSerializer(lambda v: float(v), return_type=float)]
+
+
+class WorldOverride(BaseModel):
+    """A cell's ``world:``: the simulated object differs from the catalog's in these fields (the plant builds it;
+    the planner and the controller still read the catalog), so that a correction can be measured against a known
+    truth (issue 17). Unset fields keep the catalog's value."""
+
+    model_config = ConfigDict(extra="forbid", frozen=True)
+
+    mass: Annotated[_FileMass, Field(gt=0), OBJECT_MASS_BOUND] | None = Field(
+        None, description="The plant's object mass, with its unit ('26.4 g') [kg].")
+    com_offset: tuple[_FileLength, _FileLength] | None = Field(
+        None, description="The plant's centre-of-mass offset (x, y) from the geometric centre, with units "
+        "(['2 mm', '0 mm']) [m].")
+    # the catalog's bound (ObjectSpec.drag_coefficient)
+    drag_coefficient: Annotated[float, Field(ge=0), within(
+        "dimensionless", hi=3.0, why="bluff bodies have drag coefficients of 1-2.3 (a flat plate 1.17)")] | None = \
+        Field(None, description="The plant's drag coefficient of the broad face.")
+
+    @model_validator(mode="after")
+    def _something(self) -> WorldOverride:
+        if self.mass is None and self.com_offset is None and self.drag_coefficient is None:
+            raise ValueError("world: names at least one of mass, com_offset, drag_coefficient")
+        return self
+
+    def fields(self) -> dict:
+        """The overridden fields, SI and JSON-ready (what the trial records)."""
+        return self.model_dump(mode="json", exclude_none=True)
+
+    def apply(self, spec: ObjectSpec) -> ObjectSpec:
+        """``spec`` (the catalog's object) with these fields, validated as an object (a centre of mass outside
+        the object is refused); raises ``ValidationError``."""
+        return ObjectSpec.model_validate({**spec.model_dump(), **self.fields()})
+
+
+def world_object(lp: LoadedProfile, name: str, world: dict | WorldOverride) -> ObjectSpec:
+    """The object the plant builds for a cell with a ``world:`` override: the simulated world's ``name`` (the
+    catalog's own mass, not a calibrated one) with the override's fields."""
+    w = world if isinstance(world, WorldOverride) else WorldOverride.model_validate(world)
+    return w.apply(lp.world.object(name))
 
 
 class TableCell(BaseModel):
@@ -73,6 +148,9 @@ class TableCell(BaseModel):
     alpha_f: Annotated[Angle, within("angle", -math.radians(ALPHA_MAX_DEG), math.radians(ALPHA_MAX_DEG),
                                      why="beyond ±90° the blade points backwards")] | None = Field(
         None, description="Fixed α_f (no planning) [rad]; with its unit ('0 deg').")
+    world: WorldOverride | None = Field(
+        None, description="The simulated object differs from the catalog's (mass, com_offset, drag_coefficient); "
+        "the planner plans with the catalog's. Backend sim only.")
 
     @model_validator(mode="after")
     def _one_target(self) -> TableCell:
@@ -89,13 +167,16 @@ class TableCell(BaseModel):
         return self
 
     def target(self) -> dict:
+        """The cell's planned-trial target; with a ``world:`` override, its fields under ``world`` (SI), so the
+        override is part of every planned trial the store checks a recorded trial against."""
+        world = {} if self.world is None else {"world": self.world.fields()}
         if self.bucket is not None:
-            return {"bucket": self.bucket}
+            return {"bucket": self.bucket, **world}
         if self.height is not None:
-            return {"height_m": self.height, "range_m": self.range, "arm_speed_mps": self.arm_speed or 0.0}
+            return {"height_m": self.height, "range_m": self.range, "arm_speed_mps": self.arm_speed or 0.0, **world}
         assert self.alpha_i is not None and self.alpha_f is not None  # _one_target: the third kind has both
         return {"alpha_i_deg": math.degrees(self.alpha_i), "alpha_f_deg": math.degrees(self.alpha_f),
-                "arm_speed_mps": self.arm_speed or 0.0}
+                "arm_speed_mps": self.arm_speed or 0.0, **world}
 
 
 class Campaign(BaseModel):
@@ -153,9 +234,27 @@ def load_campaign(path: str | Path, trials: int | None = None,
         if c.arm_speed is not None and abs(c.arm_speed) > vmax:
             raise CampaignError(f"{c.arm_speed:.3f} m/s exceeds the arm's limit {vmax:.3f} m/s (arm.max_speed)",
                                 file=str(p), field=f"cells[{i}].arm_speed")
+        if c.world is not None:
+            _check_world(camp, lp, c.object, c.world, str(p), f"cells[{i}].world")
     if camp.hardware is not None and not Path(camp.hardware).is_absolute():
         camp = camp.model_copy(update={"hardware": str((p.parent / camp.hardware).resolve())})
     return camp, lp, p.read_text(encoding="utf-8")
+
+
+def _check_world(camp: Campaign, lp: LoadedProfile, name: str, world: WorldOverride, file: str | None,
+                 field: str) -> None:
+    """A ``world:`` override the plant can build: on the simulated backend, as a valid object."""
+    if camp.backend != "sim":
+        raise CampaignError("a world: override changes the simulated object, and backend hardware throws a real one "
+                            "(or the emulated cell's, which has no override); a real object cannot be overridden: "
+                            "use backend: sim", file=file, field=field)
+    try:
+        world_object(lp, name, world)
+    except ValidationError as e:
+        err = format_validation_error(e, file or "campaign", ObjectSpec)
+        sub = err.field if err.field and err.field != "(top level)" else ""
+        raise CampaignError(f"the plant's {name} would be {err.reason}", file=file,
+                            field=field + (f".{sub}" if sub else "")) from None
 
 
 def planned_trials(camp: Campaign) -> list[dict]:
@@ -222,12 +321,22 @@ def _run_trial(job: dict) -> dict:
     lp = _worker["lp"]
     plant = _worker.get("plant")
     spec = _worker["backend"]
+    world = job["target"].get("world")
+    if world is not None and spec["name"] != "sim":  # load_campaign refuses it; this is for a Campaign built in code
+        raise CampaignError("a world: override changes the simulated object; a real object cannot be overridden: "
+                            "use backend: sim", field=f"cells[{job['cell_index']}].world")
     settings = PlantSettings.named(spec.get("fidelity", "reference"), obstacles=not _worker["open_table"])
     if plant is None:
         plant = make_backend(spec["name"], lp, noise=NoiseModel.default(), settings=settings,
                              hardware=spec.get("hardware"), emulate=spec.get("emulate", False))
         plant.connect()
         _worker["plant"] = plant
+    if spec["name"] == "sim":
+        from ..sim.plant import BulletPlant
+
+        assert isinstance(plant, BulletPlant)  # the sim backend is the pybullet plant
+        # the cell's world: override: the plant builds this object, the controller and the plan keep the catalog's
+        plant.world_objects = {} if world is None else {job["object"]: world_object(lp, job["object"], world)}
     target_bucket = job["target"].get("bucket")
     enter = None
     if spec["name"] == "hardware" and not spec.get("emulate"):
@@ -238,6 +347,8 @@ def _run_trial(job: dict) -> dict:
                                                          approach_speed=job.get("approach_speed")),
                    job["seed"], target_bucket=target_bucket, enter_outcome=enter)
     r.plan = job.get("plan")
+    if world is not None:  # what the plant threw, beside what the plan assumed
+        r.provenance = {**r.provenance, "world": world}
     d = r.to_dict()
     path = r.outcome.path
     d["path"] = [list(p) for p in path[:: max(1, len(path) // 150)]] if path else []

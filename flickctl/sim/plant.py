@@ -156,6 +156,9 @@ class BulletPlant(Backend):
         self._substeps = max(1, round(CONTROL_PERIOD / self.settings.physics_dt))
         self.flight = FlightRecord()
         self._detached: dict | None = None
+        #: objects built in place of the profile's of the same name (a campaign cell's ``world:`` override, issue 17:
+        #: the simulated object differs from the catalog the planner and the controller read); name -> spec
+        self.world_objects: dict[str, ObjectSpec] = {}
 
     # ----------------------------------------------------------------------------------------------------------
     @property
@@ -197,7 +200,7 @@ class BulletPlant(Backend):
         )
         c.setGravity(0, 0, -9.81)
         self.setup = setup
-        self.obj_spec: ObjectSpec = self.profile.object(setup.object_name)
+        self.obj_spec: ObjectSpec = self.world_objects.get(setup.object_name) or self.profile.object(setup.object_name)
         self.ns: NoiseSample = self.noise.sample(setup.seed)
         self._rng = np.random.default_rng([setup.seed, 7])
         self.t = 0.0
