@@ -175,3 +175,22 @@ def test_the_trial_runner_refuses_an_override_off_the_plant(tmp_path):
         assert e.value.field == "cells[1].world" and "plant" not in cm._worker
     finally:
         cm._close_worker()
+
+
+def test_a_resume_keeps_the_override_the_campaign_was_planned_with(tmp_path):
+    """An override edited after the campaign started does not reach its remaining trials: a resume runs them with
+    the stored plan's override (and says the file changed); the edited file is a new campaign (--replan)."""
+    from flickctl.api import run_batch
+    from flickctl.support.store import open_store
+
+    camp = write(tmp_path, **{"  - {object: disc24, bucket: bucket1}\n": "",
+                              "bucket: bucket1, world:": "alpha_i: 20 deg, alpha_f: -10 deg, world:"})
+    store = tmp_path / "s.sqlite"
+    cid = run_batch(camp, store=store, stop=lambda: True)["campaign_id"]  # planned, stopped before any throw
+    camp.write_text(camp.read_text().replace("26.4 g", "30 g"))
+    notices: list[str] = []
+    run_batch(resume=cid, store=store, stop=lambda: True, on_notice=notices.append)
+    assert any("changed" in n for n in notices)
+    with open_store(store) as st:
+        (missing,) = st.missing_trials(cid)
+    assert missing["target"]["world"] == {"mass": pytest.approx(0.0264)}
