@@ -50,8 +50,8 @@ def run_jobs(camp, lp, plans, cells) -> list[tuple[dict, float]]:
         for ci in cells:
             t = next(t for t in trials if t["cell_index"] == ci)
             p = plans[ci]
-            job = {**t, "seed": trials[0]["seed"], "alpha_i": p["alpha_i"], "alpha_f": p["alpha_f"], "arm_speed": p["arm_speed"],
-                   "approach_speed": p["approach_speed"], "plan": p["plan"]}
+            job = {**t, "seed": trials[0]["seed"], "alpha_i": p["alpha_i"], "alpha_f": p["alpha_f"],
+                   "arm_speed": p["arm_speed"], "approach_speed": p["approach_speed"], "plan": p["plan"]}
             result = cm._run_trial(job)
             plant = cm._worker["plant"]
             mass = plant._client.getDynamicsInfo(plant.obj, -1)[0]  # what pybullet integrated
