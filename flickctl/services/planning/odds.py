@@ -1113,6 +1113,13 @@ def _plan_explicit(profile, object_name: str, *, bucket, height, range_, arm_spe
     (lo, hi), (lo_f, hi_f) = fin.alpha_i_range, fin.alpha_f_range
     if first.alpha_i_deg is None or first.alpha_f_deg is None:
         return _explicit_notes(first)
+    if model.flights.forward_batch(obj.mass, np.radians([first.alpha_i_deg]), np.radians([first.alpha_f_deg]),
+                                   cols=(3, 4, 5)) is None:
+        # the forward model's local fit needs its k nearest flicks with a launch height (a model trained on a
+        # few flicks, as the learning curve makes them, has fewer): the look-up's command as it is
+        first.notes.append("too few calibration flicks with a launch height c for the forward model's local fit: "
+                           "the calibrated look-up's command is used as it is")
+        return _explicit_notes(first)
     d = np.radians(np.arange(-3.0, 3.001, 0.25))
     gi = math.radians(first.alpha_i_deg) + d
     gf = math.radians(first.alpha_f_deg) + d
