@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import os
 import socket
+import stat
 import time
 
 import pytest
@@ -37,8 +38,15 @@ def sockets_to(host: str) -> dict[int, int]:
     for name in os.listdir("/proc/self/fd"):
         fd = int(name)
         try:
-            s = socket.socket(fileno=os.dup(fd))
+            if not stat.S_ISSOCK(os.fstat(fd).st_mode):
+                continue  # a duplicate of a pipe or a file would leak: socket() refuses it after the dup
+            dup = os.dup(fd)
         except OSError:
+            continue  # closed since the listing
+        try:
+            s = socket.socket(fileno=dup)
+        except OSError:
+            os.close(dup)
             continue
         with s:
             try:
