@@ -292,27 +292,50 @@ def main() -> None:
         return
     lp = load_profile("profiles/lab.yaml")
     hw = load_hardware("hardware/cell.yaml")
-    periods: list[float] = []
-    missed = 0
     cell = EmulatedCell(lp.profile, hw, noise=NoiseModel.default(), realtime=True)
-    backend = cell.make_backend()
-    with backend:
-        for seed in range(args.throws):
-            r = throw_once(backend, lp, "disc24", ThrowParams(math.radians(25), math.radians(-10), 0.6), seed)
-            periods.extend(backend.timing.periods)
-            missed += backend.timing.missed
-            why = f" ({r.outcome.abort_reason})" if r.outcome.abort_reason else ""
-            print(f"throw {seed}: {r.outcome.outcome:10s} {len(backend.timing.periods)} periods, "
-                  f"{backend.timing.missed} missed{why}")
-    cell.close()
+    try:
+        periods, missed, refused = timed_throws(cell, lp, args.throws)
+    finally:
+        cell.close()
+    if not periods:
+        print(f"\nno period measured: {refused} of {args.throws} throws refused")
+        return
     a = np.asarray(periods) * 1e3
     p50, p99 = np.percentile(a, 50), np.percentile(a, 99)
     share = missed / len(a)
     print(f"\nperiods {len(a)}: p50 {p50:.3f} ms  p99 {p99:.3f} ms  max {a.max():.3f} ms  "
-          f"jitter(p99 - 2 ms) {p99 - 2.0:.3f} ms  missed {missed} ({100 * share:.2f} %)")
+          f"jitter(p99 - 2 ms) {p99 - 2.0:.3f} ms  missed {missed} ({100 * share:.2f} %)"
+          + (f"; {refused} of {args.throws} throws refused" if refused else ""))
     ok = (p99 - 2.0) <= 0.5 and share < 0.001
     print(f"goal p99 jitter <= 0.5 ms and < 0.1 % missed: {'met' if ok else 'NOT met'}")
 
+
+def timed_throws(cell, lp, n: int, out=print) -> tuple[list[float], int, int]:
+    """``n`` throws of disc24 on one connection of ``cell``'s backend, one line each through ``out``; returns the
+    periods of every throw that ran, their missed deadlines, and how many throws the backend refused. A throw that
+    trips the watchdog is reported as aborted with its reason; the backend's policy then keeps the finger e-stopped
+    on that connection (HardwareBackend._trip: reset refuses, naming the trip, until the cell is connected again),
+    so each later throw is reported as refused with that reason: the bench does not reconnect, as ``flickctl throw``
+    does not (it stops the run there)."""
+    from flickctl.errors import BackendError
+
+    periods: list[float] = []
+    missed = refused = 0
+    backend = cell.make_backend()
+    with backend:
+        for seed in range(n):
+            try:
+                r = throw_once(backend, lp, "disc24", ThrowParams(math.radians(25), math.radians(-10), 0.6), seed)
+            except BackendError as e:
+                refused += 1
+                out(f"throw {seed}: refused    ({e.message})")
+                continue
+            periods.extend(backend.timing.periods)
+            missed += backend.timing.missed
+            why = f" ({r.outcome.abort_reason})" if r.outcome.abort_reason else ""
+            out(f"throw {seed}: {r.outcome.outcome:10s} {len(backend.timing.periods)} periods, "
+                f"{backend.timing.missed} missed{why}")
+    return periods, missed, refused
 
 if __name__ == "__main__":
     main()

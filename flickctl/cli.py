@@ -271,6 +271,18 @@ def throw(
                        store=_scoop_store(store))
     except KeyboardInterrupt:  # the second Ctrl-C: the finished throws are still shown (and plotted by run_throws)
         aborted = True
+    except FlickctlError:
+        # the run stopped part-way (e.g. the next trial refused by a cell whose watchdog tripped in the last one:
+        # the finger stays e-stopped until the cell is connected again): the finished trials are still shown, then
+        # main() prints the reason as one line, exit 2 (with --json they were printed as they finished)
+        if progress is not None:
+            progress.stop()
+            progress = None
+        if results and not as_json:
+            from .console import print_throws
+
+            print_throws(results)
+        raise
     finally:
         if progress is not None:
             progress.stop()
