@@ -108,3 +108,31 @@ def test_the_loop_timing_bench_reports_the_trip_per_throw():
     for k in (1, 2):
         assert lines[k].startswith(f"throw {k}: refused    (motors: {REFUSAL.format(reason)}"), lines[k]
     assert refused == 2 and len(periods) == int(first.group(1)) > 0
+
+
+def test_a_trip_at_the_throws_first_read_is_one_line_not_a_traceback(capsys, monkeypatch):
+    """The last step of reset reads every device once; a device failing there trips the watchdog (the cell is
+    stopped, the finger e-stopped), and that stop leaves reset as the BackendError its docstring promises, not as
+    the loop's SafetyStop (which only the throw's loop turns into an aborted trial)."""
+    from flickctl.hardware.arm import URArm
+    from flickctl.hardware.odrive import FingerMotors
+
+    lost = []
+    real_rebase, real_read = FingerMotors.rebase_periods, URArm.read
+
+    def rebase_periods(self, *args, **kw):  # reset's last steps: the throw's period count starts at 0 ...
+        lost.append(True)  # ... and the arm's receive link goes down then
+        return real_rebase(self, *args, **kw)
+
+    def read(self):
+        if lost:
+            raise self._error("getActualTCPPose", "RuntimeError: the receive interface lost its connection")
+        return real_read(self)
+
+    monkeypatch.setattr(FingerMotors, "rebase_periods", rebase_periods)
+    monkeypatch.setattr(URArm, "read", read)
+    code, out, err = _throw_twice(capsys, "--json")
+    assert code == 2, err
+    assert out == ""  # no trial ran
+    assert err.strip() == ("error: the cell stopped at the throw's start: arm failure: UR arm at ur-arm.local: "
+                           "getActualTCPPose failed: RuntimeError: the receive interface lost its connection"), err

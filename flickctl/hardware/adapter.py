@@ -290,7 +290,10 @@ class HardwareBackend(Backend):
         self._token = self.arm.start_period()
         self.motors.period = 0
         self._sensor_last_ok = 0
-        return self._read(check=False)
+        try:
+            return self._read(check=False)
+        except SafetyStop as e:  # a device failed at the throw's first read (the watchdog stopped the cell)
+            raise BackendError(f"the cell stopped at the throw's start: {e.reason}") from None
 
     def _prethrow_period(self, speed: Callable[[ArmState], float | None] | None = None,
                          accel: float = APPROACH_ACCEL_MPS2) -> ArmState:
