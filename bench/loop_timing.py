@@ -4,6 +4,8 @@ The real drivers (CAN Simple on a python-can virtual bus, the RTDE stand-in's wa
 pseudo-terminal) and the pybullet plant behind them run in one process, so a period holds the controller, the
 drivers and one plant step. Prints period p50/p99/max, jitter (p99 − nominal) and missed deadlines (> 1.5 x 2 ms).
 Goal (hardware issue): p99 jitter <= 0.5 ms and < 0.1 % missed.  Usage: python bench/loop_timing.py [--throws N]
+A throw the watchdog trips is reported as aborted with its reason, and each later throw as refused (the finger
+stays e-stopped on that connection, see :func:`timed_throws`); the figures cover the throws that ran.
 
 ``--fake-ur N``: instead, N periods of the arm's loop alone through the *real* ur_rtde library against the fake UR
 controller (flickctl/hardware/emulated/fake_ur.py, its own process, 2 ms cycles), paced as on a cell by the
