@@ -474,7 +474,7 @@ class URArm(Arm):
                 self._c = self._r = None
                 return errors  # the stuck call still uses the interfaces: do not close them under it
             if io.error is not None:
-                logger.warning("UR arm at %s: %s", self.host, io.error.reason)
+                logger.warning("%s", io.error.reason)  # the reason names the arm already
         c, r = self._c, self._r
         self._c = self._r = None
         steps: list[tuple[Any, str]] = []
