@@ -12,7 +12,9 @@ Two kinds of flight per object, on the open table (nothing cuts a flight short),
 Each row is the object's pitch at release θ0 and its pitch rate ω (a line over the flight up to the bar, fit RMS in
 ``fit_rms_deg``: free flight turns at a constant rate), the release delay after the flick command, the release point,
 the horizontal speed, and where the centre of mass crosses the bar's x: the time since the release, the measured pitch
-(unwrapped from θ0) and the centre of mass's height (``flickctl.services.flightprobe.tumble_throw``). The planner
+(unwrapped from θ0) and the centre of mass's height, and its height where it is 2, 4 and 6 cm before and past the
+bar's x (``z_bar-0.06_m`` ... ``z_bar+0.06_m``: where the body reaches the bar from; ``flightprobe.BAR_OFFSETS``)
+(``flickctl.services.flightprobe.tumble_throw``). The planner
 (``flickctl.services.planning.odds.TumbleModel``) fits θ0, ω and the release point over the command, the mass and
 the arm speed, per object that has enough flights (else pooled), with the residual spread of the attitude at the bar.
 Trial k uses seed --seed + k, whatever --workers (each worker has its own plant; a flight depends on its seed only).
@@ -123,7 +125,13 @@ def _run(job: dict) -> dict | None:
             "release_dt_s": r["release_dt"], "release_x_m": r["release_x"], "vx_mps": r["vx"],
             "bar_x_m": r["bar_x"], "t_bar_s": "" if r["t_bar"] is None else r["t_bar"],
             "pitch_bar_deg": "" if r["pitch_bar"] is None else deg(r["pitch_bar"]),
-            "z_bar_m": "" if r["z_bar"] is None else r["z_bar"], "seed": job["seed"]}
+            "z_bar_m": "" if r["z_bar"] is None else r["z_bar"],
+            **{window_column(d): "" if z is None else z for d, z in r["z_window"].items()}, "seed": job["seed"]}
+
+
+def window_column(offset: float) -> str:
+    """The tumble.csv column of the centre of mass's height ``offset`` [m] from the bar's x (``z_bar-0.04_m``)."""
+    return f"z_bar{offset:+.2f}_m"
 
 
 def write(path: Path, rows: list[dict]) -> None:

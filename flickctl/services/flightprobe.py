@@ -137,6 +137,13 @@ def pitch(q) -> float:
     return math.atan2(nx, nz)
 
 
+#: where, either side of the bar's x [m], a probed flight's height is recorded besides the bar's x itself: the body
+#: touches the bar from up to its half length (41-42 mm for the 82-84 mm objects) plus the bar's half thickness
+#: (1 cm) either side, and past the apex the path there can sit higher or lower than the forward model's by more than
+#: at the bar (thin19 at 35.5/-7.5 deg, cell60: within 3 mm of the model at the bar, 30 mm under it 2.8 cm past it)
+BAR_OFFSETS = (-0.06, -0.04, -0.02, 0.02, 0.04, 0.06)
+
+
 def tumble_throw(plant, lp, object_name: str, alpha_i: float, alpha_f: float, arm_speed: float, seed: int, *,
                  approach_speed: float | None = None, bar_x: float | None = None, placed: bool = False,
                  min_window: float = 0.25) -> dict | None:
@@ -151,7 +158,8 @@ def tumble_throw(plant, lp, object_name: str, alpha_i: float, alpha_f: float, ar
     mass's x then, m), vx (its horizontal speed over the fit, m/s), and at the bar: bar_x (m), t_bar (time since the
     release when the centre of mass crosses the bar's x, s; None if it never gets there), pitch_bar (the measured
     pitch then, rad, unwrapped from the release's, so comparable with θ0 + ω·t_bar), z_bar (the centre of mass's
-    height then, m)}."""
+    height then, m), z_window ({offset: the centre of mass's height where it is that far from the bar's x, m, None
+    where the flight does not get there} for each of ``BAR_OFFSETS``)}."""
     from .controller import run_placed_flick
 
     bx = lp.profile.cell.bar.x if bar_x is None else bar_x
@@ -191,6 +199,17 @@ def tumble_throw(plant, lp, object_name: str, alpha_i: float, alpha_f: float, ar
         t_bar = float(t[j - 1] + f * (t[j] - t[j - 1]))
         pitch_bar = float(a[j - 1] + f * (a[j] - a[j - 1]))
         z_bar = float(z[j - 1] + f * (z[j] - z[j - 1]))
+    # the centre of mass's height where it is BAR_OFFSETS from the bar's x: the body reaches the bar from up to its
+    # half length either side of it, where the path is higher or lower than at the bar itself
+    z_window: dict[float, float | None] = {}
+    for d in BAR_OFFSETS:
+        k = np.flatnonzero(x >= bx + d)
+        if len(k) and k[0] > 0:
+            j = int(k[0])
+            f = (bx + d - x[j - 1]) / max(x[j] - x[j - 1], 1e-12)
+            z_window[d] = float(z[j - 1] + f * (z[j] - z[j - 1]))
+        else:
+            z_window[d] = None
     t_end = max(min_window, (t_bar or 0.0) + 0.02)
     sel = t <= t_end
     if sel.sum() < 10:
@@ -200,4 +219,4 @@ def tumble_throw(plant, lp, object_name: str, alpha_i: float, alpha_f: float, ar
     vx = float(np.polyfit(t[sel], x[sel], 1)[0])
     return {"pitch0": float(a0), "pitch_rate": float(w), "fit_rms": float(np.sqrt(np.mean(res * res))),
             "release_dt": float(rt - ft), "release_x": float(plant.flight.samples[0][1]), "vx": vx,
-            "bar_x": float(bx), "t_bar": t_bar, "pitch_bar": pitch_bar, "z_bar": z_bar}
+            "bar_x": float(bx), "t_bar": t_bar, "pitch_bar": pitch_bar, "z_bar": z_bar, "z_window": z_window}

@@ -637,7 +637,7 @@ class ForwardModel:
         vx_bar = np.maximum(0.2, np.gradient(x, axis=1).max(axis=1) / np.maximum(t[:, 1] - t[:, 0], 1e-9))
         half_w = (bar.thickness / 2 + a_max) / vx_bar
         # the body over the bar: a dense window of samples round the time the centre of mass is at the bar
-        tw = t_bar[:, None] + half_w[:, None] * np.linspace(-1.0, 1.0, 15)[None, :]
+        tw = t_bar[:, None] + half_w[:, None] * np.linspace(-1.0, 1.0, BAR_WINDOW_SAMPLES)[None, :]
         xw = _interp_rows(tw, t, x)
         zw = _interp_rows(tw, t, z)
         short = x.max(axis=1) < bar.x - bar.thickness / 2
@@ -844,6 +844,13 @@ def _bar_margin(x, z, theta, bar, obj) -> np.ndarray:
 #: body clears in at least this share of flights (P(clears the bar) >= BAR_TRUST). 0.99: a campaign cell is 10 trials
 #: and a Table II campaign 14 cells, so a plan that says it clears should hit the bar in well under 1 of its 10
 BAR_TRUST = 0.99
+#: samples of the body over the bar: the window is the time the centre of mass takes over the bar's thickness and the
+#: body's reach either side (about ±39 ms at 1.3 m/s for the 82 mm thin19), sampled so that a 1,700 °/s tumble turns
+#: about 2° and the centre of mass moves under 2 mm between samples. With 15 (10° and 7 mm) the body's lowest point
+#: over the bar fell between samples: the margin a saw-tooth over the attitude, 6 mm deep, and thin19's cell60
+#: bucket-1 plan (35.5/-7.5 deg) stated a 1 % clearance of 13.2 mm where 101 samples give 7.8 mm (61: 8.3; 15 or 31
+#: attitude nodes instead of 7 move it by under 0.1 mm)
+BAR_WINDOW_SAMPLES = 61
 #: Gauss-Hermite nodes (in standard deviations) and weights for the attitude's spread at the bar: 7 points integrate
 #: the body's π-periodic depth below its centre of mass for spreads up to tens of degrees (3 points left the tails to
 #: a single node at ±1.7 σ)
