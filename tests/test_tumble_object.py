@@ -173,3 +173,54 @@ def test_an_object_measured_flying_lower_than_the_forward_model_is_planned_lower
     assert np.all(a.p_clear[sel] <= b.p_clear[sel] + 1e-9) and np.any(a.p_clear[sel] < b.p_clear[sel] - 0.05)
     # flying higher than predicted is not counted on
     assert np.all(c.clearance[sel] <= b.clearance[sel] + 1e-3)
+
+
+def model_heights(fm, rows: np.ndarray, offset: float) -> np.ndarray:
+    """The forward model's centre of mass height for each tumble row's command where it is ``offset`` from the bar."""
+    ai, af, v, bx, _ = rows.T
+    A, F = np.radians(ai), np.radians(af)
+    H, R, c, phi = fm.stationary(A, F)
+    t, x, z, _ = fm.paths(H, R, c, phi, v, fm._tau(A, F), fm.attitude(A, F, v))
+    return odds._interp_rows(odds._time_at(t, x, float(bx[0]) + offset)[:, None], t, z)[:, 0]
+
+
+def test_an_object_measured_falling_away_past_the_bar_is_planned_lower_over_it(cell60, files, tmp_path):
+    # as thin19 on cell60 (35.5/-7.5 deg to bucket 1): on the forward model's path at the bar, but falling away faster
+    # past it, where the body reaches the bar from (here nut27's throws). The heights either side of the bar in
+    # tumble.csv (bench/tumble.py's z_bar+0.02_m ... columns) load per offset ...
+    offsets = (-0.06, -0.04, -0.02, 0.02, 0.04, 0.06)
+    rows = list(csv.DictReader(files[0].open(newline="")))
+    cols = [f"z_bar{d:+.2f}_m" for d in offsets]
+    with (tmp_path / "win.csv").open("w", newline="") as f:
+        w = csv.DictWriter(f, fieldnames=[*FIELDS, *cols])
+        w.writeheader()
+        w.writerows({**r, **{c: 0.6 for c in cols}} for r in rows)
+    loaded = odds.TumbleModel.load(tmp_path / "win.csv")
+    offs, heights = loaded.bar_window["nut27"]
+    assert offs.tolist() == list(offsets) and heights.shape == (len(loaded.bar_rows["nut27"]), len(offsets))
+    assert np.all(heights == 0.6)
+    # ... and plan the path there from them: the same throws' heights on the model's path at the bar and before it,
+    # and on it or 2 cm under it past it
+    base = odds.TumbleModel.load(files[0])
+    fm = odds.ForwardModel(cell60.profile, "nut27", load_model(cell60, required=True).flights, tumble=base, scoop=None)
+    rows_np = base.bar_rows["nut27"]
+    on = np.column_stack([model_heights(fm, rows_np, d) for d in offsets])
+    at_bar = np.column_stack([rows_np[:, :4], model_heights(fm, rows_np, 0.0)])
+    models = []
+    for drop in (0.0, 0.02):
+        t = odds.TumbleModel.load(files[0])
+        t.bar_rows["nut27"] = at_bar
+        t.bar_window["nut27"] = (np.array(offsets), on - drop * (np.array(offsets) > 0)[None, :])
+        models.append(t)
+    plain = odds.TumbleModel.load(files[0])
+    plain.bar_rows["nut27"] = at_bar
+    a, b, c = (candidates(cell60, t) for t in (*models, plain))
+    sel = np.isfinite(a.clearance) & np.isfinite(b.clearance) & (a.p_clear > 0.05)
+    assert sel.sum() >= 10
+    # on the model's path everywhere: planned as without the heights either side
+    assert np.abs(a.clearance[sel] - c.clearance[sel]).max() < 5e-4
+    # 2 cm under it past the bar: where the body meets the bar from past it, the clearance drops by up to that
+    drop = a.clearance[sel] - b.clearance[sel]
+    assert np.all(drop > -1e-4) and np.all(drop < 0.02 + 1e-3)
+    assert np.median(drop) > 0.005
+    assert np.all(b.p_clear[sel] <= a.p_clear[sel] + 1e-9) and np.any(b.p_clear[sel] < a.p_clear[sel] - 0.05)

@@ -31,6 +31,7 @@ from __future__ import annotations
 
 import csv
 import math
+import re
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -219,6 +220,9 @@ class TumbleModel:
     counts: dict[str, int] = field(default_factory=dict)
     #: per object with a fit of its own: its throws' (α_i°, α_f°, arm speed, bar x, centre of mass height at the bar)
     bar_rows: dict[str, np.ndarray] = field(default_factory=dict)
+    #: per object with ``bar_rows``, where the file has them: (offsets from the bar's x [m], the same throws' centre of
+    #: mass heights there, one column per offset, NaN where a flight did not get there)
+    bar_window: dict[str, tuple[np.ndarray, np.ndarray]] = field(default_factory=dict)
 
     @classmethod
     def load(cls, path) -> TumbleModel | None:
@@ -276,6 +280,9 @@ class TumbleModel:
                                 t_bar=float(np.mean([num(r, "t_bar_s") for r in bar])), rate_sd=f["rate"].std,
                                 z_sd=float(math.sqrt(ss / dz)) if dz > 0 else None, n=len(rs))
 
+        # the heights either side of the bar's x (bench/tumble.py's z_bar-0.06_m ... z_bar+0.06_m), where the file
+        # has them
+        offsets = sorted((float(mt.group(1)), k) for k in rows[0] if (mt := re.fullmatch(r"z_bar([+-]\d+\.\d+)_m", k)))
         m = cls()
         m.pooled = fits(rows)
         m.pooled_spread = spread(rows, m.pooled)
@@ -295,9 +302,12 @@ class TumbleModel:
             m.per_object[n] = own
             if sp is not None:
                 m.spread[n] = sp
+                thrown = [r for r in rs if r.get("kind") == "throw" and num(r, "z_bar_m") is not None]
                 m.bar_rows[n] = np.array([[num(r, "alpha_i_deg"), num(r, "alpha_f_deg"), num(r, "arm_speed_mps", 0.0),
-                                           num(r, "bar_x_m"), num(r, "z_bar_m")] for r in rs
-                                          if r.get("kind") == "throw" and num(r, "z_bar_m") is not None])
+                                           num(r, "bar_x_m"), num(r, "z_bar_m")] for r in thrown])
+                if offsets:
+                    m.bar_window[n] = (np.array([d for d, _ in offsets]),
+                                       np.array([[num(r, col, math.nan) for _, col in offsets] for r in thrown]))
             X = X4(rs).T
             offs["pitch0"].append(float(np.mean(np.radians([num(r, "pitch0_deg") for r in rs])
                                                  - m.pooled["pitch0"](*X))))
@@ -560,13 +570,34 @@ class ForwardModel:
         # object's own throws crossed the bar (tumble.csv, where they fly lower; a flight higher than predicted is not
         # counted on), with the larger of SPREAD's apex spread (every object) and the object's own residual spread at
         # the bar (the off-centre nut27 flies lower or higher as its nut is turned: 8 mm against 2.5-4.6 mm)
+        # Where the file has the throws' heights either side of the bar's x too (the body reaches the bar from up to
+        # its half length away), the same one-sided correction is fitted at each of those offsets and interpolated
+        # along the path: past the apex the object's own path can fall away faster than the forward model's
         s_apex = SPREAD["apex_m"]
         z_bar_path = z
         hb = self._height_at_bar()
         if hb is not None:
             fit, lowest = hb
-            z_bar_path = z + np.clip(fit(ai_d, af_d, v), min(lowest, 0.0), 0.0)[:, None]
+            dz_bar = np.clip(fit(ai_d, af_d, v), min(lowest, 0.0), 0.0)
+            z_bar_path = z + dz_bar[:, None]
             s_apex = max(s_apex, fit.std)
+            win = self._height_window() if p.cell.bar is not None else None
+            if win is not None:
+                bar = p.cell.bar
+                offs = np.array([0.0, *win[0]])
+                dz = np.column_stack([dz_bar] + [np.clip(f(ai_d, af_d, v), min(lo, 0.0), 0.0)
+                                                 for f, lo in zip(win[1], win[2], strict=True)])
+                order = np.argsort(offs)
+                offs, dz = offs[order], dz[:, order]
+                z_bar_path = z + _interp_cols(x - bar.x, offs, dz)
+                # the height spread: the largest of the object's residual spreads at the offsets the body's reach
+                # over the bar interpolates from
+                reach = bar.thickness / 2 + math.hypot(self.obj.footprint_length / 2, self.obj.thickness / 2) \
+                    + math.hypot(*self.obj.com_offset)
+                lo_k = max(0, int(np.searchsorted(offs, -reach, side="right")) - 1)
+                hi_k = min(len(offs) - 1, int(np.searchsorted(offs, reach, side="left")))
+                stds = np.array([fit.std, *(f.std for f in win[1])])[order]
+                s_apex = max(s_apex, float(stds[lo_k: hi_k + 1].max()))
         elif spread is not None and spread.z_sd is not None and self.tumble is not None:
             # no throws of its own: the seeds' spread at one command beyond the pooled objects', in quadrature
             ref = self.tumble.pooled_spread
@@ -612,6 +643,43 @@ class ForwardModel:
                 zp[sel] = _interp_rows(_time_at(t[sel], x[sel], float(level))[:, None], t[sel], z[sel])[:, 0]
             res = zb - zp
             out = (_Lin.fit(np.column_stack([ai, af, v]), res), float(res.min()))
+        _CACHE[key] = (self.tumble, out)
+        return out
+
+    def _height_window(self) -> tuple[np.ndarray, list[_Lin], np.ndarray] | None:
+        """As :meth:`_height_at_bar`, at each offset from the bar's x where tumble.csv has the throws' heights
+        (``TumbleModel.bar_window``): (the offsets [m], the residual fit at each, the lowest residual at each), for the
+        offsets with at least ``TUMBLE_OWN_MIN_BAR`` throws there; None without any."""
+        if self.tumble is None or self.name not in self.tumble.bar_window:
+            return None
+        key = ("zwin", id(self.tumble), id(self.flights), id(self.profile), self.name)
+        hit = _CACHE.get(key)
+        if hit is not None and hit[0] is self.tumble:
+            return hit[1]
+        offsets, heights = self.tumble.bar_window[self.name]
+        rows = self.tumble.bar_rows[self.name]
+        out = None
+        if len(rows) >= TUMBLE_OWN_MIN_BAR:
+            ai, af, v, bx, _ = rows.T
+            A, F = np.radians(ai), np.radians(af)
+            H, R, c, phi = self.stationary(A, F)
+            t, x, z, _ = self.paths(H, R, c, phi, v, self._tau(A, F), self.attitude(A, F, v))
+            keep: tuple[list[float], list[_Lin], list[float]] = ([], [], [])
+            for k, d in enumerate(offsets):
+                ok = np.isfinite(heights[:, k])
+                if ok.sum() < TUMBLE_OWN_MIN_BAR:
+                    continue
+                zp = np.empty(int(ok.sum()))
+                for level in np.unique(bx[ok]):
+                    sel = bx[ok] == level
+                    tt, xx, zz = t[ok][sel], x[ok][sel], z[ok][sel]
+                    zp[sel] = _interp_rows(_time_at(tt, xx, float(level + d))[:, None], tt, zz)[:, 0]
+                res = heights[ok, k] - zp
+                keep[0].append(float(d))
+                keep[1].append(_Lin.fit(np.column_stack([ai[ok], af[ok], v[ok]]), res))
+                keep[2].append(float(res.min()))
+            if keep[0]:
+                out = (np.array(keep[0]), keep[1], np.array(keep[2]))
         _CACHE[key] = (self.tumble, out)
         return out
 
@@ -829,6 +897,18 @@ def _time_at(t, x, x_level: float) -> np.ndarray:
     x0, x1 = x[r, j - 1], x[r, j]
     frac = np.clip((x_level - x0) / np.where(x1 != x0, x1 - x0, 1.0), 0.0, 1.0)
     return t[r, j - 1] + frac * (t[r, j] - t[r, j - 1])
+
+
+def _interp_cols(q: np.ndarray, xp: np.ndarray, fp: np.ndarray) -> np.ndarray:
+    """Row-wise linear interpolation: ``q`` (N, S) at the increasing points ``xp`` (K,) of each row's values ``fp``
+    (N, K); held at the end values outside ``xp``."""
+    if len(xp) == 1:
+        return np.broadcast_to(fp[:, :1], q.shape).copy()
+    j = np.clip(np.searchsorted(xp, q), 1, len(xp) - 1)
+    x0, x1 = xp[j - 1], xp[j]
+    f = np.clip((q - x0) / (x1 - x0), 0.0, 1.0)
+    r = np.arange(fp.shape[0])[:, None]
+    return fp[r, j - 1] * (1.0 - f) + fp[r, j] * f
 
 
 def _bar_margin(x, z, theta, bar, obj) -> np.ndarray:
