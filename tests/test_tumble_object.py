@@ -4,6 +4,7 @@ it (calibration/<cell>/tumble.csv, bench/tumble.py, odds.TumbleModel)."""
 from __future__ import annotations
 
 import csv
+import dataclasses
 import math
 from pathlib import Path
 
@@ -224,3 +225,31 @@ def test_an_object_measured_falling_away_past_the_bar_is_planned_lower_over_it(c
     assert np.all(drop > -1e-4) and np.all(drop < 0.02 + 1e-3)
     assert np.median(drop) > 0.005
     assert np.all(b.p_clear[sel] <= a.p_clear[sel] + 1e-9) and np.any(b.p_clear[sel] < a.p_clear[sel] - 0.05)
+
+
+def test_a_flight_slower_across_seeds_is_planned_with_a_wider_height_past_the_apex(cell60, files, tmp_path):
+    # the seeds' spread of the horizontal speed at one command loads from tumble.csv (its relative std) ...
+    rows = list(csv.DictReader(files[0].open(newline="")))
+    g = np.random.default_rng(7)
+    scattered = [{**r, "vx_mps": float(r["vx_mps"]) * (1.0 + g.normal(0.0, 0.03))} if r["object"] == "nut27" else r
+                 for r in rows]
+    t = odds.TumbleModel.load(write(tmp_path / "vx.csv", scattered))
+    assert t.spread_of("nut27").vx_rel_sd == pytest.approx(0.03, rel=0.35)
+    assert odds.TumbleModel.load(files[0]).spread_of("nut27").vx_rel_sd == pytest.approx(0.0, abs=1e-9)
+    # ... and a slower flight reaches the bar later: past the apex, lower. The same mean tumble and heights, only
+    # that spread differs: the odds and the stated clearance drop where the body meets the bar on the way down
+    # (bucket 1 of cell60: the steep commands cross the bar 5-15 cm past their apex) and nowhere rise
+    narrow, wide = odds.TumbleModel.load(files[0]), odds.TumbleModel.load(files[0])
+    wide.spread["nut27"] = dataclasses.replace(wide.spread["nut27"], vx_rel_sd=0.03)
+    a, b = candidates(cell60, narrow), candidates(cell60, wide)
+    sel = np.isfinite(a.clearance) & np.isfinite(b.clearance) & (a.p_clear > 0.05) & (a.p_clear < 0.99999)
+    assert sel.sum() >= 10
+    assert np.all(b.clearance[sel] <= a.clearance[sel] + 1e-6)
+    assert np.median(a.clearance[sel] - b.clearance[sel]) > 0.002
+    # (where the flights mostly clear: a wider spread can raise the odds of a flight whose mean grazes the bar)
+    conf = np.isfinite(a.clearance) & np.isfinite(b.clearance) & (a.p_clear > 0.6)
+    assert conf.sum() >= 5 and np.all(b.p_clear[conf] <= a.p_clear[conf] + 1e-9)
+    assert np.any(b.p_clear[conf] < a.p_clear[conf] - 1e-3)
+    # the stated clearance is still the quantile the plan trusts
+    ok = np.isfinite(b.clearance) & (np.abs(b.p_clear - odds.BAR_TRUST) > 1e-6)
+    assert np.array_equal(b.clearance[ok] >= 0.0, b.p_clear[ok] >= odds.BAR_TRUST)

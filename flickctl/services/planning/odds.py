@@ -197,6 +197,9 @@ class TumbleSpread:
     rate_sd: float
     z_sd: float | None
     n: int
+    #: the horizontal speed's relative spread across seeds at one command (the pooled within-command std of v_x/mean):
+    #: a slower flight reaches the bar's x later, and past the apex that is lower; None without repeated commands
+    vx_rel_sd: float | None = None
 
     def sd_at(self, t_bar) -> np.ndarray:
         """The attitude's standard deviation [rad] at the time(s) since release ``t_bar`` [s]."""
@@ -270,15 +273,19 @@ class TumbleModel:
             dof = max(1, len(bar) - 5)
             # the height at the bar across seeds at one command: the pooled within-command variance
             groups: dict[tuple, list[float]] = {}
+            speeds: dict[tuple, list[float]] = {}
             for r in bar:
                 if num(r, "z_bar_m") is not None and r.get("kind") == "throw":
                     key = (r["object"], r["alpha_i_deg"], r["alpha_f_deg"], r["arm_speed_mps"])
                     groups.setdefault(key, []).append(num(r, "z_bar_m"))
+                    speeds.setdefault(key, []).append(num(r, "vx_mps"))
             ss = sum(float(np.sum((np.array(g) - np.mean(g)) ** 2)) for g in groups.values() if len(g) > 1)
             dz = sum(len(g) - 1 for g in groups.values() if len(g) > 1)
+            sv = sum(float(np.sum((np.array(g) / np.mean(g) - 1.0) ** 2)) for g in speeds.values() if len(g) > 1)
             return TumbleSpread(bar_sd=float(math.sqrt(float(res @ res) / dof)),
                                 t_bar=float(np.mean([num(r, "t_bar_s") for r in bar])), rate_sd=f["rate"].std,
-                                z_sd=float(math.sqrt(ss / dz)) if dz > 0 else None, n=len(rs))
+                                z_sd=float(math.sqrt(ss / dz)) if dz > 0 else None, n=len(rs),
+                                vx_rel_sd=float(math.sqrt(sv / dz)) if dz > 0 else None)
 
         # the heights either side of the bar's x (bench/tumble.py's z_bar-0.06_m ... z_bar+0.06_m), where the file
         # has them
@@ -709,8 +716,10 @@ class ForwardModel:
         xw = _interp_rows(tw, t, x)
         zw = _interp_rows(tw, t, z)
         short = x.max(axis=1) < bar.x - bar.thickness / 2
+        sz_n = np.broadcast_to(np.asarray(sig_z, dtype=float), xw.shape[:1])
         if th0 is None:  # no tumble data: the bounding radius, whatever the attitude
             margins = [_bar_margin_radius(xw, zw, bar, self.obj.half_size)]
+            sigs = [sz_n]
             weights = np.array([1.0])
         else:
             assert w is not None and x_rel is not None  # the tumble model gives all three
@@ -720,14 +729,25 @@ class ForwardModel:
                 sig_th = spread.sd_at(t_rel_bar)
             else:
                 sig_th = np.radians(SPREAD["pitch_deg"]) + s_rate * t_bar
+            # the height's spread along the window: ``sig_z``, and the seeds' spread of the horizontal speed (the
+            # object's own, across seeds at one command: thin19 2.3 %) carried to each sample as a spread of the time
+            # it gets there, δt = since·δv_x/v_x, times the path's vertical speed there: nothing at the apex, and
+            # past it a slower flight is lower over the bar (thin19 at 35.5/-7.5 deg on cell60, 16 seeds: 7.3 mm at
+            # the bar's x, 12.4 mm 6 cm past it, against 3.3 mm 6 cm before it)
+            vrel = spread.vx_rel_sd if spread is not None and spread.vx_rel_sd is not None else 0.0
+            zdot = np.gradient(z, axis=1) / np.maximum(t[:, 1] - t[:, 0], 1e-9)[:, None]
+            sig_w = np.sqrt(sz_n[:, None] ** 2 + (_interp_rows(tw, t, zdot) * np.clip(since, 0.0, None) * vrel) ** 2)
             nodes, weights = BAR_NODES
-            margins = [_bar_margin(xw, zw, th0[:, None] + w[:, None] * since + (u * sig_th)[:, None], bar, self.obj)
-                       for u in nodes]
+            margins, sigs = [], []
+            for u in nodes:
+                m_u, s_u = _bar_margin(xw, zw, th0[:, None] + w[:, None] * since + (u * sig_th)[:, None], bar,
+                                       self.obj, sig_w)
+                margins.append(m_u)
+                sigs.append(s_u)
         M = np.where(short[None, :], -np.inf, np.array(margins))  # (nodes, N)
-        sz = np.asarray(sig_z)[None, :] if np.ndim(sig_z) else sig_z
-        p_clear = (weights[:, None] * _phi(np.clip(M / sz, -40, 40))).sum(axis=0)
-        return p_clear, _mixture_quantile(M, weights, np.broadcast_to(np.asarray(sig_z), M.shape[1:]),
-                                          1.0 - BAR_TRUST)
+        S = np.array(sigs)
+        p_clear = (weights[:, None] * _phi(np.clip(M / S, -40, 40))).sum(axis=0)
+        return p_clear, _mixture_quantile(M, weights, S, 1.0 - BAR_TRUST)
 
     def centre_speed(self, ai, af, approach=None) -> np.ndarray:
         """The arm speed that centres each command's landing on the bucket (two secant steps on v; landing is
@@ -911,13 +931,21 @@ def _interp_cols(q: np.ndarray, xp: np.ndarray, fp: np.ndarray) -> np.ndarray:
     return fp[r, j - 1] * (1.0 - f) + fp[r, j] * f
 
 
-def _bar_margin(x, z, theta, bar, obj) -> np.ndarray:
+def _bar_margin(x, z, theta, bar, obj, sig=None):
     """Smallest gap [m] between the body and the bar's top over the samples whose body overlaps the bar's x-span
-    (the body as its rectangle's bounding box at the pitch of each sample; −inf for a flight that falls short)."""
+    (the body as its rectangle's bounding box at the pitch of each sample; +inf where it never does).
+
+    With ``sig`` (the height's spread at each sample, the shape of ``x``): (the gap, its spread) at the sample where
+    the gap is the fewest spreads: the flights' height errors along one window are one error (a flight low at one
+    sample is low at the next), so the body clears where it clears at that sample."""
     depth, reach = depth_and_reach(obj, theta)
     over = np.abs(x - bar.x) <= bar.thickness / 2 + reach
     gap = np.where(over, z - depth - bar.height, np.inf)
-    return gap.min(axis=1)
+    if sig is None:
+        return gap.min(axis=1)
+    j = np.argmin(gap / np.maximum(sig, 1e-9), axis=1)
+    r = np.arange(len(j))
+    return gap[r, j], sig[r, j]
 
 
 #: the quantile of the attitude and height spread a plan trusts when it states its bar clearance: "clears" means the
@@ -940,12 +968,14 @@ BAR_NODES = (tuple(float(u) for u in _gh_u), _gh_w / _gh_w.sum())
 
 def _mixture_quantile(M: np.ndarray, weights: np.ndarray, sig: np.ndarray, q: float) -> np.ndarray:
     """The ``q`` quantile of each column's margin distribution Σ_k weights_k·N(M[k], sig) (M: (nodes, N); −inf rows
-    are flights that fall short, +inf never over the bar): by bisection, 40 halvings (to 1e-12 of the bracket)."""
+    are flights that fall short, +inf never over the bar; ``sig`` (N,) or one per node, (nodes, N)): by bisection, 40
+    halvings (to 1e-12 of the bracket)."""
+    sig = np.broadcast_to(np.asarray(sig, dtype=float), M.shape)
     fin = np.where(np.isfinite(M), M, np.nan)
     any_fin = np.isfinite(M).any(axis=0)
-    lo = np.where(any_fin, np.nanmin(np.where(any_fin[None, :], fin, 0.0), axis=0), 0.0) - 8.0 * sig
-    hi = np.where(any_fin, np.nanmax(np.where(any_fin[None, :], fin, 0.0), axis=0), 0.0) + 8.0 * sig
-    s = np.maximum(sig, 1e-9)[None, :]
+    lo = np.where(any_fin, np.nanmin(np.where(any_fin[None, :], fin, 0.0), axis=0), 0.0) - 8.0 * sig.max(axis=0)
+    hi = np.where(any_fin, np.nanmax(np.where(any_fin[None, :], fin, 0.0), axis=0), 0.0) + 8.0 * sig.max(axis=0)
+    s = np.maximum(sig, 1e-9)
     for _ in range(40):
         mid = 0.5 * (lo + hi)
         cdf = (weights[:, None] * _phi(np.clip((mid[None, :] - M) / s, -40, 40))).sum(axis=0)
