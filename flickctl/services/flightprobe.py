@@ -140,7 +140,8 @@ def pitch(q) -> float:
 #: where, either side of the bar's x [m], a probed flight's height is recorded besides the bar's x itself: the body
 #: touches the bar from up to its half length (41-42 mm for the 82-84 mm objects) plus the bar's half thickness
 #: (1 cm) either side, and past the apex the path there can sit higher or lower than the forward model's by more than
-#: at the bar (thin19 at 35.5/-7.5 deg, cell60: within 3 mm of the model at the bar, 30 mm under it 2.8 cm past it)
+#: at the bar (thin19 at 35.5/-7.5 deg, cell60, 16 seeds: +1.9 mm about the model at the bar's x, -4.1 mm 6 cm past
+#: it; the seeds' spread 7.3 mm there, 12.4 mm past it)
 BAR_OFFSETS = (-0.06, -0.04, -0.02, 0.02, 0.04, 0.06)
 
 
