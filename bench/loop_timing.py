@@ -57,25 +57,35 @@ def _bare_loop(n: int, wait) -> list[float]:
     return out
 
 
+def _sleep(t0: float, deadline: float) -> None:
+    """A bare loop's wait: ``time.sleep`` to the deadline."""
+    import time
+
+    left = deadline - time.perf_counter()
+    if left > 0:
+        time.sleep(left)
+
+
+def _sleep_spin(margin_s: float):
+    """A bare loop's wait: ``time.sleep`` to ``margin_s`` before the deadline, then a spin on perf_counter."""
+    import time
+
+    def wait(t0: float, deadline: float) -> None:
+        left = deadline - time.perf_counter() - margin_s
+        if left > 0:
+            time.sleep(left)
+        while time.perf_counter() < deadline:
+            pass
+    return wait
+
+
 def baselines(n: int, control) -> list[tuple[str, list[float]]]:
     """What the OS gives a Python loop paced at 2 ms with nothing to do, by the same method as the arm's loop and by
     the alternatives: ur_rtde's initPeriod/waitPeriod (``control``: a connected RTDEControlInterface), a plain
     ``time.sleep`` to the deadline, and ``time.sleep`` to the deadline minus a margin, then a spin on perf_counter."""
     import time
 
-    def sleep(t0: float, deadline: float) -> None:
-        left = deadline - time.perf_counter()
-        if left > 0:
-            time.sleep(left)
-
-    def sleep_spin(margin_s: float):
-        def wait(t0: float, deadline: float) -> None:
-            left = deadline - time.perf_counter() - margin_s
-            if left > 0:
-                time.sleep(left)
-            while time.perf_counter() < deadline:
-                pass
-        return wait
+    sleep, sleep_spin = _sleep, _sleep_spin
 
     def ur_wait(t0: float, deadline: float) -> None:
         control.waitPeriod(tok[0])
@@ -205,23 +215,11 @@ def report_arm_loop(name: str, r: dict, deadline_ms: float) -> None:
 def fifo_baselines(n: int, hw) -> tuple[str, list[tuple[str, list[float]]]]:
     """The bare loops again with this thread under SCHED_FIFO at hardware/cell.yaml's realtime.priority (restored
     afterwards): plain sleep, and sleep to realtime.spin before the deadline plus a spin."""
-    import time
 
     from flickctl.hardware.realtime import restore_thread, set_thread_fifo
 
     spin = hw.realtime.spin
-
-    def sleep(t0: float, deadline: float) -> None:
-        left = deadline - time.perf_counter()
-        if left > 0:
-            time.sleep(left)
-
-    def sleep_spin(t0: float, deadline: float) -> None:
-        left = deadline - time.perf_counter() - spin
-        if left > 0:
-            time.sleep(left)
-        while time.perf_counter() < deadline:
-            pass
+    sleep, sleep_spin = _sleep, _sleep_spin(spin)
 
     res = set_thread_fifo(hw.realtime.priority, "bench thread")
     try:
