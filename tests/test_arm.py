@@ -133,8 +133,13 @@ def test_an_inline_stop_is_ur_rtdes_blocking_speedStop_to_rest_at_the_decelerati
     arm.stop(20.0)  # the script's stopl(20): ur_rtde returns at rest, 75 ms and 56.25 mm later
     st_ = arm.read()
     assert st_.v_mps == 0.0
-    # the controller integrates per 2 ms cycle: the last cycle's partial step is off by at most a*dt^2
-    assert st_.x_m - x_before == pytest.approx(1.5**2 / (2 * 20.0), abs=20.0 * DT**2)
+    # the controller integrates per 2 ms cycle: the last cycle's partial step is off by at most a*dt^2. The call runs
+    # with the controller cycling on its own clock (ur_link's free run, as a cell does while speedStop blocks), so
+    # the script may read the stop one cycle late, the arm still at 1.5 m/s for it: 0 or 1 whole cycles at 1.5 m/s
+    # (seen once in a CI run under load: 59.26 mm = 56.25 + 3.0 + 0.01)
+    d = st_.x_m - x_before - 1.5**2 / (2 * 20.0)
+    late = round(d / (1.5 * DT))
+    assert late in (0, 1) and d - late * 1.5 * DT == pytest.approx(0.0, abs=20.0 * DT**2), d
     assert not link.watchdog_tripped and arm.healthy()
 
 
