@@ -633,25 +633,7 @@ class ForwardModel:
         forward model as it is, so a better forward model shrinks it by itself. Cached per tumble data and flights."""
         if self.tumble is None or self.name not in self.tumble.bar_rows:
             return None
-        key = ("zbar", id(self.tumble), id(self.flights), id(self.profile), self.name)
-        hit = _CACHE.get(key)
-        if hit is not None and hit[0] is self.tumble:
-            return hit[1]
-        rows = self.tumble.bar_rows[self.name]
-        out = None
-        if len(rows) >= TUMBLE_OWN_MIN_BAR:
-            ai, af, v, bx, zb = rows.T
-            H, R, c, phi = self.stationary(np.radians(ai), np.radians(af))
-            t, x, z, _ = self.paths(H, R, c, phi, v, self._tau(np.radians(ai), np.radians(af)),
-                                    self.attitude(np.radians(ai), np.radians(af), v))
-            zp = np.empty(len(rows))
-            for level in np.unique(bx):
-                sel = bx == level
-                zp[sel] = _interp_rows(_time_at(t[sel], x[sel], float(level))[:, None], t[sel], z[sel])[:, 0]
-            res = zb - zp
-            out = (_Lin.fit(np.column_stack([ai, af, v]), res), float(res.min()))
-        _CACHE[key] = (self.tumble, out)
-        return out
+        return self._cached("zbar", lambda: self._own_residual(self.tumble.bar_rows[self.name][:, 4], 0.0))
 
     def _height_window(self) -> tuple[np.ndarray, list[_Lin], np.ndarray] | None:
         """As :meth:`_height_at_bar`, at each offset from the bar's x where tumble.csv has the throws' heights
@@ -659,34 +641,53 @@ class ForwardModel:
         offsets with at least ``TUMBLE_OWN_MIN_BAR`` throws there; None without any."""
         if self.tumble is None or self.name not in self.tumble.bar_window:
             return None
-        key = ("zwin", id(self.tumble), id(self.flights), id(self.profile), self.name)
-        hit = _CACHE.get(key)
-        if hit is not None and hit[0] is self.tumble:
-            return hit[1]
-        offsets, heights = self.tumble.bar_window[self.name]
-        rows = self.tumble.bar_rows[self.name]
-        out = None
-        if len(rows) >= TUMBLE_OWN_MIN_BAR:
-            ai, af, v, bx, _ = rows.T
+
+        def compute():
+            offsets, heights = self.tumble.bar_window[self.name]
+            keep = [(float(d), r) for k, d in enumerate(offsets)
+                    if (r := self._own_residual(heights[:, k], float(d))) is not None]
+            if not keep:
+                return None
+            return (np.array([d for d, _ in keep]), [r[0] for _, r in keep], np.array([r[1] for _, r in keep]))
+
+        return self._cached("zwin", compute)
+
+    def _own_residual(self, heights: np.ndarray, d: float) -> tuple[_Lin, float] | None:
+        """The object's own throws (tumble.csv's bar_rows) at ``d`` [m] past the bar's x: their measured centre-of-mass
+        heights ``heights`` minus this forward model's path there, fitted linearly in (α_i°, α_f°, arm speed), and the
+        lowest residual; over the throws with a height there, None under ``TUMBLE_OWN_MIN_BAR`` of them. One piece for
+        the bar (d = 0) and each offset of the window (:meth:`_height_at_bar`, :meth:`_height_window`)."""
+        ok = np.isfinite(heights)
+        if ok.sum() < TUMBLE_OWN_MIN_BAR:
+            return None
+        ai, af, v, bx, t, x, z = self._bar_row_paths()
+        zp = np.empty(int(ok.sum()))
+        for level in np.unique(bx[ok]):
+            sel = bx[ok] == level
+            tt, xx, zz = t[ok][sel], x[ok][sel], z[ok][sel]
+            zp[sel] = _interp_rows(_time_at(tt, xx, float(level + d))[:, None], tt, zz)[:, 0]
+        res = heights[ok] - zp
+        return _Lin.fit(np.column_stack([ai[ok], af[ok], v[ok]]), res), float(res.min())
+
+    def _bar_row_paths(self) -> tuple[np.ndarray, ...]:
+        """(α_i°, α_f°, arm speed, bar x, t, x, z): this forward model's paths for the object's own throws in
+        tumble.csv, computed once for the bar and every offset of the window."""
+        def compute():
+            ai, af, v, bx, _ = self.tumble.bar_rows[self.name].T
             A, F = np.radians(ai), np.radians(af)
             H, R, c, phi = self.stationary(A, F)
             t, x, z, _ = self.paths(H, R, c, phi, v, self._tau(A, F), self.attitude(A, F, v))
-            keep: tuple[list[float], list[_Lin], list[float]] = ([], [], [])
-            for k, d in enumerate(offsets):
-                ok = np.isfinite(heights[:, k])
-                if ok.sum() < TUMBLE_OWN_MIN_BAR:
-                    continue
-                zp = np.empty(int(ok.sum()))
-                for level in np.unique(bx[ok]):
-                    sel = bx[ok] == level
-                    tt, xx, zz = t[ok][sel], x[ok][sel], z[ok][sel]
-                    zp[sel] = _interp_rows(_time_at(tt, xx, float(level + d))[:, None], tt, zz)[:, 0]
-                res = heights[ok, k] - zp
-                keep[0].append(float(d))
-                keep[1].append(_Lin.fit(np.column_stack([ai[ok], af[ok], v[ok]]), res))
-                keep[2].append(float(res.min()))
-            if keep[0]:
-                out = (np.array(keep[0]), keep[1], np.array(keep[2]))
+            return ai, af, v, bx, t, x, z
+
+        return self._cached("zpaths", compute)
+
+    def _cached(self, tag: str, compute):
+        """``compute()`` once per tumble data, flights, profile and object (the module's cache)."""
+        key = (tag, id(self.tumble), id(self.flights), id(self.profile), self.name)
+        hit = _CACHE.get(key)
+        if hit is not None and hit[0] is self.tumble:
+            return hit[1]
+        out = compute()
         _CACHE[key] = (self.tumble, out)
         return out
 
