@@ -159,22 +159,49 @@ class _Lin:
 
     coef: np.ndarray
     std: float
+    #: (AᵀA)⁻¹ of the fit's design matrix A = [1, x1, x2, ...]: the coefficients' covariance over std² (None for a fit
+    #: made by hand)
+    inv: np.ndarray | None = None
 
     @classmethod
     def fit(cls, X: np.ndarray, y: np.ndarray) -> _Lin:
         A = np.column_stack([np.ones(len(X)), X])
         ridge = 1e-6 * np.eye(A.shape[1])
         ridge[0, 0] = 0.0
-        coef = np.linalg.solve(A.T @ A + ridge, A.T @ y)
+        inv = np.linalg.inv(A.T @ A + ridge)
+        coef = inv @ (A.T @ y)
         res = y - A @ coef
         dof = max(1, len(y) - A.shape[1])
-        return cls(coef, float(math.sqrt(float(res @ res) / dof)))
+        return cls(coef, float(math.sqrt(float(res @ res) / dof)), inv)
 
     def __call__(self, *xs):
         out = self.coef[0]
         for c, x in zip(self.coef[1:], xs, strict=True):
             out = out + c * x
         return out
+
+    def se(self, *xs) -> np.ndarray:
+        """The standard error of the fitted mean at ``xs`` (std·sqrt(a·(AᵀA)⁻¹·aᵀ), a = [1, x1, ...]): how well the
+        fit knows its own value there; it grows away from the points it was fitted over (0 without ``inv``)."""
+        xs = np.broadcast_arrays(*(np.asarray(x, dtype=float) for x in xs))
+        if self.inv is None:
+            return np.zeros(xs[0].shape)
+        a = np.stack([np.ones(xs[0].shape), *xs], axis=-1)
+        return self.std * np.sqrt(np.maximum(np.einsum("...i,ij,...j->...", a, self.inv, a), 0.0))
+
+
+@dataclass
+class _Residual:
+    """How the object's own throws (tumble.csv) crossed ``offset`` [m] from the bar's x against the forward model:
+    the residual's linear fit in (α_i°, α_f°, arm speed), the lowest and highest residual measured (the fit is held
+    within them), and ``base_std``: the fit's residual spread without the part the seeds' horizontal-speed spread
+    explains (:meth:`ForwardModel._own_residual`)."""
+
+    offset: float
+    fit: _Lin
+    lowest: float
+    highest: float
+    base_std: float
 
 
 #: an object gets a tumble fit of its own (else the pooled one) with at least this many flights of its own in
@@ -573,44 +600,56 @@ class ForwardModel:
         half = b.opening_diameter / 2
         p_land = _phi((b.range + half - land) / sig_land) - _phi((b.range - half - land) / sig_land)
         # the bar: the body's lowest point where it is over the bar's x-span, at the attitude the tumble model gives.
-        # The centre of mass's height there: the path's, lowered by how much lower than this forward model the
-        # object's own throws crossed the bar (tumble.csv, where they fly lower; a flight higher than predicted is not
-        # counted on), with the larger of SPREAD's apex spread (every object) and the object's own residual spread at
-        # the bar (the off-centre nut27 flies lower or higher as its nut is turned: 8 mm against 2.5-4.6 mm)
-        # Where the file has the throws' heights either side of the bar's x too (the body reaches the bar from up to
-        # its half length away), the same one-sided correction is fitted at each of those offsets and interpolated
-        # along the path: past the apex the object's own path can fall away faster than the forward model's
+        # The centre of mass's height there: the path's, moved by how much lower or higher than this forward model
+        # the object's own throws crossed the bar (tumble.csv; a linear fit in the command, not extrapolated beyond
+        # the lowest and highest residual measured), with the spread of those throws about the fit (the seeds' and
+        # the fit's misfit) and the fit's own standard error at the command, in quadrature. Where the file has the
+        # throws' heights either side of the bar's x too (the body reaches the bar from up to its half length away),
+        # the same correction is fitted at each of those offsets and interpolated along the path: past the apex the
+        # object's own path can fall away faster than the forward model's.
+        # Both signs count (cal16): the one-sided correction of issue 12 left pcb2's throws, every one of them 10-25
+        # mm above the forward model at the bar (tumble.csv), planned on the model's path: P(clear) 0.979 for
+        # cell60 bucket 1 (38/-10 deg) where the plant shows the centre of mass 19 +- 1.2 mm above the model
+        # (689.4 against 670.1 mm, 23 dev seeds 24000-24023, the fit says +22.7) and the body clearing by 32 +- 6
+        # mm (min 17.6 of 23).
+        # With throws of its own the object's measured residual spread replaces SPREAD's apex spread and the local
+        # fit's apex uncertainty ``s_h`` (both are what those residuals measure, against this same forward model:
+        # counting them again widened pcb2's and disc35's height spread to 7.6-9.2 mm where their seeds at one
+        # command scatter 2.4-5.8 mm, dev seeds 24000-24023 / 24100-24115)
         s_apex = SPREAD["apex_m"]
         z_bar_path = z
+        own_sig = None
         hb = self._height_at_bar()
         if hb is not None:
-            fit, lowest = hb
-            dz_bar = np.clip(fit(ai_d, af_d, v), min(lowest, 0.0), 0.0)
+            dz_bar = np.clip(hb.fit(ai_d, af_d, v), hb.lowest, hb.highest)
             z_bar_path = z + dz_bar[:, None]
-            s_apex = max(s_apex, fit.std)
+            own_sig = np.hypot(hb.base_std, hb.fit.se(ai_d, af_d, v))
             win = self._height_window() if p.cell.bar is not None else None
             if win is not None:
                 bar = p.cell.bar
-                offs = np.array([0.0, *win[0]])
-                dz = np.column_stack([dz_bar] + [np.clip(f(ai_d, af_d, v), min(lo, 0.0), 0.0)
-                                                 for f, lo in zip(win[1], win[2], strict=True)])
+                res = [hb, *win]
+                offs = np.array([r.offset for r in res])
+                dz = np.column_stack([np.clip(r.fit(ai_d, af_d, v), r.lowest, r.highest) for r in res])
                 order = np.argsort(offs)
                 offs, dz = offs[order], dz[:, order]
                 z_bar_path = z + _interp_cols(x - bar.x, offs, dz)
-                # the height spread: the largest of the object's residual spreads at the offsets the body's reach
-                # over the bar interpolates from
+                # the height spread: the largest of the object's residual spreads (with the fit's standard error
+                # at the command) at the offsets the body's reach over the bar interpolates from
                 reach = bar.thickness / 2 + math.hypot(self.obj.footprint_length / 2, self.obj.thickness / 2) \
                     + math.hypot(*self.obj.com_offset)
                 lo_k = max(0, int(np.searchsorted(offs, -reach, side="right")) - 1)
                 hi_k = min(len(offs) - 1, int(np.searchsorted(offs, reach, side="left")))
-                stds = np.array([fit.std, *(f.std for f in win[1])])[order]
-                s_apex = max(s_apex, float(stds[lo_k: hi_k + 1].max()))
+                used = [res[k] for k in order[lo_k: hi_k + 1]]
+                own_sig = np.max([np.hypot(r.base_std, r.fit.se(ai_d, af_d, v)) for r in used], axis=0)
         elif spread is not None and spread.z_sd is not None and self.tumble is not None:
             # no throws of its own: the seeds' spread at one command beyond the pooled objects', in quadrature
             ref = self.tumble.pooled_spread
             z_ref = ref.z_sd if ref is not None and ref.z_sd is not None else 0.0
             s_apex = math.sqrt(s_apex ** 2 + max(0.0, spread.z_sd ** 2 - z_ref ** 2))
-        sig_z = np.sqrt(s_apex ** 2 + 0.002 ** 2 + s_h ** 2)
+        if own_sig is not None:
+            sig_z = np.sqrt(own_sig ** 2 + 0.002 ** 2)
+        else:
+            sig_z = np.sqrt(s_apex ** 2 + 0.002 ** 2 + s_h ** 2)
         p_clear = np.ones(ai.shape)
         clear = np.full(ai.shape, np.inf)
         if p.cell.bar is not None:
@@ -625,49 +664,62 @@ class ForwardModel:
                        np.where(ok, p_land, 0.0),
                        R, c, k, tau)
 
-    def _height_at_bar(self) -> tuple[_Lin, float] | None:
+    def _height_at_bar(self) -> _Residual | None:
         """How much higher [m] the object's own measured throws (tumble.csv) crossed the bar's x than this forward
-        model's path for the same command: a linear fit in (α_i°, α_f°, arm speed) of the residual, with its std
-        (2.5-4.6 mm by object, 8.2 mm for nut27), and the lowest residual measured (the fit is not extrapolated below
-        it). None for an object without throws of its own. Computed against the
+        model's path for the same command (:class:`_Residual`: a linear fit in (α_i°, α_f°, arm speed), its spread,
+        the lowest and highest residual measured). None for an object without throws of its own. Computed against the
         forward model as it is, so a better forward model shrinks it by itself. Cached per tumble data and flights."""
         if self.tumble is None or self.name not in self.tumble.bar_rows:
             return None
         return self._cached("zbar", lambda: self._own_residual(self.tumble.bar_rows[self.name][:, 4], 0.0))
 
-    def _height_window(self) -> tuple[np.ndarray, list[_Lin], np.ndarray] | None:
+    def _height_window(self) -> list[_Residual] | None:
         """As :meth:`_height_at_bar`, at each offset from the bar's x where tumble.csv has the throws' heights
-        (``TumbleModel.bar_window``): (the offsets [m], the residual fit at each, the lowest residual at each), for the
-        offsets with at least ``TUMBLE_OWN_MIN_BAR`` throws there; None without any."""
+        (``TumbleModel.bar_window``), for the offsets with at least ``TUMBLE_OWN_MIN_BAR`` throws there; None
+        without any."""
         if self.tumble is None or self.name not in self.tumble.bar_window:
             return None
 
         def compute():
             offsets, heights = self.tumble.bar_window[self.name]
-            keep = [(float(d), r) for k, d in enumerate(offsets)
-                    if (r := self._own_residual(heights[:, k], float(d))) is not None]
-            if not keep:
-                return None
-            return (np.array([d for d, _ in keep]), [r[0] for _, r in keep], np.array([r[1] for _, r in keep]))
+            keep = [r for k, d in enumerate(offsets) if (r := self._own_residual(heights[:, k], float(d))) is not None]
+            return keep or None
 
         return self._cached("zwin", compute)
 
-    def _own_residual(self, heights: np.ndarray, d: float) -> tuple[_Lin, float] | None:
+    def _own_residual(self, heights: np.ndarray, d: float) -> _Residual | None:
         """The object's own throws (tumble.csv's bar_rows) at ``d`` [m] past the bar's x: their measured centre-of-mass
-        heights ``heights`` minus this forward model's path there, fitted linearly in (α_i°, α_f°, arm speed), and the
-        lowest residual; over the throws with a height there, None under ``TUMBLE_OWN_MIN_BAR`` of them. One piece for
-        the bar (d = 0) and each offset of the window (:meth:`_height_at_bar`, :meth:`_height_window`)."""
+        heights ``heights`` minus this forward model's path there, fitted linearly in (α_i°, α_f°, arm speed), with
+        the lowest and highest residual; over the throws with a height there, None under ``TUMBLE_OWN_MIN_BAR`` of
+        them. One piece for the bar (d = 0) and each offset of the window (:meth:`_height_at_bar`,
+        :meth:`_height_window`).
+
+        ``base_std`` is the residual spread less the part the seeds' horizontal-speed spread explains at these
+        throws (|z'|·(time since release)·vx_rel_sd at ``d``, the term :meth:`_bar_odds` adds for each planned
+        command): the residuals hold that part already, so it is counted once, at the command's own descent."""
         ok = np.isfinite(heights)
         if ok.sum() < TUMBLE_OWN_MIN_BAR:
             return None
         ai, af, v, bx, t, x, z = self._bar_row_paths()
         zp = np.empty(int(ok.sum()))
+        zdot = np.empty(int(ok.sum()))
+        since = np.empty(int(ok.sum()))
+        tm = self.tumble.predict(self.name, ai[ok], af[ok], np.full(int(ok.sum()), 1e3 * self.obj.mass), v[ok])[0]
         for level in np.unique(bx[ok]):
             sel = bx[ok] == level
             tt, xx, zz = t[ok][sel], x[ok][sel], z[ok][sel]
-            zp[sel] = _interp_rows(_time_at(tt, xx, float(level + d))[:, None], tt, zz)[:, 0]
+            tq = _time_at(tt, xx, float(level + d))[:, None]
+            zp[sel] = _interp_rows(tq, tt, zz)[:, 0]
+            dt = np.maximum(tt[:, 1] - tt[:, 0], 1e-9)
+            zdot[sel] = _interp_rows(tq, tt, np.gradient(zz, axis=1) / dt[:, None])[:, 0]
+            vx = np.maximum(0.2, np.gradient(xx, axis=1).max(axis=1) / dt)  # as _bar_odds reads the path
+            since[sel] = np.clip((level + d - tm["x_rel"][sel]) / vx, 0.0, None)
         res = heights[ok] - zp
-        return _Lin.fit(np.column_stack([ai[ok], af[ok], v[ok]]), res), float(res.min())
+        fit = _Lin.fit(np.column_stack([ai[ok], af[ok], v[ok]]), res)
+        sp = self.tumble.spread_of(self.name)
+        vrel = sp.vx_rel_sd if sp is not None and sp.vx_rel_sd is not None else 0.0
+        speed_var = float(np.mean((zdot * since * vrel) ** 2))
+        return _Residual(d, fit, float(res.min()), float(res.max()), math.sqrt(max(0.0, fit.std ** 2 - speed_var)))
 
     def _bar_row_paths(self) -> tuple[np.ndarray, ...]:
         """(α_i°, α_f°, arm speed, bar x, t, x, z): this forward model's paths for the object's own throws in
