@@ -164,16 +164,16 @@ def test_store_trials_of_this_model_feed_the_scoop_model(lab, tmp_path):
     assert fed_other.p("disc24", "disc", 0.5, [31.0])[0][0] == pytest.approx(m0[0])
     # the odds planner then stays away from the alpha_i the store says fails
     best = odds.best_commands(lab.profile, "disc24", "bucket1", model, tumble=None, scoop=fed)
-    assert all(abs(math.degrees(a) - 31.0) >= 3.0 for a in best.alpha_i)
+    assert all(abs(math.degrees(a) - 31.0) >= 3.0 - 1e-6 for a in best.alpha_i)  # (28° can come out 2.99999...)
 
 
 def test_the_search_ranks_by_the_scoop_posterior_spread(lab):
     model = load_model(lab, required=True)
     tumble, _ = odds.odds_models(lab)
-    # alpha_i 22-26°: 30 of 40 scooped at each degree; 35°: 4 of 5. The seldom-tried 35° has the higher mean but a
-    # wide posterior; both bands reach bucket1 with certainty otherwise
-    rows = [("disc24", "disc", 0.5, a, 30, 40) for a in (22.0, 23.0, 24.0, 25.0, 26.0)]
-    rows.append(("disc24", "disc", 0.5, 35.0, 4, 5))
+    # alpha_i 22-26°: 60 of 80 scooped at each degree; 35°: 3 of 3. The seldom-tried 35° has the higher mean but a
+    # wide posterior; both bands reach bucket1 with certainty otherwise (no other object measured: a uniform prior)
+    rows = [("disc24", "disc", 0.5, a, 60, 80) for a in (22.0, 23.0, 24.0, 25.0, 26.0)]
+    rows.append(("disc24", "disc", 0.5, 35.0, 3, 3))
     scoop = odds.ScoopModel(rows=rows, prior_n=0.5)
     fm = odds.ForwardModel(lab.profile, "disc24", model.flights, tumble=tumble, scoop=scoop).for_bucket("bucket1")
     v = fm.centre_speed(np.radians([35.0, 24.0]), np.radians([-10.0, -8.0]))

@@ -91,6 +91,9 @@ def test_an_object_with_its_own_wide_tumble_gets_lower_odds_and_a_smaller_cleara
     assert math.degrees(own.spread_of("nut27").bar_sd) == pytest.approx(40.0, rel=0.35)
     assert math.degrees(pooled.spread_of("nut27").bar_sd) < 20.0
     assert own.spread_of("nut27").z_sd == pytest.approx(0.015, rel=0.35)
+    # the same mean height: nut27's own throws here scatter about a fixed 0.65 m, which the own fit's height
+    # correction (both signs since cal16) would move the path to; without it only the spreads differ
+    own.bar_rows.pop("nut27")
     a, b = candidates(cell60, own), candidates(cell60, pooled)
     # the same commands, the same mean tumble: only the spread differs. Where the pooled fit is confident (the
     # commands a plan would say clear with; a wider spread can raise the odds of a flight whose mean grazes the bar)
@@ -158,7 +161,7 @@ def test_an_object_measured_flying_lower_than_the_forward_model_is_planned_lower
     # 2 cm above them
     base = odds.TumbleModel.load(files[0])
     fm = odds.ForwardModel(cell60.profile, "nut27", load_model(cell60, required=True).flights, tumble=base, scoop=None)
-    fit, _ = fm._height_at_bar()
+    fit = fm._height_at_bar().fit
     rows = base.bar_rows["nut27"]
     on_path = rows[:, 4] - fit(rows[:, 0], rows[:, 1], rows[:, 2])  # the forward model's height there, plus scatter
     models = []
@@ -172,8 +175,10 @@ def test_an_object_measured_flying_lower_than_the_forward_model_is_planned_lower
     # 2 cm lower at the bar: the stated clearance drops by that, and so do the odds
     assert np.median(b.clearance[sel] - a.clearance[sel]) == pytest.approx(0.02, abs=0.003)
     assert np.all(a.p_clear[sel] <= b.p_clear[sel] + 1e-9) and np.any(a.p_clear[sel] < b.p_clear[sel] - 0.05)
-    # flying higher than predicted is not counted on
-    assert np.all(c.clearance[sel] <= b.clearance[sel] + 1e-3)
+    # flying higher than predicted is counted on as measured (cal16: pcb2's throws, every one 10-25 mm above the
+    # forward model): 2 cm higher raises the stated clearance by that
+    assert np.median(c.clearance[sel] - b.clearance[sel]) == pytest.approx(0.02, abs=0.003)
+    assert np.all(c.p_clear[sel] >= b.p_clear[sel] - 1e-9)
 
 
 def model_heights(fm, rows: np.ndarray, offset: float) -> np.ndarray:
@@ -239,8 +244,12 @@ def test_a_flight_slower_across_seeds_is_planned_with_a_wider_height_past_the_ap
     # ... and a slower flight reaches the bar later: past the apex, lower. The same mean tumble and heights, only
     # that spread differs: the odds and the stated clearance drop where the body meets the bar on the way down
     # (bucket 1 of cell60: the steep commands cross the bar 5-15 cm past their apex) and nowhere rise
+    # (here without nut27's own heights at the bar: with them, the spread they measure holds the speed's part
+    # already and it is counted once, tests/test_cal16_bar.py)
     narrow, wide = odds.TumbleModel.load(files[0]), odds.TumbleModel.load(files[0])
     wide.spread["nut27"] = dataclasses.replace(wide.spread["nut27"], vx_rel_sd=0.03)
+    for t in (narrow, wide):
+        t.bar_rows.pop("nut27")
     a, b = candidates(cell60, narrow), candidates(cell60, wide)
     sel = np.isfinite(a.clearance) & np.isfinite(b.clearance) & (a.p_clear > 0.05) & (a.p_clear < 0.99999)
     assert sel.sum() >= 10

@@ -89,9 +89,17 @@ SCOOP_FAILURES = ("scoop_failed", "dropped")
 class ScoopModel:
     """Scoop outcomes: counts (scooped, trials) per (object, shape class, approach speed [m/s], α_i [deg]).
 
-    P(scoop) for an object at an approach speed and α_i is the posterior mean of a Beta whose prior is the object's
-    shape class at that speed (strength ``prior_n`` trials; the class's pooled rate), updated with the object's own
-    counts within ±5° of α_i (weight falling linearly to 0 at 5°). With no data at a speed the speed is not offered."""
+    P(scoop) for an object at an approach speed and α_i is the posterior mean of a Beta (and its standard deviation).
+    The object's own counts enter by piecewise-linear interpolation between the α_i it was measured at (the two
+    measured α_i either side share the weight; beyond the last one the weight falls linearly to 0 over
+    ``SCOOP_REACH_DEG``), so a steep fall of the rate with α_i is followed where it was measured, not smoothed over
+    (nut27 scoops 38/40 at 36°, 29/40 at 40°: calibration/lab/scoop.csv). The prior, of strength ``prior_n`` trials,
+    is the rate of the other objects of its shape class measured within ``SCOOP_REACH_DEG`` of this α_i (weight falling
+    linearly with the distance), else of any other object there; where nothing was measured within that reach the
+    prior is uniform (Beta(1, 1)): P(scoop) there is not known, and the posterior says so (the search ranks by its
+    lower side, ``SCOOP_Z``). Before cal16 the prior was the class's rate pooled over every α_i (0.994 at 0.5 m/s,
+    nearly all of it at 20-35°), so nut27 at 40°, 5° beyond its last measured point, was given 0.997 +- 0.025 where
+    the plant scoops it 29 times in 40. With no data at a speed the speed is not offered."""
 
     rows: list[tuple[str, str, float, float, int, int]] = field(default_factory=list)
     prior_n: float = 4.0
@@ -133,23 +141,51 @@ class ScoopModel:
     def p(self, obj_name: str, shape: str, speed: float, alpha_i_deg) -> tuple[np.ndarray, np.ndarray]:
         """(posterior mean, posterior std) of P(scoop) for each α_i in ``alpha_i_deg``."""
         a = np.atleast_1d(np.asarray(alpha_i_deg, dtype=float))
-        cls = [r for r in self.rows if r[1] == shape and abs(r[2] - speed) < 1e-6]
-        if not cls:
-            cls = [r for r in self.rows if abs(r[2] - speed) < 1e-6]
-        k0 = sum(r[4] for r in cls)
-        n0 = sum(r[5] for r in cls)
-        p0 = (k0 + 1.0) / (n0 + 2.0)
-        alpha = np.full(a.shape, self.prior_n * p0)
-        beta = np.full(a.shape, self.prior_n * (1.0 - p0))
-        for r in self.rows:
-            if r[0] != obj_name or abs(r[2] - speed) > 1e-6:
-                continue
-            w = np.clip(1.0 - np.abs(a - r[3]) / 5.0, 0.0, 1.0)
-            alpha = alpha + w * r[4]
-            beta = beta + w * (r[5] - r[4])
-        n = alpha + beta
-        mean = alpha / n
-        return mean, np.sqrt(mean * (1.0 - mean) / (n + 1.0))
+        at = [r for r in self.rows if abs(r[2] - speed) < 1e-6]
+        others = [r for r in at if r[0] != obj_name]
+        p0 = np.full(a.shape, np.nan)
+        for group in ([r for r in others if r[1] == shape], others):
+            k, n = np.zeros(a.shape), np.zeros(a.shape)
+            for r in group:
+                w = np.clip(1.0 - np.abs(a - r[3]) / SCOOP_REACH_DEG, 0.0, 1.0)
+                k, n = k + w * r[4], n + w * r[5]
+            fill = np.isnan(p0) & (n > 0.0)
+            p0[fill] = ((k + 1.0) / (n + 2.0))[fill]
+        known = ~np.isnan(p0)
+        alpha = np.where(known, self.prior_n * np.where(known, p0, 0.5), 1.0)
+        beta = np.where(known, self.prior_n * (1.0 - np.where(known, p0, 0.5)), 1.0)
+        k, n = _own_counts([r for r in at if r[0] == obj_name], a)
+        alpha, beta = alpha + k, beta + (n - k)
+        tot = alpha + beta
+        mean = alpha / tot
+        return mean, np.sqrt(mean * (1.0 - mean) / (tot + 1.0))
+
+
+#: how far from a measured α_i [deg] the scoop counts still say something (the weight falls linearly to 0 there)
+SCOOP_REACH_DEG = 5.0
+
+
+def _own_counts(rows, a: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """(scooped, trials) of one object's rows at one speed, at each α_i of ``a`` by piecewise-linear interpolation
+    between the α_i measured (their counts summed per α_i); beyond the outermost the weight falls to 0 over
+    ``SCOOP_REACH_DEG``."""
+    by: dict[float, list[int]] = {}
+    for r in rows:
+        c = by.setdefault(round(float(r[3]), 2), [0, 0])
+        c[0] += r[4]
+        c[1] += r[5]
+    k, n = np.zeros(a.shape), np.zeros(a.shape)
+    if not by:
+        return k, n
+    xs = np.array(sorted(by))
+    ks = np.array([by[x][0] for x in xs], dtype=float)
+    ns = np.array([by[x][1] for x in xs], dtype=float)
+    for j, x in enumerate(xs):
+        lo = xs[j - 1] if j > 0 else x - SCOOP_REACH_DEG
+        hi = xs[j + 1] if j + 1 < len(xs) else x + SCOOP_REACH_DEG
+        w = np.where(a <= x, np.clip((a - lo) / (x - lo), 0.0, 1.0), np.clip((hi - a) / (hi - x), 0.0, 1.0))
+        k, n = k + w * ks[j], n + w * ns[j]
+    return k, n
 
 
 # ---------------------------------------------------------------------------------------------------------------
