@@ -736,6 +736,7 @@ class ForwardModel:
         ok = np.isfinite(heights)
         if ok.sum() < TUMBLE_OWN_MIN_BAR:
             return None
+        assert self.tumble is not None  # bar_rows come from it
         ai, af, v, bx, t, x, z = self._bar_row_paths()
         zp = np.empty(int(ok.sum()))
         zdot = np.empty(int(ok.sum()))
