@@ -75,6 +75,11 @@ SPREAD = {
     # release's noise, not the arm's speed
     "land_m": 0.0206,
     "land_per_mps": 0.0,
+    # a calibration flick's own trial-to-trial scatter of its stationary range (placed flick, arm still): disc24 at
+    # (38, -10), (30, -5), (34, -10) deg, 12 dev seeds each (24600-24611, cal16): sd 2.02, 1.27, 1.99 cm, pooled 1.79
+    # cm; the local fit's cross-fitted residual there was 2.00, 2.03, 3.18 cm (its mean missed by 0.7, 0.4, 2.6 cm:
+    # sqrt(3.18² − 1.99²) = 2.5 cm). Taken out of the fit's residual spread, which holds it (``evaluate``)
+    "flick_range_m": 0.0179,
     "pitch_deg": 12.0,  # the attitude at the bar about the tumble fit (release timing, scoop placement); only for a
     # tumble.csv without bar crossings: one with them carries the measured spread (TumbleSpread)
 }
@@ -631,7 +636,11 @@ class ForwardModel:
         # landing: where the path comes down through the rim plane
         land = _crossing(x, z, b.rim_height)
         s_h, s_r = self.fit_spread(ai, af)
-        sig_land = np.sqrt(SPREAD["land_m"] ** 2 + (SPREAD["land_per_mps"] * v) ** 2 + s_r ** 2
+        # the local fit's cross-fitted range residual holds each calibration flick's own trial-to-trial scatter
+        # (one noisy flight per flick), which SPREAD's land_m counts already for the throw: only the rest is the
+        # forward model's error at the command (cal16)
+        s_r_fit = np.sqrt(np.maximum(s_r ** 2 - SPREAD["flick_range_m"] ** 2, 0.0))
+        sig_land = np.sqrt(SPREAD["land_m"] ** 2 + (SPREAD["land_per_mps"] * v) ** 2 + s_r_fit ** 2
                            + self.launch_sd ** 2)
         half = b.opening_diameter / 2
         p_land = _phi((b.range + half - land) / sig_land) - _phi((b.range - half - land) / sig_land)
