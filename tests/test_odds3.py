@@ -95,7 +95,10 @@ def test_an_objects_launch_offset_moves_its_landing_widens_its_spread_and_slows_
     p0 = odds.best_commands(lab.profile, "pcb1", "bucket1", model, tumble=tumble, scoop=odds.odds_models(lab)[1])
     p1 = odds.best_commands(lab.profile, "pcb1", "bucket1", model, tumble=tumble, scoop=odds.odds_models(lab)[1],
                             launch=launch)
-    assert p1.arm_speed[0] < p0.arm_speed[0] - 0.02
+    # (at one command: the search may also move alpha; cal16's narrower landing spread moves the best one)
+    assert moved.centre_speed(A, F)[0] < plain.centre_speed(A, F)[0] - 0.02
+    assert abs(p1.landing[0] - lab.profile.cell.bucket("bucket1").range) < 0.02
+    assert abs(p0.landing[0] - lab.profile.cell.bucket("bucket1").range) < 0.02
 
 
 def test_the_cells_launch_file_feeds_the_plan(lab):
