@@ -4,7 +4,8 @@ the command that maximises it (``planner: flickctl``).
 P(success) = P(scoop) · P(clears the bar) · P(lands inside the opening), each from a model of its own:
 
 - :class:`ScoopModel`: measured scoop outcomes (the scoop map, ``calibration/<cell>/scoop.csv``, and every campaign
-  trial in a store) by object (else its shape class, else all) × approach speed × α_i; a Beta posterior per cell.
+  trial in a store) by object × approach speed × α_i, interpolated between the α_i measured; a Beta posterior whose
+  prior is the other objects measured near that α_i (its shape class first), uniform where none was.
 - :class:`TumbleModel`: the object's attitude along the flight, measured in placed flicks and moving-arm throws
   (``calibration/<cell>/tumble.csv``, ``bench/tumble.py``): pitch at release θ0, pitch rate ω and the release point,
   each a linear fit in (α_i, α_f, mass, arm speed), per object with enough flights of its own, else pooled, with the
