@@ -46,7 +46,9 @@ def wilson(k: int, n: int, z: float = 1.96) -> tuple[float, float]:
     d = 1 + z * z / n
     c = (p + z * z / (2 * n)) / d
     h = z * math.sqrt(p * (1 - p) / n + z * z / (4 * n * n)) / d
-    return max(0.0, c - h), min(1.0, c + h)
+    # at k = n (k = 0) the bound is exactly 1 (0); computed, c + h came out 0.99999999 and a bin of 70/70 at a mean
+    # prediction of 0.995 read "outside [0.948, 1.000]" (cell60, dev seed 24700)
+    return (0.0 if k == 0 else max(0.0, c - h)), (1.0 if k == n else min(1.0, c + h))
 
 
 def campaign_copy(src: Path, tmp: Path, seed: int, planner: str, trials: int | None) -> Path:

@@ -1,0 +1,32 @@
+"""cal16: bench/planners.py's reliability check reads a bin whose every trial landed right (Wilson's bound at k = n
+is exactly 1)."""
+
+from __future__ import annotations
+
+import importlib.util
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parent.parent
+
+
+def _bench():
+    spec = importlib.util.spec_from_file_location("bench_planners", ROOT / "bench" / "planners.py")
+    assert spec is not None and spec.loader is not None
+    mod = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(mod)
+    return mod
+
+
+def test_wilson_bounds_are_exact_at_all_and_none():
+    b = _bench()
+    for n in (10, 20, 70, 350):
+        assert b.wilson(n, n)[1] == 1.0
+        assert b.wilson(0, n)[0] == 0.0
+    lo, hi = b.wilson(29, 30)
+    assert 0.8 < lo < hi < 0.995
+
+
+def test_a_bin_of_all_in_at_a_mean_that_rounds_to_all_reads_inside():
+    # 70 trials predicted 0.995 on average (the mean's count rounds to 70): 70/70 is inside
+    rows = [r for r in _bench().reliability([(0.995, True)] * 70) if r.startswith("| 0.99")]
+    assert len(rows) == 1 and rows[0].split("|")[6].strip() == "yes"
