@@ -134,3 +134,17 @@ def test_the_seeds_speed_spread_is_counted_once(cell60):
     once = np.median(np.abs(b.clearance[sel] - a.clearance[sel]))
     twice = np.median(np.abs(c.clearance[sel] - a.clearance[sel]))
     assert twice > 0.002 and once < 0.7 * twice
+
+
+# --- P(lands in the opening) --------------------------------------------------------------------------------------
+def test_the_calibration_flicks_own_scatter_is_not_counted_twice_in_the_landing_spread(lab):
+    # the local fit's cross-fitted range residual s_r holds each calibration flick's own trial-to-trial scatter
+    # (measured 1.27-2.02 cm, SPREAD flick_range_m), which land_m counts already for the throw
+    model = load_model(lab, required=True)
+    fm = odds.ForwardModel(lab.profile, "disc24", model.flights, tumble=None, scoop=None).for_bucket("bucket1")
+    ai, af = np.radians([38.0, 34.0, 30.0]), np.radians([-10.0, -10.0, -5.0])
+    f = fm.evaluate(ai, af, np.zeros(3), np.full(3, 0.5))
+    _, s_r = fm.fit_spread(ai, af)
+    expect = np.sqrt(odds.SPREAD["land_m"] ** 2 + np.maximum(s_r ** 2 - odds.SPREAD["flick_range_m"] ** 2, 0.0))
+    assert f.sigma_land == pytest.approx(expect, rel=1e-9)
+    assert np.all(f.sigma_land < np.sqrt(odds.SPREAD["land_m"] ** 2 + s_r ** 2) - 1e-4)
