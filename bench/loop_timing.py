@@ -1,11 +1,19 @@
 """Loop timing of the hardware backend: the emulated cell paced in real time at 500 Hz for full throws.
 
-The real drivers (CAN Simple on a python-can virtual bus, the RTDE stand-in's waitPeriod, the IR sensor on a
-pseudo-terminal) and the pybullet plant behind them run in one process, so a period holds the controller, the
-drivers and one plant step. Prints period p50/p99/max, jitter (p99 − nominal) and missed deadlines (> 1.5 x 2 ms).
-Goal (hardware issue): p99 jitter <= 0.5 ms and < 0.1 % missed.  Usage: python bench/loop_timing.py [--throws N]
+Default mode (``--throws N``): N throws of disc24 (25 deg / -10 deg, ``--arm-speed`` 0.85 m/s: the emulator's
+acceptance throw into bucket 1, tests/test_hardware_emulator.py) through the real drivers against the emulated
+cell in real time. The host process runs the drivers (CAN Simple over python-can, URArm over the real ur_rtde to
+the fake UR controller, the IR sensor on a pseudo-terminal) and the controller; the cell's devices (the pybullet
+plant, the ODrive axes, the sensor's emitting side) run in a process of their own beside it on their own 2 ms clock
+(flickctl/hardware/emulated/devices.py), as a cell's devices run beside its host. Prints, per throw and in total,
+the host's period p50/p99/max, jitter (p99 - nominal) and missed deadlines (> 1.5 x 2 ms), and the devices
+process's own cycles: period p50/p99 (start to start), what a cycle cost (p50/p99, of it the plant's step), how
+many overran the 2 ms period and how many were dropped after it fell behind, so a reader can tell the host's misses
+from the world's. Then the simulator's throw at each seed, for the outcome and the landing (acceptance of the
+lockstep path: same outcome, landing within 2 cm). Goal (hardware issue): p99 jitter <= 0.5 ms and < 0.1 % missed.
 A throw the watchdog trips is reported as aborted with its reason, and each later throw as refused (the finger
 stays e-stopped on that connection, see :func:`timed_throws`); the figures cover the throws that ran.
+Usage: python bench/loop_timing.py [--throws N] [--arm-speed V]
 
 ``--fake-ur N``: instead, N periods of the arm's loop alone through the *real* ur_rtde library against the fake UR
 controller (flickctl/hardware/emulated/fake_ur.py, its own process, 2 ms cycles), paced as on a cell by the
@@ -281,6 +289,8 @@ def fake_ur(n: int, nagle: bool = False, realtime: bool = False) -> None:
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__)
     ap.add_argument("--throws", type=int, default=3)
+    ap.add_argument("--arm-speed", type=float, default=0.85, help="the throws' arm speed [m/s] (0.85: the "
+                    "emulator's acceptance throw into bucket 1)")
     ap.add_argument("--fake-ur", type=int, default=0, metavar="N")
     ap.add_argument("--nagle", action="store_true", help="with --fake-ur: leave ur_rtde's sockets as it opens them "
                     "(Nagle's algorithm on, TCP_NODELAY not set: the figure before rt19)")
@@ -290,52 +300,125 @@ def main() -> None:
     if args.fake_ur:
         fake_ur(args.fake_ur, nagle=args.nagle, realtime=args.realtime)
         return
+    emulated_throws(args.throws, args.arm_speed)
+
+
+def _uptime() -> str:
+    import os
+
+    one, five, fifteen = os.getloadavg()
+    return f"load average {one:.2f}, {five:.2f}, {fifteen:.2f} on {os.cpu_count()} CPUs"
+
+
+def devices_line(f: dict, deadline_ms: float) -> str:
+    """The devices process's own cycles (RealtimeCell.cycle_figures): period start to start, cost, the plant's step,
+    cycles that overran the 2 ms period, cycles dropped after falling behind."""
+    began, ended = np.asarray(f["began"]), np.asarray(f["ended"])
+    if len(began) < 2:
+        return "devices process: fewer than 2 cycles logged"
+    per = np.diff(began) * 1e3
+    work = (ended - began) * 1e3
+    step = np.asarray(f["step"]) * 1e3
+    over = int((work > 2.0).sum())
+    late = int((per > deadline_ms).sum())
+    drives = np.diff(np.asarray(f["drives_at"])) * 1e3
+    drives_part = (f"; the drives' telemetry every p50 {np.percentile(drives, 50):.3f} p99 "
+                   f"{np.percentile(drives, 99):.3f} max {drives.max():.3f} ms ({int((drives > deadline_ms).sum())} "
+                   f"gaps > {deadline_ms:g} ms)" if len(drives) > 1 else "")
+    return (f"devices process: {len(began)} cycles, period p50 {np.percentile(per, 50):.3f} p99 "
+            f"{np.percentile(per, 99):.3f} max {per.max():.3f} ms ({late} > {deadline_ms:g} ms); cycle cost p50 "
+            f"{np.percentile(work, 50):.3f} p99 {np.percentile(work, 99):.3f} ms, of it the plant's step p50 "
+            f"{np.percentile(step, 50):.3f} p99 {np.percentile(step, 99):.3f} ms; overran 2 ms: {over} "
+            f"({100 * over / len(work):.1f} %); dropped after falling behind: {f['dropped']}; telemetry frames the "
+            f"host's socket refused: {f['frames_dropped']}" + drives_part)
+
+
+def emulated_throws(n: int, arm_speed: float) -> None:
+    """The default mode (see the module docstring)."""
+    from flickctl.sim.plant import BulletPlant
+
     lp = load_profile("profiles/lab.yaml")
     hw = load_hardware("hardware/cell.yaml")
+    deadline_ms = hw.watchdog.deadline_factor * 2.0
+    params = ThrowParams(math.radians(25), math.radians(-10), arm_speed)
+    print(f"before: {_uptime()}")
     cell = EmulatedCell(lp.profile, hw, noise=NoiseModel.default(), realtime=True)
+    figures: list[dict] = []
+    results: list = []
     try:
-        periods, missed, refused = timed_throws(cell, lp, args.throws)
+        periods, missed, refused = timed_throws(
+            cell, lp, n, params=params, after=lambda: figures.append(cell.cycle_figures()), results=results,
+            out=lambda line: print(line + (f"\n  {devices_line(figures[-1], deadline_ms)}" if figures and
+                                           line.startswith("throw") and "refused" not in line else "")))
     finally:
         cell.close()
-    if not periods:
-        print(f"\nno period measured: {refused} of {args.throws} throws refused")
-        return
-    a = np.asarray(periods) * 1e3
-    p50, p99 = np.percentile(a, 50), np.percentile(a, 99)
-    share = missed / len(a)
-    print(f"\nperiods {len(a)}: p50 {p50:.3f} ms  p99 {p99:.3f} ms  max {a.max():.3f} ms  "
-          f"jitter(p99 - 2 ms) {p99 - 2.0:.3f} ms  missed {missed} ({100 * share:.2f} %)"
-          + (f"; {refused} of {args.throws} throws refused" if refused else ""))
-    ok = (p99 - 2.0) <= 0.5 and share < 0.001
-    print(f"goal p99 jitter <= 0.5 ms and < 0.1 % missed: {'met' if ok else 'NOT met'}")
+    print(f"after: {_uptime()}")
+    if periods:
+        a = np.asarray(periods) * 1e3
+        p50, p99 = np.percentile(a, 50), np.percentile(a, 99)
+        share = missed / len(a)
+        print(f"\nhost loop, periods {len(a)}: p50 {p50:.3f} ms  p99 {p99:.3f} ms  max {a.max():.3f} ms  "
+              f"jitter(p99 - 2 ms) {p99 - 2.0:.3f} ms  missed {missed} ({100 * share:.2f} %)"
+              + (f"; {refused} of {n} throws refused" if refused else ""))
+        ok = (p99 - 2.0) <= GOAL_JITTER_MS and share < GOAL_MISSED
+        print(f"goal p99 jitter <= {GOAL_JITTER_MS} ms and < {100 * GOAL_MISSED:g} % missed: {'met' if ok else 'NOT met'}")
+        merged = {k: [x for f in figures for x in f[k]] for k in ("began", "ended", "step", "drives_at")}
+        merged.update(dropped=sum(f["dropped"] for f in figures), frames_dropped=sum(f["frames_dropped"]
+                                                                                     for f in figures))
+        print("all throws' " + devices_line(merged, deadline_ms))
+    else:
+        print(f"\nno period measured: {refused} of {n} throws refused")
+    print("\nthe simulator at the same seeds (the lockstep path's acceptance: same outcome, landing within 2 cm):")
+    for seed, r in results:
+        with BulletPlant(lp.profile, noise=NoiseModel.default()) as plant:
+            sim = throw_once(plant, lp, "disc24", params, seed).outcome
+        emu = r.outcome
+        dx = (f"{100 * (emu.landing_x_m - sim.landing_x_m):+.1f} cm" if emu.landing_x_m is not None
+              and sim.landing_x_m is not None else "n/a")
+        print(f"  seed {seed}: simulator {sim.outcome} {sim.bucket or ''} at x {sim.landing_x_m or float('nan'):.3f} m; "
+              f"real time {emu.outcome} {emu.bucket or ''} at x {emu.landing_x_m or float('nan'):.3f} m "
+              f"(landing {dx})")
 
 
-def timed_throws(cell, lp, n: int, out=print) -> tuple[list[float], int, int]:
+def timed_throws(cell, lp, n: int, out=print, *, params: ThrowParams | None = None, after=None,
+                 results: list | None = None) -> tuple[list[float], int, int]:
     """``n`` throws of disc24 on one connection of ``cell``'s backend, one line each through ``out``; returns the
-    periods of every throw that ran, their missed deadlines, and how many throws the backend refused. A throw that
+    periods of every throw that ran, their missed deadlines and how many throws the backend refused; ``results``
+    (a list) gets the (seed, ThrowResult) of those that ran. ``after()`` runs after each throw that ran, before its
+    line. A throw that
     trips the watchdog is reported as aborted with its reason; the backend's policy then keeps the finger e-stopped
     on that connection (HardwareBackend._trip: reset refuses, naming the trip, until the cell is connected again),
     so each later throw is reported as refused with that reason: the bench does not reconnect, as ``flickctl throw``
     does not (it stops the run there)."""
     from flickctl.errors import BackendError
 
+    params = params or ThrowParams(math.radians(25), math.radians(-10), 0.6)
     periods: list[float] = []
+    results = [] if results is None else results
     missed = refused = 0
     backend = cell.make_backend()
     with backend:
         for seed in range(n):
             try:
-                r = throw_once(backend, lp, "disc24", ThrowParams(math.radians(25), math.radians(-10), 0.6), seed)
+                r = throw_once(backend, lp, "disc24", params, seed)
             except BackendError as e:
                 refused += 1
                 out(f"throw {seed}: refused    ({e.message})")
                 continue
+            if after is not None:
+                after()
+            results.append((seed, r))
             periods.extend(backend.timing.periods)
             missed += backend.timing.missed
+            t = backend.timing.summary()
             why = f" ({r.outcome.abort_reason})" if r.outcome.abort_reason else ""
-            out(f"throw {seed}: {r.outcome.outcome:10s} {len(backend.timing.periods)} periods, "
-                f"{backend.timing.missed} missed{why}")
+            where = (f" {r.outcome.bucket or ''} at x {r.outcome.landing_x_m:.3f} m"
+                     if r.outcome.landing_x_m is not None else "")
+            out(f"throw {seed}: {r.outcome.outcome:10s}{where} {len(backend.timing.periods)} periods, "
+                f"{backend.timing.missed} missed, p50 {t['p50_ms'] or float('nan'):.3f} p99 "
+                f"{t['p99_ms'] or float('nan'):.3f} ms{why}")
     return periods, missed, refused
+
 
 if __name__ == "__main__":
     main()

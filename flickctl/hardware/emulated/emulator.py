@@ -168,7 +168,16 @@ class EmulatedAxis:
 
 
 class EmulatedCell(_TxSwitch):
-    """The devices of a cell around one pybullet plant. ``make_backend()`` gives the real hardware backend on it."""
+    """The devices of a cell around one pybullet plant. ``make_backend()`` gives the real hardware backend on it.
+    ``realtime=True`` gives a :class:`~flickctl.hardware.emulated.devices.RealtimeCell` (a subclass): the devices in
+    a process of their own, cycling on their own 2 ms clock beside the host's loop."""
+
+    def __new__(cls, *args: Any, realtime: bool = False, **kwargs: Any) -> EmulatedCell:
+        if realtime and cls is EmulatedCell:
+            from flickctl.hardware.emulated.devices import RealtimeCell
+
+            return super().__new__(RealtimeCell)
+        return super().__new__(cls)
 
     def __init__(self, profile: Profile, hw: HardwareConfig, *, noise=None, settings=None, realtime: bool = False,
                  faults: tuple[Fault, ...] = ()):
@@ -469,13 +478,18 @@ def _cell_arm_type():
 
         def wait_period(self, token: object) -> float:
             if self.cell.realtime:
-                # the devices' side of the period runs inside it (as a cell's devices run while the host waits),
-                # then the rest of the period is waited out: the period measured is everything the loop costs
-                self.cell.period()
+                # the devices cycle in their own process beside the host (.devices), as a cell's devices do: the
+                # period is the host's own work and the wait for the controller's next package
+                self.cell.host_period()
                 return super().wait_period(token)
             if self._io is not None:
                 self._io.wait_idle(self.stall_s)  # the period's command is on its way to the controller
             return float(self.cell.period())
+
+        def command_speed_x(self, v_mps: float, accel_mps2: float) -> None:
+            if self.cell.realtime:
+                self.cell.go()  # the first speed command of a throw lets the held world run (.devices)
+            super().command_speed_x(v_mps, accel_mps2)
 
     return CellArm
 

@@ -852,12 +852,49 @@ _ACTIONS = ("freeze", "unfreeze", "drop_link", "restore_link", "set_tcp", "text_
             "free_run", "set_stalled")
 
 
+PLANT_REQUEST = struct.Struct("<dd")
+"""A plant link's request: the TCP's position [m] along the axis and its speed [m/s] (the outside model's step)."""
+PLANT_REPLY = struct.Struct("<d?d")
+"""Its answer: the speed the controller commands the TCP to reach [m/s], whether a speed command runs (a ``speedl``
+is held: False after a stop, a kick or before the first ``speedL``), and the controller time [s]."""
+
+
+def _serve_plant_link(ur: FakeURController, sock: socket.socket) -> None:
+    """The plant link (the emulated cell's devices process in real time, :mod:`.devices`): one SOCK_SEQPACKET
+    request per step of the outside model, set the TCP and answer with what the controller commands; a binary
+    packet each way, so a round trip costs what the two processes' wake-ups cost, not a JSON parse. Ends when the
+    other side closes."""
+    while True:
+        try:
+            data = sock.recv(PLANT_REQUEST.size)
+        except OSError:
+            return
+        if len(data) != PLANT_REQUEST.size:
+            return  # the other side closed (b"") or sent garbage: the link is over
+        x, v = PLANT_REQUEST.unpack(data)
+        with ur._lock:
+            speed = ur.set_tcp(x, v)
+            reply = PLANT_REPLY.pack(speed, ur._speed_on, ur.time_s)
+        try:
+            sock.send(reply)
+        except OSError:
+            return
+
+
 def _serve(kwargs: dict) -> None:
-    """The child's side: JSON lines on stdin (requests) and stdout (answers)."""
+    """The child's side: JSON lines on stdin (requests) and stdout (answers); ``plant_link_fd``: a SOCK_SEQPACKET
+    socket inherited from the parent for :func:`_serve_plant_link`, served by a thread of its own."""
     import json
     import sys
 
+    plant_fd = kwargs.pop("plant_link_fd", None)
     ur = FakeURController(**kwargs)
+    plant_thread = None
+    if plant_fd is not None:
+        plant_sock = socket.socket(fileno=int(plant_fd))
+        plant_thread = threading.Thread(target=_serve_plant_link, args=(ur, plant_sock), daemon=True,
+                                        name="fake-ur-plant-link")
+        plant_thread.start()
     out = sys.stdout
     out.write(json.dumps(["ready", ur.host]) + "\n")
     out.flush()
@@ -883,6 +920,13 @@ def _serve(kwargs: dict) -> None:
             out.flush()
     finally:
         ur.close()
+        if plant_thread is not None:
+            try:
+                plant_sock.shutdown(socket.SHUT_RDWR)
+            except OSError:
+                pass
+            plant_thread.join(timeout=1.0)
+            plant_sock.close()
 
 
 class FakeURProcess:
@@ -891,14 +935,21 @@ class FakeURProcess:
     ``ur.drop_link()``, ``ur.restore_link()``, ``ur.set_tcp(x, v)``; run a lockstep cycle with ``ur.cycle_begin()``
     and ``ur.cycle_end(x, v)``. ``with FakeURProcess() as ur:`` closes it."""
 
-    def __init__(self, **kwargs):
+    def __init__(self, *, plant_link: socket.socket | None = None, **kwargs):
+        """``kwargs``: :class:`FakeURController`'s; ``plant_link``: one end of a SOCK_SEQPACKET socket pair that the
+        child serves as a plant link (:func:`_serve_plant_link`; the caller keeps and closes its own copy)."""
         import json
         import subprocess
         import sys
 
         self._json = json
+        fds: tuple[int, ...] = ()
+        if plant_link is not None:
+            fds = (plant_link.fileno(),)
+            kwargs = {**kwargs, "plant_link_fd": plant_link.fileno()}
         self._proc = subprocess.Popen([sys.executable, "-m", "flickctl.hardware.emulated.fake_ur", json.dumps(kwargs)],
-                                      stdin=subprocess.PIPE, stdout=subprocess.PIPE, text=True, bufsize=1)
+                                      stdin=subprocess.PIPE, stdout=subprocess.PIPE, text=True, bufsize=1,
+                                      pass_fds=fds)
         line = self._proc.stdout.readline()
         if not line:
             self._proc.kill()

@@ -87,13 +87,15 @@ class URLink:
                  "disconnect", "getActualTCPPose", "setWatchdog")
 
     def __init__(self, *, axis: Sequence[float] = (1.0, 0.0, 0.0), origin: Sequence[float] = (0.0, 0.0, 0.0),
-                 x0: float = 0.0, external_tcp: bool = False, lockstep: bool = True):
+                 x0: float = 0.0, external_tcp: bool = False, lockstep: bool = True, plant_link: Any = None):
+        """``plant_link``: one end of a SOCK_SEQPACKET socket pair the fake serves as its plant link (the emulated
+        cell's devices process drives the TCP over the other end, :mod:`.devices`)."""
         self.lockstep = bool(lockstep)
         n = sum(float(c) ** 2 for c in axis) ** 0.5
         self._axis = tuple(float(c) / n for c in axis)
         self._origin = tuple(float(c) for c in origin)
         self.fake = FakeURProcess(axis=list(axis), origin=list(origin), x0=float(x0), lockstep=self.lockstep,
-                                  external_tcp=bool(external_tcp))
+                                  external_tcp=bool(external_tcp), plant_link=plant_link)
         self.host = self.fake.host
         self._refused: dict[str, str] = {}
         self.calls: collections.deque[tuple] = collections.deque(maxlen=2000)  # the ur_rtde calls made, newest last
@@ -245,6 +247,11 @@ class URLink:
         until ur_rtde's receive interface reports the new position, so that the host's first read of the throw sees
         it (the package that carries it leaves within a cycle). Returns False if it did not arrive in time."""
         self.fake.set_tcp(x, v)
+        return self.wait_tcp(x, timeout_s)
+
+    def wait_tcp(self, x: float, timeout_s: float = PLACE_WAIT_S) -> bool:
+        """Wait until ur_rtde's receive interface reports the TCP at ``x`` (placed by whoever drives the fake's
+        TCP); False if it did not within ``timeout_s``."""
         r = self._receive
         if r is None or not self.link_up:
             return True

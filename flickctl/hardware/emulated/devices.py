@@ -1,0 +1,723 @@
+"""The emulated cell in real time: its devices in a process of their own, beside the host's, as a cell's devices run.
+
+On a cell, the drives, the arm's controller, the sensor and the physical world run beside the host: the host's 2 ms
+period holds the controller, the drivers and the wait for the arm's next data package, nothing else. The emulated
+cell on its virtual clock runs the devices' side inside the host's period (lockstep, :mod:`.emulator`); in real time
+that put the pybullet plant's step (8 substeps, about 1.5 ms of a loaded core) inside the host's period and missed
+most deadlines. So ``EmulatedCell(..., realtime=True)`` is a :class:`RealtimeCell`:
+
+* **the devices process** (``python -m flickctl.hardware.emulated.devices``, :class:`_DevicesWorld`) owns the pybullet
+  plant, the emulated ODrive axes (:class:`~.emulator.EmulatedAxis`), the IR sensor's emitting side (the pty's master,
+  :class:`~.ir_sensor.EmulatedIRSensor`) and the plant's link to the fake UR controller. It cycles on its own 2 ms
+  clock (as the fake UR does): take the CAN frames that arrived, tick the axes, step the plant with the axes'
+  setpoints and gains and the arm speed the controller commands, publish the plant's TCP to the fake UR (one
+  binary round trip over the fake's plant link, which answers with the commanded speed), send the axes' telemetry
+  and the sensor's frame;
+* **the host process** keeps the real drivers (FingerMotors over python-can, URArm over the real ur_rtde to the fake
+  UR, IRSensor on the pty) and thin adapters: :class:`DevicesBus`, a python-can bus whose frames cross to the
+  devices process over a SOCK_SEQPACKET socket pair (one packet per frame), and the world the backend asks
+  (``reset(setup)``, ``object_in_flight()``, ``flight``: requests over a control connection).
+
+Between a throw's reset and the host's first speed command the world holds at the throw's start (the devices keep
+cycling: telemetry, sensor frames), as a cell's arm at the end of its run-up holds its speed until the throw's first
+command; until the controller runs a speed command of the throw the plant's arm keeps the throw's start speed (the
+run-up's last ``speedl`` is still held on a cell). After the throw the world runs on until the next reset.
+
+Faults (:class:`~.emulator.Fault`) run on the virtual clock only: a real-time cell refuses them; ``can_tx_error``
+(every host send raises ``CanOperationError``) works, as it is the host side's. A devices process that dies
+(crash, kill) closes its sockets: the host's next CAN read raises ``CanOperationError`` naming the exit (the
+backend's CAN-failure stop), a request to the world a :class:`BackendError`. The devices process runs in its own
+session (a terminal's Ctrl-C reaches the host only, which stops the cell with its devices alive and then closes
+them) and exits when the host's end of the control connection closes (the host exited).
+"""
+
+from __future__ import annotations
+
+import collections
+import functools
+import math
+import os
+import select
+import signal
+import socket
+import struct
+import subprocess
+import sys
+import threading
+import time
+from typing import Any
+
+from flickctl.errors import BackendError
+from flickctl.hardware.emulated.emulator import EmulatedCell
+
+__all__ = ["RealtimeCell", "DevicesProcess", "CYCLE_S"]
+
+CYCLE_S = 0.002
+"""The devices' cycle: the plant's control period (500 Hz, what the ODrives' cyclic messages and the UR's RTDE
+packages run at on the lab cell)."""
+MAX_BEHIND_S = 0.02
+"""A devices process more than this far behind its clock (descheduled) drops the backlog instead of stepping it in a
+burst (10 cycles: a burst that long would feed the host 10 periods' telemetry at once)."""
+SPIN_S = 0.0003
+"""The last 0.3 ms before a cycle is due are busy-waited (a sleep wakes up to a few hundred microseconds late on a
+loaded machine), as the fake UR's cycle thread does."""
+FRAME = struct.Struct("<IBB8s")
+"""One CAN frame between the processes: arbitration id, flags (1 remote, 2 extended id), DLC, 8 data bytes."""
+START_TIMEOUT_S = 60.0
+"""How long the devices process may take to start (an interpreter, pybullet, the profile) on a loaded machine."""
+RESET_TIMEOUT_S = 60.0
+"""How long a world reset (pybullet rebuilds the cell's bodies) may take on a loaded machine."""
+REQUEST_TIMEOUT_S = 10.0
+"""Any other request to the devices process: answered between two cycles (well under 10 s unless it hangs)."""
+CYCLE_LOG = 60_000
+"""The devices' own cycle figures kept: the last 2 minutes of cycles."""
+SOCKET_BUFFER = 1 << 20
+"""The CAN socket pair's send buffers (asked; the kernel caps it at net.core.wmem_max): frames queued while the host
+does not read (before a throw) are dropped past it, as a CAN controller's receive queue overflows."""
+SWITCH_INTERVAL_S = 0.0002
+"""The devices process's GIL switch interval (Python's default is 5 ms): see :class:`_DevicesWorld`."""
+ONE_WAY = frozenset({"go"})
+"""Requests the devices process does not answer (the host must not wait in its control period)."""
+
+
+def _pack(arb: int, data: bytes, *, remote: bool = False, extended: bool = False, dlc: int | None = None) -> bytes:
+    return FRAME.pack(arb, (1 if remote else 0) | (2 if extended else 0), len(data) if dlc is None else dlc,
+                      bytes(data))
+
+
+def _unpack(packet: bytes) -> tuple[int, int, int, bytes]:
+    arb, flags, dlc, data = FRAME.unpack(packet)
+    return arb, flags, dlc, data[:min(dlc, 8)]
+
+
+# ----------------------------------------------------------------------------------------------------------------------
+# the host's side
+
+
+@functools.cache
+def _devices_bus_type():
+    """The host's CAN bus to the devices process (python-can imported on first use: the hardware extra is optional)."""
+    import can
+
+    class DevicesBus(can.BusABC):
+        """A python-can bus whose frames cross to the emulated cell's devices process, one SOCK_SEQPACKET packet
+        each. ``send`` never blocks (a full socket is python-can's ``CanOperationError("Transmit buffer full")``);
+        ``recv`` waits with ``select``. Sends raise ``CanOperationError`` while the cell sets ``can_tx_error``.
+        A devices process that has exited shows as ``CanOperationError`` naming the exit. The socket is the cell's:
+        ``shutdown`` leaves it open for the next connection's bus."""
+
+        def __init__(self, cell: RealtimeCell, sock: socket.socket):
+            self._cell = cell
+            self._sock = sock
+            self.channel_info = f"emulated devices process (pid {cell.devices.pid}), CAN over a socket pair"
+            super().__init__(channel=f"flickctl-devices-{cell.devices.pid}")
+
+        def send(self, msg, timeout=None) -> None:
+            if self._is_shutdown:
+                raise can.CanOperationError("the bus is shut down")
+            error = self._cell.can_tx_error
+            if error is not None:
+                raise can.CanOperationError(error)
+            packet = _pack(msg.arbitration_id, bytes(msg.data), remote=msg.is_remote_frame,
+                           extended=msg.is_extended_id, dlc=msg.dlc)
+            try:
+                self._sock.send(packet, socket.MSG_DONTWAIT)
+            except BlockingIOError:
+                raise can.CanOperationError("Transmit buffer full (the devices process does not read)") from None
+            except OSError as e:
+                raise can.CanOperationError(f"{self._cell.devices.exit_reason()} ({e.strerror})") from None
+
+        def _recv_internal(self, timeout):
+            try:
+                ready, _, _ = select.select([self._sock], [], [], timeout)
+                if not ready:
+                    return None, False
+                packet = self._sock.recv(FRAME.size, socket.MSG_DONTWAIT)
+            except BlockingIOError:
+                return None, False
+            except (OSError, ValueError) as e:  # ValueError: the socket was closed under us
+                raise can.CanOperationError(f"{self._cell.devices.exit_reason()} ({e})") from None
+            if not packet:  # the other end closed: the devices process is gone
+                raise can.CanOperationError(self._cell.devices.exit_reason())
+            arb, flags, dlc, data = _unpack(packet)
+            msg = can.Message(timestamp=time.time(), arbitration_id=arb, is_extended_id=bool(flags & 2),
+                              is_remote_frame=bool(flags & 1), dlc=dlc, data=b"" if flags & 1 else data,
+                              channel=self.channel_info)
+            return msg, False
+
+    return DevicesBus
+
+
+class DevicesProcess:
+    """The handle on the devices process: start it, ask it (``request``), tell it (one-way ``go``), close it.
+    Requests come from one thread at a time (a lock keeps them whole); each waits for its answer while watching the
+    process, so a process that died is a :class:`BackendError` naming its exit, never a hang."""
+
+    def __init__(self, init: dict, *, ctrl: socket.socket, child_fds: tuple[int, int, int]):
+        from multiprocessing.connection import Connection
+
+        self._lock = threading.Lock()
+        self._broken: str | None = None
+        self._closed = False
+        self._proc = subprocess.Popen(
+            [sys.executable, "-m", "flickctl.hardware.emulated.devices", *map(str, child_fds)],
+            pass_fds=child_fds, stdin=subprocess.DEVNULL, start_new_session=True)
+        self.pid = self._proc.pid
+        self._conn = Connection(ctrl.detach())
+        try:
+            self._conn.send(init)
+            self.info = self._answer("start", START_TIMEOUT_S)
+        except BaseException:
+            self.close()
+            raise
+
+    def exit_reason(self) -> str:
+        """What became of the process, in words (it may still be running)."""
+        try:
+            rc = self._proc.wait(timeout=0.2)  # its sockets close as it exits, a moment before it can be reaped
+        except subprocess.TimeoutExpired:
+            return f"the emulated cell's devices process (pid {self.pid}) stopped answering"
+        if rc < 0:
+            try:
+                name = signal.Signals(-rc).name
+            except ValueError:
+                name = f"signal {-rc}"
+            return f"the emulated cell's devices process (pid {self.pid}) was killed by {name}"
+        return f"the emulated cell's devices process (pid {self.pid}) exited with code {rc}"
+
+    def _answer(self, op: str, timeout_s: float) -> Any:
+        deadline = time.monotonic() + timeout_s
+        try:
+            while not self._conn.poll(0.05):
+                if self._proc.poll() is not None:
+                    raise BackendError(f"{self.exit_reason()} (while it was to answer {op!r})")
+                if time.monotonic() > deadline:
+                    self._broken = f"it did not answer {op!r} within {timeout_s:g} s"
+                    raise BackendError(f"the emulated cell's devices process (pid {self.pid}) did not answer {op!r} "
+                                       f"within {timeout_s:g} s")
+            status, value = self._conn.recv()
+        except (EOFError, OSError):
+            self._broken = self.exit_reason()
+            raise BackendError(f"{self._broken} (while it was to answer {op!r})") from None
+        except BaseException:  # Ctrl-C mid-request: the answer would arrive to the next request
+            self._broken = f"a request ({op!r}) was interrupted"
+            raise
+        if status != "ok":
+            raise BackendError(f"the emulated cell's devices process failed at {op!r}: {value}")
+        return value
+
+    def _send(self, op: str, args: tuple) -> None:
+        if self._closed:
+            raise BackendError("the emulated cell's devices process is closed")
+        if self._broken is not None:
+            raise BackendError(f"the link to the emulated cell's devices process is broken: {self._broken}")
+        try:
+            self._conn.send((op, args))
+        except OSError:
+            self._broken = self.exit_reason()
+            raise BackendError(f"{self._broken} (while it was sent {op!r})") from None
+
+    def request(self, op: str, *args: Any, timeout_s: float = REQUEST_TIMEOUT_S) -> Any:
+        with self._lock:
+            self._send(op, args)
+            if op in ONE_WAY:
+                return None
+            return self._answer(op, timeout_s)
+
+    @property
+    def alive(self) -> bool:
+        return self._proc.poll() is None
+
+    def kill(self) -> None:
+        """Kill the process now (tests: a devices process that crashes mid-throw)."""
+        self._proc.kill()
+
+    def close(self, timeout_s: float = 5.0) -> None:
+        """Ask the process to stop, wait for it (``timeout_s``), kill it if it does not; idempotent."""
+        if self._closed:
+            return
+        self._closed = True
+        if self._proc.poll() is None and self._broken is None:
+            try:
+                with self._lock:
+                    self._conn.send(("close", ()))
+            except OSError:
+                pass
+        try:
+            self._conn.close()  # EOF on its side: it exits even if it missed the request
+        except OSError:
+            pass
+        try:
+            self._proc.wait(timeout=timeout_s)
+        except subprocess.TimeoutExpired:
+            self._proc.kill()
+            self._proc.wait()
+
+
+class _RemotePlant:
+    """What the host knows of the devices process's plant: its settings (the backend records the fidelity). The
+    plant itself is in the other process: anything else (a camera) is refused with the reason."""
+
+    def __init__(self, settings):
+        self.settings = settings
+
+    def __getattr__(self, name: str):
+        raise BackendError(f"the emulated cell's plant runs in its devices process in real time; {name!r} is not "
+                           "reachable from the host (e.g. --video needs --emulate without --realtime)",
+                           field="--realtime")
+
+
+_FLIGHT_FIELDS = frozenset({"release_t", "landing_t", "landing_body", "landing_pos", "samples", "max_z",
+                            "last_finger_contact_t"})
+
+
+class _RemoteFlight:
+    """The plant's :class:`~flickctl.sim.plant.FlightRecord` as the devices process has it. Reading a field fetches
+    the whole record once and keeps it until the host's next period or request to the world (so that the fields a
+    measurement reads come from one snapshot)."""
+
+    def __init__(self, cell: RealtimeCell):
+        self._cell = cell
+
+    def __getattr__(self, name: str):
+        if name in _FLIGHT_FIELDS:
+            return getattr(self._cell._flight_snapshot(), name)
+        raise AttributeError(name)
+
+
+class _SensorPort:
+    """The host's view of the emulated IR sensor: the pty its driver opens (the emitting side is the devices')."""
+
+    def __init__(self, port: str):
+        self.port = port
+
+
+class RealtimeCell(EmulatedCell):
+    """``EmulatedCell(..., realtime=True)``: the devices in their own process (see the module docstring). The same
+    interface for the backend and the bench: ``make_backend()``, ``reset(setup)``, ``object_in_flight()``,
+    ``flight``, ``plant.settings``, ``rtde`` (the fake UR and ur_rtde, host side), ``now`` (wall time),
+    ``can_tx_error``, ``close()``; and :meth:`cycle_figures` (the devices' own cycles), ``devices`` (the process)."""
+
+    def __init__(self, profile, hw, *, noise=None, settings=None, realtime: bool = True, faults=()):
+        from flickctl.hardware.emulated.ur_link import URLink
+        from flickctl.sim.plant import PlantSettings
+
+        if faults:
+            raise BackendError("fault injection runs on the emulated cell's virtual clock only: in real time the "
+                               "devices run in their own process, which does not inject "
+                               f"{', '.join(sorted({f.kind for f in faults}))} (drop --realtime, or the faults)",
+                               field="faults")
+        if not realtime:
+            raise ValueError("RealtimeCell is the real-time emulated cell: realtime must be True")
+        self.profile = profile
+        self.hw = hw
+        self.realtime = True
+        self.faults = ()
+        self.frozen = False
+        self._wall0 = time.perf_counter()
+        self.plant = _RemotePlant(settings or PlantSettings())
+        self.flight = _RemoteFlight(self)  # type: ignore[assignment]
+        self._gen = 0  # bumped by every host period and world request: the flight snapshot's age
+        self._flight: tuple[int, Any] | None = None
+        self._go_pending = False
+        self._closed = False
+        self.devices: Any = None
+        self.rtde: Any = None
+        pairs = []
+        try:
+            ctrl_host, ctrl_child = socket.socketpair(socket.AF_UNIX, socket.SOCK_STREAM)
+            pairs += [ctrl_host, ctrl_child]
+            can_host, can_child = socket.socketpair(socket.AF_UNIX, socket.SOCK_SEQPACKET)
+            pairs += [can_host, can_child]
+            link_fake, link_dev = socket.socketpair(socket.AF_UNIX, socket.SOCK_SEQPACKET)
+            pairs += [link_fake, link_dev]
+            for s in (can_host, can_child):
+                s.setsockopt(socket.SOL_SOCKET, socket.SO_SNDBUF, SOCKET_BUFFER)
+            self._can_sock = can_host
+            self.rtde = URLink(axis=hw.arm.x_axis, origin=hw.arm.x_origin, external_tcp=True, lockstep=False,
+                               plant_link=link_fake)
+            s = profile.finger.sensor
+            init = {"profile": profile, "hw": hw, "noise": noise, "settings": self.plant.settings,
+                    "window": (s.window_min, s.window_max)}
+            self.devices = DevicesProcess(init, ctrl=ctrl_host,
+                                          child_fds=(ctrl_child.fileno(), can_child.fileno(), link_dev.fileno()))
+        except BaseException:
+            self._close_parts()
+            for p in pairs:
+                p.close()
+            raise
+        for p in (ctrl_child, can_child, link_fake, link_dev):  # the children have their copies
+            p.close()
+        self.sensor = _SensorPort(self.devices.info["sensor_port"])  # type: ignore[assignment]
+
+    # -- wiring the real drivers ---------------------------------------------------------------------------------
+    def host_bus(self):
+        return _devices_bus_type()(self, self._can_sock)
+
+    def period(self) -> float:
+        raise RuntimeError("in real time the emulated cell's devices cycle in their own process; period() is the "
+                           "virtual clock's")
+
+    # -- the world -------------------------------------------------------------------------------------------------
+    def reset(self, setup) -> None:
+        self._gen += 1
+        start = self.devices.request("reset", setup, timeout_s=RESET_TIMEOUT_S)
+        # the arm is where the plant starts it: the controller reports that position before the host's first read
+        if not self.rtde.wait_tcp(start["tcp_x"]):
+            raise BackendError("the emulated UR controller's start pose did not reach ur_rtde's receive interface "
+                               "(the link is down, or the machine is too loaded)")
+        self._go_pending = True
+
+    def go(self) -> None:
+        """The host's first speed command of the throw: the world, held at the throw's start since the reset, runs
+        from the devices' next cycle (one-way: the host's period does not wait for it)."""
+        if self._go_pending:
+            self._go_pending = False
+            self.devices.request("go")
+
+    def host_period(self) -> None:
+        """One of the host's periods went by (the flight snapshot is old)."""
+        self._gen += 1
+
+    def object_in_flight(self):
+        self._gen += 1
+        return self.devices.request("in_flight")
+
+    def _flight_snapshot(self):
+        if self._flight is None or self._flight[0] != self._gen:
+            self._flight = (self._gen, self.devices.request("flight"))
+        return self._flight[1]
+
+    def cycle_figures(self) -> dict:
+        """The devices' own cycles since the last reset's go: ``began``/``ended`` (wall times, perf_counter: the same
+        clock in every process), ``due`` (when each was due on the 2 ms clock), ``dropped`` (cycles skipped after
+        falling behind), ``frames_dropped`` (telemetry frames the host's full socket refused)."""
+        return self.devices.request("figures")
+
+    def unfreeze(self) -> None:
+        if self.frozen:
+            self.rtde.fake.unfreeze()
+            self.frozen = False
+
+    def _close_parts(self) -> None:
+        if self.devices is not None:
+            self.devices.close()
+        if self.rtde is not None:
+            self.rtde.close()
+        sock = getattr(self, "_can_sock", None)
+        if sock is not None:
+            sock.close()
+
+    def close(self) -> None:
+        if self._closed:
+            return
+        self._closed = True
+        self._close_parts()
+
+
+# ----------------------------------------------------------------------------------------------------------------------
+# the devices' side (the child process)
+
+
+class _DevicesWorld:
+    """The devices process: the plant, the axes, the sensor's emitting side and the plant's link to the fake UR (see
+    the module docstring). Three threads:
+
+    * **the drives** (:meth:`_drives_loop`, the ODrives' and the sensor's firmware): every :data:`CYCLE_S` of wall
+      time take the CAN frames that arrived, tick the axes (their watchdogs), send the axes' telemetry and the
+      sensor's frame of the world's latest state. On their own clock, as on a cell: a plant step that takes longer
+      than a cycle (the scoop's contacts: 2.2 ms p50 on this machine, with outliers of 5-10 ms) delays the world,
+      not the drives' cyclic messages, which the host's encoder watchdog would otherwise read as a silent drive;
+    * **the world** (the main thread, :meth:`run`): one plant step of 2 ms per 2 ms of wall time since the throw's
+      go, never ahead of the wall clock: step with the axes' latest setpoints and gains and the arm speed the fake UR
+      commands, publish the TCP to the fake (one round trip), and that is the new latest state. Behind by more than
+      :data:`MAX_BEHIND_S`, it drops the backlog (it runs slower than real time, it does not run in bursts);
+    * **the control connection** (:meth:`_control_loop`): the host's requests, answered at once where they read what
+      the world published (``in_flight``, ``figures``, ``go``), or handed to the world thread between two steps where
+      they touch the plant (``reset``, ``flight``).
+
+    pybullet holds the GIL through each ``stepSimulation`` call (one of the plant's 8 substeps, 0.15-0.3 ms), so
+    the process's switch interval is set to :data:`SWITCH_INTERVAL_S`: the drives' thread gets the GIL within a
+    substep of its due time instead of Python's default 5 ms."""
+
+    def __init__(self, init: dict, can_sock: socket.socket, link: socket.socket):
+        from flickctl.hardware.emulated.emulator import EmulatedAxis
+        from flickctl.hardware.emulated.ir_sensor import EmulatedIRSensor
+        from flickctl.sim.plant import BulletPlant
+
+        self.profile = init["profile"]
+        self.hw = init["hw"]
+        self.plant = BulletPlant(self.profile, settings=init["settings"], noise=init["noise"])
+        self.plant.connect()
+        self.axes = {m.node_id: EmulatedAxis(m) for m in self.hw.motors}
+        for ax in self.axes.values():
+            ax.watchdog_timeout_s = self.hw.watchdog.odrive_timeout
+        self.sensor = EmulatedIRSensor(window=init["window"])
+        self.can = can_sock
+        self.can.setblocking(False)
+        self.link = link
+        self.state: Any = None  # the world's latest state (replaced whole by the world thread)
+        self.setup: Any = None
+        self.running = False  # the world steps (after the host's go); before: held at the throw's start
+        self.go_at: float | None = None
+        self.steps = 0  # plant steps since the go
+        self.in_flight: bool | None = None
+        self.speed_seen = False
+        self.arm_speed = 0.0
+        self.frames_dropped = 0
+        self.dropped_cycles = 0
+        self.step_s = self.link_s = 0.0  # the last cycle's plant step and round trip to the fake UR [s]
+        self.cycles: collections.deque[tuple[float, ...]] = collections.deque(maxlen=CYCLE_LOG)
+        self.ticks: collections.deque[tuple[float, float]] = collections.deque(maxlen=CYCLE_LOG)
+        self.failed: BaseException | None = None  # what stopped a thread (the process then exits)
+        self._stop = threading.Event()
+        self._wake = threading.Event()  # the world thread has a job or a go
+        self._jobs: collections.deque[tuple[str, tuple, Any]] = collections.deque()
+        self._send_lock = threading.Lock()
+        self._drives = threading.Thread(target=self._guarded, args=(self._drives_loop,), name="devices-drives",
+                                        daemon=True)
+
+    def close(self) -> None:
+        self._stop.set()
+        if self._drives.is_alive():
+            self._drives.join(timeout=2.0)
+        self.sensor.close()
+        self.plant.disconnect()
+        for s in (self.can, self.link):
+            s.close()
+
+    def _guarded(self, loop) -> None:
+        try:
+            loop()
+        except BaseException as e:  # a dead thread: the whole process stops (the host sees it exit)
+            self.failed = e
+            self._stop.set()
+            self._wake.set()
+
+    # -- the drives' thread ----------------------------------------------------------------------------------------
+    def _drain(self) -> None:
+        from flickctl.hardware import odrive_can as oc
+
+        while True:
+            try:
+                packet = self.can.recv(FRAME.size)
+            except BlockingIOError:
+                return
+            if not packet:
+                raise EOFError("the host closed the CAN socket")
+            arb, flags, _, data = _unpack(packet)
+            if flags & 1:
+                continue  # cyclic telemetry is sent every cycle anyway
+            node, _ = oc.split_arbitration_id(arb)
+            axis = self.axes.get(node)
+            if axis is not None:
+                axis.handle(arb, data)
+
+    def _emit(self, s) -> None:
+        for i, m in enumerate(self.hw.motors):
+            for arb, data in self.axes[m.node_id].telemetry(s.motor_pos[i], s.motor_vel[i], s.motor_torque[i]):
+                try:
+                    self.can.send(_pack(arb, data), socket.MSG_DONTWAIT)
+                except BlockingIOError:  # the host does not read (before a throw): the frame is lost
+                    self.frames_dropped += 1
+        self.sensor.emit(s.proximity)
+
+    def _drives_loop(self) -> None:
+        next_t = time.perf_counter()
+        while not self._stop.is_set():
+            left = next_t - time.perf_counter()
+            if left > 0:
+                time.sleep(left)  # no spin: a spinning thread would hold the GIL the world thread steps with
+                continue
+            due = next_t
+            next_t += CYCLE_S
+            if time.perf_counter() - next_t > MAX_BEHIND_S:
+                next_t = time.perf_counter()
+            self._drain()
+            s = self.state
+            if s is None:
+                continue  # no throw set up yet: the drives take their configuration, report nothing
+            for ax in self.axes.values():
+                ax.tick(CYCLE_S)
+            self._emit(s)
+            if self.running:
+                self.ticks.append((due, time.perf_counter()))
+
+    # -- the control connection's thread ---------------------------------------------------------------------------
+    def _reply(self, conn, op: str, value: Any) -> None:
+        if op in ONE_WAY:
+            return
+        with self._send_lock:
+            if isinstance(value, Exception):
+                conn.send(("error", f"{type(value).__name__}: {value}"))
+            else:
+                conn.send(("ok", value))
+
+    def _control_loop(self, conn) -> None:
+        while not self._stop.is_set():
+            try:
+                if not conn.poll(0.1):
+                    continue
+                op, args = conn.recv()
+            except (EOFError, OSError):
+                op, args = "close", ()
+            if op == "close":
+                self._stop.set()
+                self._wake.set()
+                return
+            if op in ("reset", "flight"):  # the plant's: between two steps of the world thread
+                self._jobs.append((op, args, conn))
+                self._wake.set()
+                continue
+            try:
+                value = getattr(self, f"op_{op}")(*args)
+            except Exception as e:  # reported to the host (a BackendError there), the process goes on
+                value = e
+            self._reply(conn, op, value)
+
+    def op_go(self) -> None:
+        if self.state is not None and not self.running:
+            self.go_at = time.perf_counter()
+            self.steps = 0
+            self.running = True
+            self._wake.set()
+
+    def op_in_flight(self):
+        return self.in_flight
+
+    def op_figures(self) -> dict:
+        c, t = list(self.cycles), list(self.ticks)
+        return {"due": [x[0] for x in c], "began": [x[1] for x in c], "ended": [x[2] for x in c],
+                "step": [x[3] for x in c], "link": [x[4] for x in c], "dropped": self.dropped_cycles,
+                "frames_dropped": self.frames_dropped, "drives_due": [x[0] for x in t],
+                "drives_at": [x[1] for x in t]}
+
+    # -- the world's thread ----------------------------------------------------------------------------------------
+    def op_reset(self, setup) -> dict:
+        self.running = False
+        state = self.plant.reset(setup)
+        self.setup = setup
+        self.speed_seen = False
+        self.arm_speed = float(setup.tcp_v0)
+        self.in_flight = self.plant.object_in_flight()
+        self.sensor.paused = False
+        self.cycles.clear()
+        self.ticks.clear()
+        self.frames_dropped = 0
+        self.dropped_cycles = 0
+        self._link(state.tcp_x, state.tcp_v)
+        self.state = state
+        return {"tcp_x": float(state.tcp_x), "tcp_v": float(state.tcp_v)}
+
+    def op_flight(self):
+        return self.plant.flight
+
+    def _link(self, x: float, v: float) -> None:
+        """Publish the TCP to the fake UR; take the speed it commands (for the next step)."""
+        from flickctl.hardware.emulated.fake_ur import PLANT_REPLY, PLANT_REQUEST
+
+        self.link.send(PLANT_REQUEST.pack(x, v))
+        reply = self.link.recv(PLANT_REPLY.size)
+        if len(reply) != PLANT_REPLY.size:
+            raise EOFError("the fake UR controller closed the plant link")
+        speed, speed_on, _ = PLANT_REPLY.unpack(reply)
+        if self.running:
+            # until the controller runs a speed command of this throw, the run-up's speed holds (see the docstring)
+            self.speed_seen = self.speed_seen or bool(speed_on)
+            self.arm_speed = float(speed) if self.speed_seen else float(self.setup.tcp_v0)
+
+    def _step(self) -> None:
+        from flickctl.domain.port import Command
+
+        m1, m2 = (self.axes[m.node_id] for m in self.hw.motors)
+        if m1.closed_loop and m2.closed_loop:
+            kp, kd = m1.gains()
+            setpoint = (m1.setpoint_angle(), m2.setpoint_angle())
+        else:  # an idle axis gives no torque
+            kp, kd = 0.0, 0.0
+            setpoint = self.state.motor_pos
+        self.plant.send(Command(self.arm_speed, setpoint, kp, kd))
+        t0 = time.perf_counter()
+        state = self.plant.step()
+        self.step_s = time.perf_counter() - t0
+        t0 = time.perf_counter()
+        self._link(state.tcp_x, state.tcp_v)
+        self.link_s = time.perf_counter() - t0
+        self.in_flight = self.plant.object_in_flight()
+        self.state = state
+
+    def _run_jobs(self) -> None:
+        while self._jobs:
+            op, args, conn = self._jobs.popleft()
+            try:
+                value = getattr(self, f"op_{op}")(*args)
+            except Exception as e:
+                value = e
+            self._reply(conn, op, value)
+
+    def run(self, conn) -> None:
+        """The world's clock, with the drives' and the control connection's threads beside it, until the host
+        closes the connection or a thread fails."""
+        sys.setswitchinterval(SWITCH_INTERVAL_S)
+        self._drives.start()
+        control = threading.Thread(target=self._guarded, args=(lambda: self._control_loop(conn),),
+                                   name="devices-control", daemon=True)
+        control.start()
+        try:
+            while not self._stop.is_set():
+                self._run_jobs()
+                if not self.running or self.go_at is None:
+                    self._wake.wait(0.05)
+                    self._wake.clear()
+                    continue
+                due = self.go_at + self.steps * CYCLE_S
+                now = time.perf_counter()
+                if due > now:
+                    self._wake.wait(due - now)  # a job or a new throw wakes it early
+                    self._wake.clear()
+                    continue
+                if now - due > MAX_BEHIND_S:  # fell behind: it runs slower than real time, not in bursts
+                    skipped = math.floor((now - due) / CYCLE_S)
+                    self.dropped_cycles += skipped
+                    self.go_at += skipped * CYCLE_S
+                    due += skipped * CYCLE_S
+                began = time.perf_counter()
+                self._step()
+                self.steps += 1
+                self.cycles.append((due, began, time.perf_counter(), self.step_s, self.link_s))
+        finally:
+            self._stop.set()
+            control.join(timeout=2.0)
+        if self.failed is not None:
+            raise self.failed
+
+
+def _child_main(argv: list[str]) -> int:
+    from multiprocessing.connection import Connection
+
+    ctrl_fd, can_fd, link_fd = (int(a) for a in argv)
+    conn = Connection(ctrl_fd)
+    can_sock = socket.socket(fileno=can_fd)
+    link = socket.socket(fileno=link_fd)
+    try:
+        init = conn.recv()
+    except EOFError:
+        return 0
+    try:
+        world = _DevicesWorld(init, can_sock, link)
+    except Exception as e:
+        conn.send(("error", f"{type(e).__name__}: {e}"))
+        return 1
+    try:
+        conn.send(("ok", {"sensor_port": world.sensor.port, "pid": os.getpid()}))
+        world.run(conn)
+    except (EOFError, BrokenPipeError, ConnectionResetError):
+        return 0  # the host went away
+    finally:
+        world.close()
+        conn.close()
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(_child_main(sys.argv[1:]))
