@@ -295,12 +295,14 @@ def main() -> None:
     ap.add_argument("--nagle", action="store_true", help="with --fake-ur: leave ur_rtde's sockets as it opens them "
                     "(Nagle's algorithm on, TCP_NODELAY not set: the figure before rt19)")
     ap.add_argument("--realtime", action="store_true", help="with --fake-ur: also the bare loops and the arm's loop "
-                    "under hardware/cell.yaml's realtime scheduling, side by side in the same run")
+                    "under hardware/cell.yaml's realtime scheduling, side by side in the same run; with --throws: the "
+                    "emulated cell's processes under it (the host's threads as on a cell, the fake UR above, the "
+                    "devices below)")
     args = ap.parse_args()
     if args.fake_ur:
         fake_ur(args.fake_ur, nagle=args.nagle, realtime=args.realtime)
         return
-    emulated_throws(args.throws, args.arm_speed)
+    emulated_throws(args.throws, args.arm_speed, fifo=args.realtime)
 
 
 def _uptime() -> str:
@@ -325,7 +327,8 @@ def devices_line(f: dict, deadline_ms: float) -> str:
     drives_part = (f"; the drives' telemetry every p50 {np.percentile(drives, 50):.3f} p99 "
                    f"{np.percentile(drives, 99):.3f} max {drives.max():.3f} ms ({int((drives > deadline_ms).sum())} "
                    f"gaps > {deadline_ms:g} ms)" if len(drives) > 1 else "")
-    return (f"devices process: {len(began)} cycles, period p50 {np.percentile(per, 50):.3f} p99 "
+    sched = f.get("scheduling", "OS default")
+    return (f"devices process ({sched}): {len(began)} cycles, period p50 {np.percentile(per, 50):.3f} p99 "
             f"{np.percentile(per, 99):.3f} max {per.max():.3f} ms ({late} > {deadline_ms:g} ms); cycle cost p50 "
             f"{np.percentile(work, 50):.3f} p99 {np.percentile(work, 99):.3f} ms, of it the plant's step p50 "
             f"{np.percentile(step, 50):.3f} p99 {np.percentile(step, 99):.3f} ms; overran 2 ms: {over} "
@@ -333,7 +336,7 @@ def devices_line(f: dict, deadline_ms: float) -> str:
             f"host's socket refused: {f['frames_dropped']}" + drives_part)
 
 
-def emulated_throws(n: int, arm_speed: float) -> None:
+def emulated_throws(n: int, arm_speed: float, *, fifo: bool = False) -> None:
     """The default mode (see the module docstring)."""
     from flickctl.sim.plant import BulletPlant
 
@@ -342,7 +345,11 @@ def emulated_throws(n: int, arm_speed: float) -> None:
     deadline_ms = hw.watchdog.deadline_factor * 2.0
     params = ThrowParams(math.radians(25), math.radians(-10), arm_speed)
     print(f"before: {_uptime()}")
-    cell = EmulatedCell(lp.profile, hw, noise=NoiseModel.default(), realtime=True)
+    cell = EmulatedCell(lp.profile, hw, noise=NoiseModel.default(), realtime=True, fifo=fifo)
+    if fifo:
+        print(f"hardware/cell.yaml realtime: policy {hw.realtime.policy}, priority {hw.realtime.priority}, spin "
+              f"{hw.realtime.spin * 1e3:g} ms: the host's control threads at it, the fake UR's cycle thread above, "
+              "the devices process below (flickctl/hardware/emulated/devices.py)")
     figures: list[dict] = []
     results: list = []
     try:
@@ -361,10 +368,11 @@ def emulated_throws(n: int, arm_speed: float) -> None:
               f"jitter(p99 - 2 ms) {p99 - 2.0:.3f} ms  missed {missed} ({100 * share:.2f} %)"
               + (f"; {refused} of {n} throws refused" if refused else ""))
         ok = (p99 - 2.0) <= GOAL_JITTER_MS and share < GOAL_MISSED
-        print(f"goal p99 jitter <= {GOAL_JITTER_MS} ms and < {100 * GOAL_MISSED:g} % missed: {'met' if ok else 'NOT met'}")
+        print(f"goal p99 jitter <= {GOAL_JITTER_MS} ms and < {100 * GOAL_MISSED:g} % missed: "
+              f"{'met' if ok else 'NOT met'}")
         merged = {k: [x for f in figures for x in f[k]] for k in ("began", "ended", "step", "drives_at")}
-        merged.update(dropped=sum(f["dropped"] for f in figures), frames_dropped=sum(f["frames_dropped"]
-                                                                                     for f in figures))
+        merged.update(scheduling=figures[-1]["scheduling"], dropped=sum(f["dropped"] for f in figures),
+                      frames_dropped=sum(f["frames_dropped"] for f in figures))
         print("all throws' " + devices_line(merged, deadline_ms))
     else:
         print(f"\nno period measured: {refused} of {n} throws refused")
@@ -375,9 +383,9 @@ def emulated_throws(n: int, arm_speed: float) -> None:
         emu = r.outcome
         dx = (f"{100 * (emu.landing_x_m - sim.landing_x_m):+.1f} cm" if emu.landing_x_m is not None
               and sim.landing_x_m is not None else "n/a")
-        print(f"  seed {seed}: simulator {sim.outcome} {sim.bucket or ''} at x {sim.landing_x_m or float('nan'):.3f} m; "
-              f"real time {emu.outcome} {emu.bucket or ''} at x {emu.landing_x_m or float('nan'):.3f} m "
-              f"(landing {dx})")
+        nan = float("nan")
+        print(f"  seed {seed}: simulator {sim.outcome} {sim.bucket or ''} at x {sim.landing_x_m or nan:.3f} m; "
+              f"real time {emu.outcome} {emu.bucket or ''} at x {emu.landing_x_m or nan:.3f} m (landing {dx})")
 
 
 def timed_throws(cell, lp, n: int, out=print, *, params: ThrowParams | None = None, after=None,

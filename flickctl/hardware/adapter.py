@@ -272,6 +272,8 @@ class HardwareBackend(Backend):
         try:
             self.arm.prepare()  # the arm's watchdog is armed for this throw only (idle time before it cannot trip it)
             pose = self._measured_pose()
+            if self._clear_lapsed_watchdog():
+                pose = self._measured_pose()
             self._ramp_finger(pose, setup.start_motor_pos)
             if self.world is None:
                 self._move_to_start(setup)
@@ -336,6 +338,32 @@ class HardwareBackend(Backend):
                            if self.motors.telemetry[m.node_id].pos_rad is None)
         raise BackendError(f"no encoder frame from {silent} within {wait} periods: the finger's pose is unknown, so "
                            "it cannot be ramped to the throw's start", field="motors")
+
+    def _clear_lapsed_watchdog(self) -> bool:
+        """Between two throws nothing feeds the ODrives' watchdogs (setpoints go out in a throw's periods only), so
+        each drive idles itself ``watchdog.odrive_timeout`` after the throw's end with WATCHDOG_TIMER_EXPIRED
+        latched, and refuses closed loop until Clear_Errors: every throw after the first on a connection then
+        tripped at its first check (found by the real-time emulated cell, whose drives run on their own clock).
+        That is the drive's watchdog doing its job, not a fault: an axis whose heartbeat reports exactly that error
+        is cleared here, before closed loop is switched on, and its readings are forgotten (the next frames show
+        the cleared state). Any other error is left for the watchdog's check, which trips on it as before.
+        Waits for a heartbeat of each axis (the encoder timeout's periods at most). True if it cleared one."""
+        assert self.motors is not None
+        tel = self.motors.telemetry
+        for k in range(self.hw.watchdog.encoder_timeout_periods + 1):
+            if all(tel[m.node_id].heartbeat_period is not None for m in self.hw.motors):
+                break
+            if k < self.hw.watchdog.encoder_timeout_periods:
+                self._prethrow_period()
+        expired = int(oc.ODriveError.WATCHDOG_TIMER_EXPIRED)
+        lapsed = [m for m in self.hw.motors if tel[m.node_id].axis_error == expired]
+        for m in lapsed:
+            logger.info("node %d (%s): the drive's watchdog expired since the last throw (no setpoints between "
+                        "throws): cleared", m.node_id, m.name)
+            self.motors.clear_errors(m.node_id)
+        if lapsed:
+            self.motors.reset_telemetry()
+        return bool(lapsed)
 
     def _ramp_finger(self, pose: tuple[float, float], start: tuple[float, float]) -> None:
         """Closed loop at the measured ``pose``, then the setpoint in a straight line (in motor angles, so also in

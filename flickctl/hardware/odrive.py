@@ -150,6 +150,10 @@ class FingerMotors:
             self._send(oc.set_limits(m.node_id, oc.rad_to_turns(lim.motor_velocity),
                                      lim.torque / self.hw.torque_constant))
 
+    def clear_errors(self, node_id: int) -> None:
+        """Clear_Errors on one axis (a latched error: the drive refuses closed loop until it is cleared)."""
+        self._send(oc.clear_errors(node_id))
+
     def enable(self) -> None:
         for m in self.motors:
             self._send(oc.set_axis_state(m.node_id, oc.AxisState.CLOSED_LOOP_CONTROL))

@@ -74,8 +74,17 @@ CYCLE_LOG = 60_000
 SOCKET_BUFFER = 1 << 20
 """The CAN socket pair's send buffers (asked; the kernel caps it at net.core.wmem_max): frames queued while the host
 does not read (before a throw) are dropped past it, as a CAN controller's receive queue overflows."""
-SWITCH_INTERVAL_S = 0.0002
-"""The devices process's GIL switch interval (Python's default is 5 ms): see :class:`_DevicesWorld`."""
+FAKE_PRIORITY_ABOVE = 5
+"""With ``fifo``: the fake UR's cycle thread this far above the host's loop (as ``bench/loop_timing.py --fake-ur
+--realtime`` runs it): it stands for a controller, which no host process deschedules, and costs little."""
+DEVICES_PRIORITY_BELOW = 10
+"""With ``fifo``: the devices process this far below the host's loop. It stands for devices no host process
+deschedules too, but its world thread needs up to a whole core (the plant's step costs more than the 2 ms cycle
+during the scoop): above the host it would preempt the loop it is there to serve whenever they share a core; below
+it, the host's short periods preempt it, and its lag shows in its own figures."""
+READ_TRIES = 200
+"""How often a reader of the shared block reads a section the writer is in the middle of before it keeps what it
+read last (a write takes a microsecond; 200 reads, about 100 us, outlast it unless the writer was preempted)."""
 ONE_WAY = frozenset({"go"})
 """Requests the devices process does not answer (the host must not wait in its control period)."""
 
@@ -298,7 +307,12 @@ class RealtimeCell(EmulatedCell):
     ``flight``, ``plant.settings``, ``rtde`` (the fake UR and ur_rtde, host side), ``now`` (wall time),
     ``can_tx_error``, ``close()``; and :meth:`cycle_figures` (the devices' own cycles), ``devices`` (the process)."""
 
-    def __init__(self, profile, hw, *, noise=None, settings=None, realtime: bool = True, faults=()):
+    def __init__(self, profile, hw, *, noise=None, settings=None, realtime: bool = True, faults=(),
+                 fifo: bool = False):
+        """``fifo``: run with the hardware file's real-time scheduling (``realtime:``, when its policy is fifo):
+        the host's control threads as on a cell (URArm's ``rt_priority`` and ``spin``), the fake UR's cycle thread
+        :data:`FAKE_PRIORITY_ABOVE` above them and the devices process :data:`DEVICES_PRIORITY_BELOW` below (see
+        there why). Off (the default): every process on the OS's default scheduling."""
         from flickctl.hardware.emulated.ur_link import URLink
         from flickctl.sim.plant import PlantSettings
 
@@ -313,6 +327,9 @@ class RealtimeCell(EmulatedCell):
         self.hw = hw
         self.realtime = True
         self.faults = ()
+        rt = hw.realtime
+        self.rt_priority: int | None = rt.priority if fifo and rt.policy == "fifo" else None
+        self.spin_s = rt.spin if self.rt_priority is not None else 0.0
         self.frozen = False
         self._wall0 = time.perf_counter()
         self.plant = _RemotePlant(settings or PlantSettings())
@@ -334,11 +351,15 @@ class RealtimeCell(EmulatedCell):
             for s in (can_host, can_child):
                 s.setsockopt(socket.SOL_SOCKET, socket.SO_SNDBUF, SOCKET_BUFFER)
             self._can_sock = can_host
+            p = self.rt_priority
+            above = None if p is None else min(p + FAKE_PRIORITY_ABOVE, 98)
             self.rtde = URLink(axis=hw.arm.x_axis, origin=hw.arm.x_origin, external_tcp=True, lockstep=False,
-                               plant_link=link_fake)
+                               plant_link=link_fake, rt_priority=above)
             s = profile.finger.sensor
             init = {"profile": profile, "hw": hw, "noise": noise, "settings": self.plant.settings,
-                    "window": (s.window_min, s.window_max)}
+                    "window": (s.window_min, s.window_max),
+                    "rt_priority": None if p is None else max(p - DEVICES_PRIORITY_BELOW, 1),
+                    "drives_rt_priority": above}
             self.devices = DevicesProcess(init, ctrl=ctrl_host,
                                           child_fds=(ctrl_child.fileno(), can_child.fileno(), link_dev.fileno()))
         except BaseException:
@@ -419,82 +440,119 @@ class RealtimeCell(EmulatedCell):
 # the devices' side (the child process)
 
 
-class _DevicesWorld:
-    """The devices process: the plant, the axes, the sensor's emitting side and the plant's link to the fake UR (see
-    the module docstring). Three threads:
+class _Shared:
+    """The block the world and the drives share (a memfd both map): the world's latest state, written by the world
+    after each plant step; the axes' commands (closed loop, setpoint, gains), written by the drives after each of
+    their cycles; the drives' cycle log (a ring of wall times) and counters. Each section has one writer and a
+    sequence lock (odd while it is written: the reader reads again), so neither side ever reads half a write."""
 
-    * **the drives** (:meth:`_drives_loop`, the ODrives' and the sensor's firmware): every :data:`CYCLE_S` of wall
-      time take the CAN frames that arrived, tick the axes (their watchdogs), send the axes' telemetry and the
-      sensor's frame of the world's latest state. On their own clock, as on a cell: a plant step that takes longer
-      than a cycle (the scoop's contacts: 2.2 ms p50 on this machine, with outliers of 5-10 ms) delays the world,
-      not the drives' cyclic messages, which the host's encoder watchdog would otherwise read as a silent drive;
-    * **the world** (the main thread, :meth:`run`): one plant step of 2 ms per 2 ms of wall time since the throw's
-      go, never ahead of the wall clock: step with the axes' latest setpoints and gains and the arm speed the fake UR
-      commands, publish the TCP to the fake (one round trip), and that is the new latest state. Behind by more than
-      :data:`MAX_BEHIND_S`, it drops the backlog (it runs slower than real time, it does not run in bursts);
-    * **the control connection** (:meth:`_control_loop`): the host's requests, answered at once where they read what
-      the world published (``in_flight``, ``figures``, ``go``), or handed to the world thread between two steps where
-      they touch the plant (``reset``, ``flight``).
+    STATE = struct.Struct("<Q8d")  # seq; has_state, pos x2, vel x2, torque x2, proximity (NaN: none)
+    AXES = struct.Struct("<Q8d")  # seq; per axis: closed loop, setpoint angle, kp, kd
+    COUNTERS = struct.Struct("<QQQ")  # ticks logged (ring index), telemetry frames dropped, reset generation
+    RING = 8192  # the drives' last 16 s of cycles
+    SIZE = STATE.size + AXES.size + COUNTERS.size + RING * 8
 
-    pybullet holds the GIL through each ``stepSimulation`` call (one of the plant's 8 substeps, 0.15-0.3 ms), so
-    the process's switch interval is set to :data:`SWITCH_INTERVAL_S`: the drives' thread gets the GIL within a
-    substep of its due time instead of Python's default 5 ms."""
+    def __init__(self, fd: int):
+        import mmap
 
-    def __init__(self, init: dict, can_sock: socket.socket, link: socket.socket):
-        from flickctl.hardware.emulated.emulator import EmulatedAxis
-        from flickctl.hardware.emulated.ir_sensor import EmulatedIRSensor
-        from flickctl.sim.plant import BulletPlant
+        self.fd = fd
+        self.mem = mmap.mmap(fd, self.SIZE)
+        self._axes_at = self.STATE.size
+        self._counters_at = self._axes_at + self.AXES.size
+        self._ring_at = self._counters_at + self.COUNTERS.size
 
-        self.profile = init["profile"]
-        self.hw = init["hw"]
-        self.plant = BulletPlant(self.profile, settings=init["settings"], noise=init["noise"])
-        self.plant.connect()
-        self.axes = {m.node_id: EmulatedAxis(m) for m in self.hw.motors}
-        for ax in self.axes.values():
-            ax.watchdog_timeout_s = self.hw.watchdog.odrive_timeout
-        self.sensor = EmulatedIRSensor(window=init["window"])
-        self.can = can_sock
-        self.can.setblocking(False)
-        self.link = link
-        self.state: Any = None  # the world's latest state (replaced whole by the world thread)
-        self.setup: Any = None
-        self.running = False  # the world steps (after the host's go); before: held at the throw's start
-        self.go_at: float | None = None
-        self.steps = 0  # plant steps since the go
-        self.in_flight: bool | None = None
-        self.speed_seen = False
-        self.arm_speed = 0.0
-        self.frames_dropped = 0
-        self.dropped_cycles = 0
-        self.step_s = self.link_s = 0.0  # the last cycle's plant step and round trip to the fake UR [s]
-        self.cycles: collections.deque[tuple[float, ...]] = collections.deque(maxlen=CYCLE_LOG)
-        self.ticks: collections.deque[tuple[float, float]] = collections.deque(maxlen=CYCLE_LOG)
-        self.failed: BaseException | None = None  # what stopped a thread (the process then exits)
-        self._stop = threading.Event()
-        self._wake = threading.Event()  # the world thread has a job or a go
-        self._jobs: collections.deque[tuple[str, tuple, Any]] = collections.deque()
-        self._send_lock = threading.Lock()
-        self._drives = threading.Thread(target=self._guarded, args=(self._drives_loop,), name="devices-drives",
-                                        daemon=True)
+    @classmethod
+    def create(cls) -> _Shared:
+        fd = os.memfd_create("flickctl-devices")  # close-on-exec: pass_fds hands it to the drives process only
+        os.ftruncate(fd, cls.SIZE)
+        return cls(fd)
 
     def close(self) -> None:
-        self._stop.set()
-        if self._drives.is_alive():
-            self._drives.join(timeout=2.0)
+        self.mem.close()
+        os.close(self.fd)
+
+    def _write(self, st: struct.Struct, at: int, values: tuple) -> None:
+        (seq,) = struct.unpack_from("<Q", self.mem, at)
+        struct.pack_into("<Q", self.mem, at, seq + 1)
+        st.pack_into(self.mem, at, seq + 1, *values)
+        struct.pack_into("<Q", self.mem, at, seq + 2)
+
+    def _read(self, st: struct.Struct, at: int) -> tuple | None:
+        """The section's values, or None if the writer stayed in the middle of a write for :data:`READ_TRIES`
+        reads (the writer preempted mid-write: a reader at a higher real-time priority on its core would spin
+        forever; the caller keeps what it read before)."""
+        for _ in range(READ_TRIES):
+            first = st.unpack_from(self.mem, at)
+            if first[0] % 2 == 0 and struct.unpack_from("<Q", self.mem, at)[0] == first[0]:
+                return first[1:]
+        return None
+
+    def write_state(self, s) -> None:
+        prox = math.nan if s.proximity is None else float(s.proximity)
+        self._write(self.STATE, 0, (1.0, *map(float, s.motor_pos), *map(float, s.motor_vel),
+                                    *map(float, s.motor_torque), prox))
+
+    def read_state(self) -> tuple | None:
+        """The world's latest state as (positions, velocities, torques, proximity); None: no throw set up yet, or
+        the world is in the middle of writing it."""
+        values = self._read(self.STATE, 0)
+        if values is None or not values[0]:
+            return None
+        _, p0, p1, v0, v1, t0, t1, prox = values
+        return (p0, p1), (v0, v1), (t0, t1), None if math.isnan(prox) else prox
+
+    def write_axes(self, values: tuple) -> None:
+        self._write(self.AXES, self._axes_at, values)
+
+    def read_axes(self) -> tuple | None:
+        return self._read(self.AXES, self._axes_at)
+
+    def counters(self) -> tuple[int, int, int]:
+        return self.COUNTERS.unpack_from(self.mem, self._counters_at)
+
+    def set_counters(self, ticks: int, dropped: int, generation: int) -> None:
+        self.COUNTERS.pack_into(self.mem, self._counters_at, ticks, dropped, generation)
+
+    def log_tick(self, k: int, t: float) -> None:
+        struct.pack_into("<d", self.mem, self._ring_at + 8 * (k % self.RING), t)
+
+    def ticks(self, since: int) -> list[float]:
+        n, _, _ = self.counters()
+        first = max(since, n - self.RING)
+        return [struct.unpack_from("<d", self.mem, self._ring_at + 8 * (k % self.RING))[0] for k in range(first, n)]
+
+
+class _Drives:
+    """The drives process (``python -m flickctl.hardware.emulated.devices --drives``): the two ODrives' and the IR
+    sensor's firmware. Every :data:`CYCLE_S` of wall time: take the CAN frames that arrived (the axes' commands),
+    tick the axes (their watchdogs), publish the axes' commands to the world, send the axes' telemetry and the
+    sensor's frame of the world's latest state. Its own process and clock, as on a cell: a plant step that takes
+    longer than a cycle (the scoop's contacts: 2.2 ms p50 on this machine at load 2, 4-6 ms at load 7) delays the
+    world, not the drives' cyclic messages, which the host's encoder watchdog would otherwise read as a silent
+    drive; and no GIL is shared with pybullet (which holds it through each ``stepSimulation``: a thread of the
+    world's process waited up to 6 ms for it, measured)."""
+
+    def __init__(self, hw, window, can_sock: socket.socket, shared: _Shared):
+        from flickctl.hardware.emulated.emulator import EmulatedAxis
+        from flickctl.hardware.emulated.ir_sensor import EmulatedIRSensor
+
+        self.hw = hw
+        self.axes = {m.node_id: EmulatedAxis(m) for m in hw.motors}
+        for ax in self.axes.values():
+            ax.watchdog_timeout_s = hw.watchdog.odrive_timeout
+        self.sensor = EmulatedIRSensor(window=window)
+        self.can = can_sock
+        self.can.setblocking(False)
+        self.shared = shared
+        self._state: tuple | None = None
+        self.ticks = 0
+        self.dropped = 0
+
+    def close(self) -> None:
         self.sensor.close()
-        self.plant.disconnect()
-        for s in (self.can, self.link):
-            s.close()
+        self.can.close()
+        self.shared.close()
 
-    def _guarded(self, loop) -> None:
-        try:
-            loop()
-        except BaseException as e:  # a dead thread: the whole process stops (the host sees it exit)
-            self.failed = e
-            self._stop.set()
-            self._wake.set()
-
-    # -- the drives' thread ----------------------------------------------------------------------------------------
     def _drain(self) -> None:
         from flickctl.hardware import odrive_can as oc
 
@@ -513,35 +571,137 @@ class _DevicesWorld:
             if axis is not None:
                 axis.handle(arb, data)
 
-    def _emit(self, s) -> None:
+    def cycle(self) -> None:
+        self._drain()
+        state = self.shared.read_state()
+        if state is None:
+            state = self._state  # mid-write (or no throw yet): what it read last
+        if state is None:
+            return  # no throw set up yet: the drives take their configuration, report nothing
+        self._state = state
+        for ax in self.axes.values():
+            ax.tick(CYCLE_S)
+        values: list[float] = []
+        for m in self.hw.motors:
+            ax = self.axes[m.node_id]
+            kp, kd = ax.gains()
+            values += [1.0 if ax.closed_loop else 0.0, ax.setpoint_angle(), kp, kd]
+        self.shared.write_axes(tuple(values))
+        pos, vel, tau, prox = state
         for i, m in enumerate(self.hw.motors):
-            for arb, data in self.axes[m.node_id].telemetry(s.motor_pos[i], s.motor_vel[i], s.motor_torque[i]):
+            for arb, data in self.axes[m.node_id].telemetry(pos[i], vel[i], tau[i]):
                 try:
                     self.can.send(_pack(arb, data), socket.MSG_DONTWAIT)
                 except BlockingIOError:  # the host does not read (before a throw): the frame is lost
-                    self.frames_dropped += 1
-        self.sensor.emit(s.proximity)
+                    self.dropped += 1
+        self.sensor.emit(prox)
 
-    def _drives_loop(self) -> None:
+    def run(self, conn) -> None:
+        """Until the world's end of ``conn`` closes (the world process ended)."""
         next_t = time.perf_counter()
-        while not self._stop.is_set():
+        while True:
             left = next_t - time.perf_counter()
             if left > 0:
-                time.sleep(left)  # no spin: a spinning thread would hold the GIL the world thread steps with
+                if left > SPIN_S:  # select's timeout has microseconds (Connection.poll rounds up to milliseconds)
+                    if select.select([conn], [], [], left - SPIN_S * 0.7)[0]:
+                        return  # the world closed its end (or wrote: it never does): stop
                 continue
-            due = next_t
             next_t += CYCLE_S
             if time.perf_counter() - next_t > MAX_BEHIND_S:
                 next_t = time.perf_counter()
-            self._drain()
-            s = self.state
-            if s is None:
-                continue  # no throw set up yet: the drives take their configuration, report nothing
-            for ax in self.axes.values():
-                ax.tick(CYCLE_S)
-            self._emit(s)
-            if self.running:
-                self.ticks.append((due, time.perf_counter()))
+            self.cycle()
+            _, _, generation = self.shared.counters()
+            self.shared.log_tick(self.ticks, time.perf_counter())
+            self.ticks += 1
+            self.shared.set_counters(self.ticks, self.dropped, generation)
+
+
+class _DevicesWorld:
+    """The devices process: the plant and its link to the fake UR, with the drives (:class:`_Drives`) in a process
+    of their own beside it (see the module docstring). Two threads:
+
+    * **the world** (the main thread, :meth:`run`): one plant step of 2 ms per 2 ms of wall time since the throw's
+      go, never ahead of the wall clock: step with the axes' latest commands (from the drives) and the arm speed the
+      fake UR commands, publish the TCP to the fake (one round trip) and the new state to the drives. Behind by more
+      than :data:`MAX_BEHIND_S`, it drops the backlog (it runs slower than real time, it does not run in bursts);
+    * **the control connection** (:meth:`_control_loop`): the host's requests, answered at once where they read what
+      the world published (``in_flight``, ``figures``, ``go``), or handed to the world thread between two steps where
+      they touch the plant (``reset``, ``flight``)."""
+
+    def __init__(self, init: dict, can_sock: socket.socket, link: socket.socket):
+        from multiprocessing.connection import Connection
+
+        from flickctl.sim.plant import BulletPlant
+
+        self.profile = init["profile"]
+        self.hw = init["hw"]
+        self.rt_priority = init.get("rt_priority")
+        self.scheduling = "OS default"
+        self.link = link
+        self.shared = _Shared.create()
+        mine, theirs = socket.socketpair(socket.AF_UNIX, socket.SOCK_STREAM)
+        try:
+            self._drives = subprocess.Popen(
+                [sys.executable, "-m", "flickctl.hardware.emulated.devices", "--drives", str(theirs.fileno()),
+                 str(can_sock.fileno()), str(self.shared.fd)],
+                pass_fds=(theirs.fileno(), can_sock.fileno(), self.shared.fd), stdin=subprocess.DEVNULL)
+        finally:
+            theirs.close()
+            can_sock.close()  # the drives' now
+        self._drives_conn = Connection(mine.detach())
+        try:
+            self._drives_conn.send({"hw": self.hw, "window": init["window"],
+                                    "rt_priority": init.get("drives_rt_priority")})
+            if not self._drives_conn.poll(START_TIMEOUT_S):
+                raise RuntimeError("the drives process did not start")
+            status, info = self._drives_conn.recv()
+            if status != "ok":
+                raise RuntimeError(f"the drives process failed to start: {info}")
+            self.sensor_port = info["sensor_port"]
+            self.drives_scheduling = info["scheduling"]
+            self.plant = BulletPlant(self.profile, settings=init["settings"], noise=init["noise"])
+            self.plant.connect()
+        except BaseException:
+            self._stop_drives()
+            self.shared.close()
+            raise
+        self.state: Any = None  # the world's latest state
+        self.setup: Any = None
+        self.running = False  # the world steps (after the host's go); before: held at the throw's start
+        self.go_at: float | None = None
+        self.steps = 0  # plant steps since the go
+        self.in_flight: bool | None = None
+        self.speed_seen = False
+        self.arm_speed = 0.0
+        self.dropped_cycles = 0
+        self._ticks_from = 0
+        self._frames_from = 0
+        self.step_s = self.link_s = 0.0  # the last cycle's plant step and round trip to the fake UR [s]
+        self._axes: tuple = (0.0,) * 8  # the drives' last commands (idle until they publish)
+        self.cycles: collections.deque[tuple[float, ...]] = collections.deque(maxlen=CYCLE_LOG)
+        self.failed: BaseException | None = None  # what stopped the control thread (the process then exits)
+        self._stop = threading.Event()
+        self._wake = threading.Event()  # the world thread has a job or a go
+        self._jobs: collections.deque[tuple[str, tuple, Any]] = collections.deque()
+        self._send_lock = threading.Lock()
+
+    def _stop_drives(self) -> None:
+        try:
+            self._drives_conn.close()  # EOF: the drives stop
+        except OSError:
+            pass
+        try:
+            self._drives.wait(timeout=2.0)
+        except subprocess.TimeoutExpired:
+            self._drives.kill()
+            self._drives.wait()
+
+    def close(self) -> None:
+        self._stop.set()
+        self._stop_drives()
+        self.plant.disconnect()
+        self.link.close()
+        self.shared.close()
 
     # -- the control connection's thread ---------------------------------------------------------------------------
     def _reply(self, conn, op: str, value: Any) -> None:
@@ -554,26 +714,30 @@ class _DevicesWorld:
                 conn.send(("ok", value))
 
     def _control_loop(self, conn) -> None:
-        while not self._stop.is_set():
-            try:
-                if not conn.poll(0.1):
+        try:
+            while not self._stop.is_set():
+                try:
+                    if not conn.poll(0.1):
+                        continue
+                    op, args = conn.recv()
+                except (EOFError, OSError):
+                    op, args = "close", ()
+                if op == "close":
+                    return
+                if op in ("reset", "flight"):  # the plant's: between two steps of the world thread
+                    self._jobs.append((op, args, conn))
+                    self._wake.set()
                     continue
-                op, args = conn.recv()
-            except (EOFError, OSError):
-                op, args = "close", ()
-            if op == "close":
-                self._stop.set()
-                self._wake.set()
-                return
-            if op in ("reset", "flight"):  # the plant's: between two steps of the world thread
-                self._jobs.append((op, args, conn))
-                self._wake.set()
-                continue
-            try:
-                value = getattr(self, f"op_{op}")(*args)
-            except Exception as e:  # reported to the host (a BackendError there), the process goes on
-                value = e
-            self._reply(conn, op, value)
+                try:
+                    value = getattr(self, f"op_{op}")(*args)
+                except Exception as e:  # reported to the host (a BackendError there), the process goes on
+                    value = e
+                self._reply(conn, op, value)
+        except BaseException as e:
+            self.failed = e
+        finally:
+            self._stop.set()
+            self._wake.set()
 
     def op_go(self) -> None:
         if self.state is not None and not self.running:
@@ -586,11 +750,12 @@ class _DevicesWorld:
         return self.in_flight
 
     def op_figures(self) -> dict:
-        c, t = list(self.cycles), list(self.ticks)
+        c = list(self.cycles)
+        _, frames, _ = self.shared.counters()
         return {"due": [x[0] for x in c], "began": [x[1] for x in c], "ended": [x[2] for x in c],
                 "step": [x[3] for x in c], "link": [x[4] for x in c], "dropped": self.dropped_cycles,
-                "frames_dropped": self.frames_dropped, "drives_due": [x[0] for x in t],
-                "drives_at": [x[1] for x in t]}
+                "frames_dropped": frames - self._frames_from, "drives_at": self.shared.ticks(self._ticks_from),
+                "scheduling": self.scheduling, "drives_scheduling": self.drives_scheduling}
 
     # -- the world's thread ----------------------------------------------------------------------------------------
     def op_reset(self, setup) -> dict:
@@ -600,13 +765,12 @@ class _DevicesWorld:
         self.speed_seen = False
         self.arm_speed = float(setup.tcp_v0)
         self.in_flight = self.plant.object_in_flight()
-        self.sensor.paused = False
         self.cycles.clear()
-        self.ticks.clear()
-        self.frames_dropped = 0
         self.dropped_cycles = 0
         self._link(state.tcp_x, state.tcp_v)
         self.state = state
+        self.shared.write_state(state)
+        self._ticks_from, self._frames_from, _ = self.shared.counters()
         return {"tcp_x": float(state.tcp_x), "tcp_v": float(state.tcp_v)}
 
     def op_flight(self):
@@ -629,10 +793,12 @@ class _DevicesWorld:
     def _step(self) -> None:
         from flickctl.domain.port import Command
 
-        m1, m2 = (self.axes[m.node_id] for m in self.hw.motors)
-        if m1.closed_loop and m2.closed_loop:
-            kp, kd = m1.gains()
-            setpoint = (m1.setpoint_angle(), m2.setpoint_angle())
+        axes = self.shared.read_axes()
+        if axes is not None:  # None: the drives are mid-write; the last commands hold
+            self._axes = axes
+        on1, sp1, kp, kd, on2, sp2, _, _ = self._axes
+        if on1 and on2:
+            setpoint = (sp1, sp2)
         else:  # an idle axis gives no torque
             kp, kd = 0.0, 0.0
             setpoint = self.state.motor_pos
@@ -640,6 +806,7 @@ class _DevicesWorld:
         t0 = time.perf_counter()
         state = self.plant.step()
         self.step_s = time.perf_counter() - t0
+        self.shared.write_state(state)
         t0 = time.perf_counter()
         self._link(state.tcp_x, state.tcp_v)
         self.link_s = time.perf_counter() - t0
@@ -656,15 +823,19 @@ class _DevicesWorld:
             self._reply(conn, op, value)
 
     def run(self, conn) -> None:
-        """The world's clock, with the drives' and the control connection's threads beside it, until the host
-        closes the connection or a thread fails."""
-        sys.setswitchinterval(SWITCH_INTERVAL_S)
-        self._drives.start()
-        control = threading.Thread(target=self._guarded, args=(lambda: self._control_loop(conn),),
-                                   name="devices-control", daemon=True)
+        """The world's clock, with the control connection's thread beside it, until the host closes the connection,
+        the control thread fails or the drives process ends."""
+        p = self.rt_priority
+        if p is not None:  # before the control thread starts: it inherits the main thread's policy
+            from flickctl.hardware.realtime import set_thread_fifo
+
+            self.scheduling = set_thread_fifo(p, "devices process").detail
+        control = threading.Thread(target=self._control_loop, args=(conn,), name="devices-control", daemon=True)
         control.start()
         try:
             while not self._stop.is_set():
+                if self._drives.poll() is not None:
+                    raise RuntimeError(f"the drives process ended (exit code {self._drives.returncode})")
                 self._run_jobs()
                 if not self.running or self.go_at is None:
                     self._wake.wait(0.05)
@@ -692,9 +863,37 @@ class _DevicesWorld:
             raise self.failed
 
 
+def _drives_main(argv: list[str]) -> int:
+    from multiprocessing.connection import Connection
+
+    conn_fd, can_fd, mem_fd = (int(a) for a in argv)
+    conn = Connection(conn_fd)
+    try:
+        init = conn.recv()
+    except EOFError:
+        return 0
+    scheduling = "OS default"
+    if init.get("rt_priority") is not None:
+        from flickctl.hardware.realtime import set_thread_fifo
+
+        scheduling = set_thread_fifo(init["rt_priority"], "drives process").detail
+    drives = _Drives(init["hw"], init["window"], socket.socket(fileno=can_fd), _Shared(mem_fd))
+    try:
+        conn.send(("ok", {"sensor_port": drives.sensor.port, "scheduling": scheduling}))
+        drives.run(conn)
+    except (EOFError, BrokenPipeError, ConnectionResetError):
+        return 0  # the host or the world went away
+    finally:
+        drives.close()
+        conn.close()
+    return 0
+
+
 def _child_main(argv: list[str]) -> int:
     from multiprocessing.connection import Connection
 
+    if argv and argv[0] == "--drives":
+        return _drives_main(argv[1:])
     ctrl_fd, can_fd, link_fd = (int(a) for a in argv)
     conn = Connection(ctrl_fd)
     can_sock = socket.socket(fileno=can_fd)
@@ -709,7 +908,7 @@ def _child_main(argv: list[str]) -> int:
         conn.send(("error", f"{type(e).__name__}: {e}"))
         return 1
     try:
-        conn.send(("ok", {"sensor_port": world.sensor.port, "pid": os.getpid()}))
+        conn.send(("ok", {"sensor_port": world.sensor_port, "pid": os.getpid()}))
         world.run(conn)
     except (EOFError, BrokenPipeError, ConnectionResetError):
         return 0  # the host went away
