@@ -352,11 +352,24 @@ def emulated_throws(n: int, arm_speed: float, *, fifo: bool = False) -> None:
               "the devices process below (flickctl/hardware/emulated/devices.py)")
     figures: list[dict] = []
     results: list = []
+    details: list[str] = []
+
+    def after(backend, r) -> None:
+        figures.append(cell.cycle_figures())
+        a = np.asarray(backend.timing.periods) * 1e3
+        where = (f"landed in {r.outcome.bucket or r.outcome.outcome} at x {r.outcome.landing_x_m:.3f} m; "
+                 if r.outcome.landing_x_m is not None else "")
+        host = (f"host loop p50 {np.percentile(a, 50):.3f} p99 {np.percentile(a, 99):.3f} max {a.max():.3f} ms"
+                if len(a) else "no host period")
+        details.append(f"  {where}{host}\n  {devices_line(figures[-1], deadline_ms)}")
+
+    def out(line: str) -> None:
+        print(line)
+        if "refused" not in line and details:
+            print(details.pop())
+
     try:
-        periods, missed, refused = timed_throws(
-            cell, lp, n, params=params, after=lambda: figures.append(cell.cycle_figures()), results=results,
-            out=lambda line: print(line + (f"\n  {devices_line(figures[-1], deadline_ms)}" if figures and
-                                           line.startswith("throw") and "refused" not in line else "")))
+        periods, missed, refused = timed_throws(cell, lp, n, params=params, results=results, out=out, after=after)
     finally:
         cell.close()
     print(f"after: {_uptime()}")
@@ -392,8 +405,8 @@ def timed_throws(cell, lp, n: int, out=print, *, params: ThrowParams | None = No
                  results: list | None = None) -> tuple[list[float], int, int]:
     """``n`` throws of disc24 on one connection of ``cell``'s backend, one line each through ``out``; returns the
     periods of every throw that ran, their missed deadlines and how many throws the backend refused; ``results``
-    (a list) gets the (seed, ThrowResult) of those that ran. ``after()`` runs after each throw that ran, before its
-    line. A throw that
+    (a list) gets the (seed, ThrowResult) of those that ran. ``after(backend, result)`` runs after each throw that
+    ran, before its line. A throw that
     trips the watchdog is reported as aborted with its reason; the backend's policy then keeps the finger e-stopped
     on that connection (HardwareBackend._trip: reset refuses, naming the trip, until the cell is connected again),
     so each later throw is reported as refused with that reason: the bench does not reconnect, as ``flickctl throw``
@@ -414,17 +427,13 @@ def timed_throws(cell, lp, n: int, out=print, *, params: ThrowParams | None = No
                 out(f"throw {seed}: refused    ({e.message})")
                 continue
             if after is not None:
-                after()
+                after(backend, r)
             results.append((seed, r))
             periods.extend(backend.timing.periods)
             missed += backend.timing.missed
-            t = backend.timing.summary()
             why = f" ({r.outcome.abort_reason})" if r.outcome.abort_reason else ""
-            where = (f" {r.outcome.bucket or ''} at x {r.outcome.landing_x_m:.3f} m"
-                     if r.outcome.landing_x_m is not None else "")
-            out(f"throw {seed}: {r.outcome.outcome:10s}{where} {len(backend.timing.periods)} periods, "
-                f"{backend.timing.missed} missed, p50 {t['p50_ms'] or float('nan'):.3f} p99 "
-                f"{t['p99_ms'] or float('nan'):.3f} ms{why}")
+            out(f"throw {seed}: {r.outcome.outcome:10s} {len(backend.timing.periods)} periods, "
+                f"{backend.timing.missed} missed{why}")
     return periods, missed, refused
 
 
