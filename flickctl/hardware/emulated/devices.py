@@ -332,7 +332,7 @@ class RealtimeCell(EmulatedCell):
         self.spin_s = rt.spin if self.rt_priority is not None else 0.0
         self.frozen = False
         self._wall0 = time.perf_counter()
-        self.plant = _RemotePlant(settings or PlantSettings())
+        self.plant = _RemotePlant(settings or PlantSettings())  # type: ignore[assignment]
         self.flight = _RemoteFlight(self)  # type: ignore[assignment]
         self._gen = 0  # bumped by every host period and world request: the flight snapshot's age
         self._flight: tuple[int, Any] | None = None

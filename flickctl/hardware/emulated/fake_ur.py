@@ -947,9 +947,11 @@ class FakeURProcess:
         if plant_link is not None:
             fds = (plant_link.fileno(),)
             kwargs = {**kwargs, "plant_link_fd": plant_link.fileno()}
-        self._proc = subprocess.Popen([sys.executable, "-m", "flickctl.hardware.emulated.fake_ur", json.dumps(kwargs)],
-                                      stdin=subprocess.PIPE, stdout=subprocess.PIPE, text=True, bufsize=1,
-                                      pass_fds=fds)
+        self._proc: Any = subprocess.Popen([sys.executable, "-m", "flickctl.hardware.emulated.fake_ur",
+                                            json.dumps(kwargs)],
+                                           stdin=subprocess.PIPE, stdout=subprocess.PIPE, text=True, bufsize=1,
+                                           pass_fds=fds)
+        assert self._proc.stdout is not None  # stdout=PIPE
         line = self._proc.stdout.readline()
         if not line:
             self._proc.kill()
