@@ -58,9 +58,6 @@ packages run at on the lab cell)."""
 MAX_BEHIND_S = 0.02
 """A devices process more than this far behind its clock (descheduled) drops the backlog instead of stepping it in a
 burst (10 cycles: a burst that long would feed the host 10 periods' telemetry at once)."""
-SPIN_S = 0.0003
-"""The last 0.3 ms before a cycle is due are busy-waited (a sleep wakes up to a few hundred microseconds late on a
-loaded machine), as the fake UR's cycle thread does."""
 FRAME = struct.Struct("<IBB8s")
 """One CAN frame between the processes: arbitration id, flags (1 remote, 2 extended id), DLC, 8 data bytes."""
 START_TIMEOUT_S = 60.0
@@ -602,9 +599,11 @@ class _Drives:
         while True:
             left = next_t - time.perf_counter()
             if left > 0:
-                if left > SPIN_S:  # select's timeout has microseconds (Connection.poll rounds up to milliseconds)
-                    if select.select([conn], [], [], left - SPIN_S * 0.7)[0]:
-                        return  # the world closed its end (or wrote: it never does): stop
+                # select's timeout has microseconds (Connection.poll rounds up to milliseconds); no spin: a drive's
+                # cyclic messages jitter by tens of microseconds on a cell too, and a spin at the drives' real-time
+                # priority would take the CPU from the host's loop
+                if select.select([conn], [], [], left)[0]:
+                    return  # the world closed its end (or wrote: it never does): stop
                 continue
             next_t += CYCLE_S
             if time.perf_counter() - next_t > MAX_BEHIND_S:

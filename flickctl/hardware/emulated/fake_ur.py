@@ -950,7 +950,10 @@ class FakeURProcess:
         self._proc: Any = subprocess.Popen([sys.executable, "-m", "flickctl.hardware.emulated.fake_ur",
                                             json.dumps(kwargs)],
                                            stdin=subprocess.PIPE, stdout=subprocess.PIPE, text=True, bufsize=1,
-                                           pass_fds=fds)
+                                           pass_fds=fds, start_new_session=True)
+        # its own session: a terminal's Ctrl-C reaches the host only, which stops the cell through the controller
+        # (the fake died of the same SIGINT before, and the stop's speedStop met a dropped link); it exits when
+        # the host's end of its stdin closes (the host closed it, or exited)
         assert self._proc.stdout is not None  # stdout=PIPE
         line = self._proc.stdout.readline()
         if not line:
