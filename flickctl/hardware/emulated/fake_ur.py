@@ -888,6 +888,14 @@ def _serve(kwargs: dict) -> None:
     import sys
 
     plant_fd = kwargs.pop("plant_link_fd", None)
+    if kwargs.get("rt_priority") is not None:
+        # every thread of the process at the cycle thread's priority (they inherit the main thread's policy): the
+        # threads that read the host's packages and serve the plant link take the GIL the cycle thread needs, and
+        # one of them descheduled at the OS's default scheduling while it held the GIL delayed the cycle thread's
+        # packages (a priority inversion through the GIL)
+        from flickctl.hardware.realtime import set_thread_fifo
+
+        set_thread_fifo(int(kwargs["rt_priority"]), "fake UR process")
     ur = FakeURController(**kwargs)
     plant_thread = None
     if plant_fd is not None:
