@@ -323,7 +323,8 @@ def devices_line(f: dict, deadline_ms: float) -> str:
     step = np.asarray(f["step"]) * 1e3
     over = int((work > 2.0).sum())
     late = int((per > deadline_ms).sum())
-    drives = np.diff(np.asarray(f["drives_at"])) * 1e3
+    # per throw: the merged figures of several throws carry their gaps (a diff across two throws is no gap)
+    drives = np.asarray(f["drives_gaps"]) * 1e3 if "drives_gaps" in f else np.diff(np.asarray(f["drives_at"])) * 1e3
     drives_part = (f"; the drives' telemetry every p50 {np.percentile(drives, 50):.3f} p99 "
                    f"{np.percentile(drives, 99):.3f} max {drives.max():.3f} ms ({int((drives > deadline_ms).sum())} "
                    f"gaps > {deadline_ms:g} ms)" if len(drives) > 1 else "")
@@ -383,7 +384,8 @@ def emulated_throws(n: int, arm_speed: float, *, fifo: bool = False) -> None:
         ok = (p99 - 2.0) <= GOAL_JITTER_MS and share < GOAL_MISSED
         print(f"goal p99 jitter <= {GOAL_JITTER_MS} ms and < {100 * GOAL_MISSED:g} % missed: "
               f"{'met' if ok else 'NOT met'}")
-        merged = {k: [x for f in figures for x in f[k]] for k in ("began", "ended", "step", "drives_at")}
+        merged: dict = {k: [x for f in figures for x in f[k]] for k in ("began", "ended", "step")}
+        merged["drives_gaps"] = [x for f in figures for x in np.diff(np.asarray(f["drives_at"]))]
         merged.update(scheduling=figures[-1]["scheduling"], dropped=sum(f["dropped"] for f in figures),
                       frames_dropped=sum(f["frames_dropped"] for f in figures))
         print("all throws' " + devices_line(merged, deadline_ms))
