@@ -289,6 +289,8 @@ def fake_ur(n: int, nagle: bool = False, realtime: bool = False) -> None:
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__)
     ap.add_argument("--throws", type=int, default=3)
+    ap.add_argument("--pin", action="store_true", help="with --throws: the world's process on the last CPU, the "
+                    "rest of the cell (this process, the fake UR, the drives) on the others")
     ap.add_argument("--arm-speed", type=float, default=0.85, help="the throws' arm speed [m/s] (0.85: the "
                     "emulator's acceptance throw into bucket 1)")
     ap.add_argument("--fake-ur", type=int, default=0, metavar="N")
@@ -302,7 +304,7 @@ def main() -> None:
     if args.fake_ur:
         fake_ur(args.fake_ur, nagle=args.nagle, realtime=args.realtime)
         return
-    emulated_throws(args.throws, args.arm_speed, fifo=args.realtime)
+    emulated_throws(args.throws, args.arm_speed, fifo=args.realtime, pin=args.pin)
 
 
 def _uptime() -> str:
@@ -318,7 +320,7 @@ def devices_line(f: dict, deadline_ms: float) -> str:
     began, ended = np.asarray(f["began"]), np.asarray(f["ended"])
     if len(began) < 2:
         return "devices process: fewer than 2 cycles logged"
-    per = np.diff(began) * 1e3
+    per = np.asarray(f["periods"]) * 1e3 if "periods" in f else np.diff(began) * 1e3  # merged: per throw
     work = (ended - began) * 1e3
     step = np.asarray(f["step"]) * 1e3
     over = int((work > 2.0).sum())
@@ -337,7 +339,31 @@ def devices_line(f: dict, deadline_ms: float) -> str:
             f"host's socket refused: {f['frames_dropped']}" + drives_part)
 
 
-def emulated_throws(n: int, arm_speed: float, *, fifo: bool = False) -> None:
+def _pin(cell) -> str:
+    """``--pin``: the world's process on the last CPU, everything else of the cell (this process and the threads it
+    starts from here on, the fake UR, the drives) on the others, so that the world's step, which takes a whole CPU
+    on this machine, never shares one with the host's loop. Every thread of each process (sched_setaffinity is per
+    thread)."""
+    import os
+
+    cpus = sorted(os.sched_getaffinity(0))
+    if len(cpus) < 2:
+        return "--pin: one CPU only, nothing pinned"
+    world, rest = {cpus[-1]}, set(cpus[:-1])
+
+    def pin(pid: int, to: set[int]) -> None:
+        for tid in os.listdir(f"/proc/{pid}/task"):
+            os.sched_setaffinity(int(tid), to)
+
+    pin(cell.devices.pid, world)
+    for child in open(f"/proc/{cell.devices.pid}/task/{cell.devices.pid}/children").read().split():
+        pin(int(child), rest)  # the drives
+    pin(cell.rtde.fake._proc.pid, rest)
+    os.sched_setaffinity(0, rest)  # this thread: the loop, and the ur_rtde and I/O threads its connect starts
+    return f"--pin: the world's process on CPU {cpus[-1]}, the host, the fake UR and the drives on {sorted(rest)}"
+
+
+def emulated_throws(n: int, arm_speed: float, *, fifo: bool = False, pin: bool = False) -> None:
     """The default mode (see the module docstring)."""
     from flickctl.sim.plant import BulletPlant
 
@@ -351,6 +377,8 @@ def emulated_throws(n: int, arm_speed: float, *, fifo: bool = False) -> None:
         print(f"hardware/cell.yaml realtime: policy {hw.realtime.policy}, priority {hw.realtime.priority}, spin "
               f"{hw.realtime.spin * 1e3:g} ms: the host's control threads at it, the fake UR's cycle thread above, "
               "the devices process below (flickctl/hardware/emulated/devices.py)")
+    if pin:
+        print(_pin(cell))
     figures: list[dict] = []
     results: list = []
     details: list[str] = []
@@ -386,6 +414,7 @@ def emulated_throws(n: int, arm_speed: float, *, fifo: bool = False) -> None:
               f"{'met' if ok else 'NOT met'}")
         merged: dict = {k: [x for f in figures for x in f[k]] for k in ("began", "ended", "step")}
         merged["drives_gaps"] = [x for f in figures for x in np.diff(np.asarray(f["drives_at"]))]
+        merged["periods"] = [x for f in figures for x in np.diff(np.asarray(f["began"]))]
         merged.update(scheduling=figures[-1]["scheduling"], dropped=sum(f["dropped"] for f in figures),
                       frames_dropped=sum(f["frames_dropped"] for f in figures))
         print("all throws' " + devices_line(merged, deadline_ms))
