@@ -188,19 +188,33 @@ def test_a_realtime_throw_runs_through_the_devices_process_and_ends(lp, hw):
     assert r.provenance["fidelity"] == "reference"  # the host knows the plant's settings
 
 
+def _bench():
+    import importlib.util
+
+    spec = importlib.util.spec_from_file_location("loop_timing", ROOT / "bench" / "loop_timing.py")
+    mod = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(mod)
+    return mod
+
+
 @pytest.mark.realtime
 def test_a_realtime_throw_lands_where_the_simulator_does(lp, hw):
+    """As ``bench/loop_timing.py --throws 1 --realtime --pin`` runs it (cell.yaml's FIFO scheduling, the world's
+    process on a CPU of its own): what met the goal and landed within 1 cm of the simulator at load 5.6-6.5."""
     from flickctl.sim.plant import BulletPlant
 
     with BulletPlant(lp.profile, noise=NoiseModel.default()) as plant:
         sim = throw_once(plant, lp, "disc24", PARAMS, 0).outcome
+    affinity = os.sched_getaffinity(0)
     cell = EmulatedCell(lp.profile, hw, noise=NoiseModel.default(), realtime=True, fifo=True)
-    backend = cell.make_backend()
     try:
+        _bench()._pin(cell)
+        backend = cell.make_backend()
         with backend:
             emu = throw_once(backend, lp, "disc24", PARAMS, 0).outcome
     finally:
         cell.close()
+        os.sched_setaffinity(0, affinity)
     assert emu.outcome == sim.outcome == "in_bucket" and emu.bucket == sim.bucket == "bucket1", emu
     assert abs(emu.landing_x_m - sim.landing_x_m) < 0.02
 

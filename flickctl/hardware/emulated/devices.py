@@ -1,4 +1,4 @@
-"""The emulated cell in real time: its devices in a process of their own, beside the host's, as a cell's devices run.
+"""The emulated cell in real time: its devices in processes of their own, beside the host's, as a cell's devices run.
 
 On a cell, the drives, the arm's controller, the sensor and the physical world run beside the host: the host's 2 ms
 period holds the controller, the drivers and the wait for the arm's next data package, nothing else. The emulated
@@ -6,29 +6,32 @@ cell on its virtual clock runs the devices' side inside the host's period (locks
 that put the pybullet plant's step (8 substeps, about 1.5 ms of a loaded core) inside the host's period and missed
 most deadlines. So ``EmulatedCell(..., realtime=True)`` is a :class:`RealtimeCell`:
 
-* **the devices process** (``python -m flickctl.hardware.emulated.devices``, :class:`_DevicesWorld`) owns the pybullet
-  plant, the emulated ODrive axes (:class:`~.emulator.EmulatedAxis`), the IR sensor's emitting side (the pty's master,
-  :class:`~.ir_sensor.EmulatedIRSensor`) and the plant's link to the fake UR controller. It cycles on its own 2 ms
-  clock (as the fake UR does): take the CAN frames that arrived, tick the axes, step the plant with the axes'
-  setpoints and gains and the arm speed the controller commands, publish the plant's TCP to the fake UR (one
-  binary round trip over the fake's plant link, which answers with the commanded speed), send the axes' telemetry
-  and the sensor's frame;
+* **the devices process** (``python -m flickctl.hardware.emulated.devices``, :class:`_DevicesWorld`): the pybullet
+  plant and its link to the fake UR controller. It steps the world once per 2 ms of wall time since the throw's
+  start, never ahead of the wall clock (behind, it runs slower than real time, not in bursts): the axes' latest
+  setpoints and gains and the arm speed the controller commands in, the plant's TCP out to the fake UR (one binary
+  round trip over the fake's plant link, which answers with the commanded speed), the new state to the drives;
+* **the drives process** (its child, :class:`_Drives`): the two ODrives (:class:`~.emulator.EmulatedAxis`) and the
+  IR sensor's emitting side (the pty's master, :class:`~.ir_sensor.EmulatedIRSensor`), on their own 2 ms clock:
+  take the CAN frames that arrived, tick the drives' watchdogs, send the axes' telemetry and the sensor's frame of
+  the world's latest state (shared with the world through a memfd block, :class:`_Shared`). A process of its own
+  because pybullet holds the GIL through each substep: the drives' messages must not wait for the world's step;
 * **the host process** keeps the real drivers (FingerMotors over python-can, URArm over the real ur_rtde to the fake
   UR, IRSensor on the pty) and thin adapters: :class:`DevicesBus`, a python-can bus whose frames cross to the
-  devices process over a SOCK_SEQPACKET socket pair (one packet per frame), and the world the backend asks
-  (``reset(setup)``, ``object_in_flight()``, ``flight``: requests over a control connection).
+  drives over a SOCK_SEQPACKET socket pair (one packet per frame), and the world the backend asks (``reset(setup)``,
+  ``object_in_flight()``, ``flight``: requests over a control connection to the devices process).
 
-Between a throw's reset and the host's first speed command the world holds at the throw's start (the devices keep
-cycling: telemetry, sensor frames), as a cell's arm at the end of its run-up holds its speed until the throw's first
-command; until the controller runs a speed command of the throw the plant's arm keeps the throw's start speed (the
-run-up's last ``speedl`` is still held on a cell). After the throw the world runs on until the next reset.
+Between a throw's reset and the host's first speed command the world holds at the throw's start (the drives keep
+reporting it), as a cell's arm at the end of its run-up holds its speed until the throw's first command; until the
+controller runs a speed command of the throw the plant's arm keeps the throw's start speed (the run-up's last
+``speedl`` is still held on a cell). After the throw the world runs on until the next reset.
 
 Faults (:class:`~.emulator.Fault`) run on the virtual clock only: a real-time cell refuses them; ``can_tx_error``
 (every host send raises ``CanOperationError``) works, as it is the host side's. A devices process that dies
-(crash, kill) closes its sockets: the host's next CAN read raises ``CanOperationError`` naming the exit (the
-backend's CAN-failure stop), a request to the world a :class:`BackendError`. The devices process runs in its own
-session (a terminal's Ctrl-C reaches the host only, which stops the cell with its devices alive and then closes
-them) and exits when the host's end of the control connection closes (the host exited).
+(crash, kill) ends its drives and so closes the CAN socket: the host's next CAN read raises ``CanOperationError``
+naming the exit (the backend's CAN-failure stop), a request to the world a :class:`BackendError`. The devices
+process runs in its own session (a terminal's Ctrl-C reaches the host only, which stops the cell with its devices
+alive and then closes them) and exits when the host's end of the control connection closes (the host exited).
 """
 
 from __future__ import annotations
