@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import math
 import os
+import re
 import threading
 import time
 from pathlib import Path
@@ -233,9 +234,10 @@ def test_a_killed_devices_process_stops_the_throw_with_its_reason(lp, hw):
         with backend:
             r = throw_once(backend, lp, "disc24", PARAMS, 0, on_step=kill_once)
             assert r.outcome.outcome == "aborted"
-            assert r.outcome.abort_reason.startswith("CAN failure: CAN receive failed: CanOperationError: "
-                                                     f"the emulated cell's devices process (pid {killed[0]}) was "
-                                                     "killed by SIGKILL"), r.outcome.abort_reason
+            # the host's next CAN read (the socket's end of file) or send (a broken pipe) meets it first
+            assert re.match(r"CAN failure: CAN (receive|send to node \d \(command 0x[0-9A-F]{2}\)) failed: "
+                            rf"CanOperationError: the emulated cell's devices process \(pid {killed[0]}\) was "
+                            r"killed by SIGKILL", r.outcome.abort_reason), r.outcome.abort_reason
             with pytest.raises(BackendError, match=f"devices process \\(pid {killed[0]}\\) was killed by SIGKILL"):
                 cell.object_in_flight()
     finally:
