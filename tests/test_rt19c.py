@@ -35,10 +35,11 @@ from flickctl.sim.noise import NoiseModel
 ROOT = Path(__file__).resolve().parents[1]
 PARAMS = ThrowParams(math.radians(25), math.radians(-10), 0.85)  # the emulator's acceptance throw (bucket 1)
 TIMING_TRIPS = ("missed control deadlines", "no encoder frame", "timestamp stayed", "the IR sensor sent nothing",
-                "speedL failed: returned False")
+                "speedL failed: returned False", "left closed-loop control")
 """What a loaded machine can make the host's watchdog trip on in real time (the machine's, not the code's): the
 host's deadlines, a drive or the sensor or the fake UR descheduled, the fake's RTDE watchdog (8 ms) stopping the
-program while the host's I/O thread did not run."""
+program while the host's I/O thread did not run, the drives descheduled for two periods after closed loop was
+switched on (their heartbeat still from before it)."""
 
 
 @pytest.fixture(scope="module")
@@ -220,29 +221,66 @@ def test_a_realtime_throw_lands_where_the_simulator_does(lp, hw):
     assert abs(emu.landing_x_m - sim.landing_x_m) < 0.02
 
 
-def test_a_killed_devices_process_stops_the_throw_with_its_reason(lp, hw):
-    cell = EmulatedCell(lp.profile, hw, noise=NoiseModel.default(), realtime=True)
-    backend = cell.make_backend()
-    killed = []
+def _killed_mid_throw(lp, hw, which: str):
+    """A throw whose ``which`` process ("devices" or "drives") is killed in the throw's first period; returns the
+    abort reason, the cell (closed) and the killed pid. On a loaded machine the throw can trip for a timing reason
+    before the kill (TIMING_TRIPS): then it is tried again on a new cell, up to 3 times."""
+    reason = ""
+    for _attempt in range(3):
+        cell = EmulatedCell(lp.profile, hw, noise=NoiseModel.default(), realtime=True)
+        backend = cell.make_backend()
+        pids = {"devices": cell.devices.pid, "drives": cell.devices.info["drives_pid"]}
+        killed: list[int] = []
 
-    def kill_once(b, state):
-        if not killed:  # the first period: before any timing trip can happen (5 missed deadlines, 3 silent periods)
-            killed.append(cell.devices.pid)
-            cell.devices.kill()
+        def kill_once(b, state, pid=pids[which], killed=killed):
+            if not killed:
+                killed.append(pid)
+                os.kill(pid, 9)
 
-    try:
-        with backend:
-            r = throw_once(backend, lp, "disc24", PARAMS, 0, on_step=kill_once)
-            assert r.outcome.outcome == "aborted"
-            # the host's next CAN read (the socket's end of file) or send (a broken pipe) meets it first
-            assert re.match(r"CAN failure: CAN (receive|send to node \d \(command 0x[0-9A-F]{2}\)) failed: "
-                            rf"CanOperationError: the emulated cell's devices process \(pid {killed[0]}\) was "
-                            r"killed by SIGKILL", r.outcome.abort_reason), r.outcome.abort_reason
-            with pytest.raises(BackendError, match=f"devices process \\(pid {killed[0]}\\) was killed by SIGKILL"):
-                cell.object_in_flight()
-    finally:
-        cell.close()
-    assert _wait_until(lambda: not _alive(killed[0]))
+        try:
+            with backend:
+                r = throw_once(backend, lp, "disc24", PARAMS, 0, on_step=kill_once)
+                reason = r.outcome.abort_reason or ""
+                assert backend.stopped is not None  # the safety stop's path, whatever met the kill first
+                assert _wait_until(lambda cell=cell: not cell.devices.alive)  # the devices process is gone
+                after = None
+                try:
+                    cell.object_in_flight()
+                except BackendError as e:
+                    after = e.reason
+        finally:
+            cell.close()
+        if killed and r.outcome.outcome == "aborted" and not (r.extra["loop_timing"]["periods"] <= 1
+                                                                and any(w in reason for w in TIMING_TRIPS)):
+            pid = killed[0]
+            assert _wait_until(lambda pid=pid: not _alive(pid))
+            return reason, after, pids
+    pytest.fail(f"3 throws tripped for the machine's timing before the kill (last: {reason})")
+
+
+CAN_FAILURE = r"CAN failure: CAN (receive|send to node \d \(command 0x[0-9A-F]{2}\)) failed: CanOperationError: "
+"""The backend's stop when the host's next CAN read (the socket's end of file) or send (a broken pipe) meets it."""
+
+
+SILENT_DRIVES = ("no encoder frame from node", "left closed-loop control")
+"""The watchdog's trips on drives gone quiet: the CAN socket closes only once the killed process (or the drives, after
+the world's end) is torn down, which on a loaded machine takes more than the 3 periods the encoder watchdog allows
+(measured: 3 of 6 kills were met by it first)."""
+
+
+def test_a_killed_devices_process_stops_the_throw_and_is_named(lp, hw):
+    reason, after, pids = _killed_mid_throw(lp, hw, "devices")
+    words = rf"the emulated cell's devices process \(pid {pids['devices']}\) was killed by SIGKILL"
+    assert re.match(CAN_FAILURE + words, reason) or any(w in reason for w in SILENT_DRIVES + TIMING_TRIPS), reason
+    assert after is not None and re.search(words, after), after  # the world's next request names it either way
+
+
+def test_a_killed_drives_process_stops_the_throw_and_is_named(lp, hw):
+    reason, after, pids = _killed_mid_throw(lp, hw, "drives")
+    words = (rf"the emulated cell's drives process \(pid {pids['drives']}\) ended, and its devices process "
+             rf"\(pid {pids['devices']}\) with it")
+    assert re.match(CAN_FAILURE + words, reason) or any(w in reason for w in SILENT_DRIVES + TIMING_TRIPS), reason
+    assert after is not None and re.search(words, after), after
 
 
 def test_an_interrupted_request_breaks_the_link_with_the_reason(lp, hw, monkeypatch):
