@@ -172,6 +172,7 @@ class DevicesProcess:
             [sys.executable, "-m", "flickctl.hardware.emulated.devices", *map(str, child_fds)],
             pass_fds=child_fds, stdin=subprocess.DEVNULL, start_new_session=True)
         self.pid = self._proc.pid
+        self.info: dict = {}
         self._conn = Connection(ctrl.detach())
         try:
             self._conn.send(init)
@@ -192,6 +193,9 @@ class DevicesProcess:
             except ValueError:
                 name = f"signal {-rc}"
             return f"the emulated cell's devices process (pid {self.pid}) was killed by {name}"
+        if rc == DRIVES_ENDED:
+            return (f"the emulated cell's drives process (pid {self.info.get('drives_pid')}) ended, and its devices "
+                    f"process (pid {self.pid}) with it")
         return f"the emulated cell's devices process (pid {self.pid}) exited with code {rc}"
 
     def _answer(self, op: str, timeout_s: float) -> Any:
@@ -618,6 +622,14 @@ class _Drives:
             self.shared.set_counters(self.ticks, self.dropped, generation)
 
 
+DRIVES_ENDED = 3
+"""The devices process's exit code when its drives process ended under it (killed, crashed)."""
+
+
+class _DrivesEnded(RuntimeError):
+    pass
+
+
 class _DevicesWorld:
     """The devices process: the plant and its link to the fake UR, with the drives (:class:`_Drives`) in a process
     of their own beside it (see the module docstring). Two threads:
@@ -837,7 +849,7 @@ class _DevicesWorld:
         try:
             while not self._stop.is_set():
                 if self._drives.poll() is not None:
-                    raise RuntimeError(f"the drives process ended (exit code {self._drives.returncode})")
+                    raise _DrivesEnded(f"the drives process ended (exit code {self._drives.returncode})")
                 self._run_jobs()
                 if not self.running or self.go_at is None:
                     self._wake.wait(0.05)
@@ -910,10 +922,12 @@ def _child_main(argv: list[str]) -> int:
         conn.send(("error", f"{type(e).__name__}: {e}"))
         return 1
     try:
-        conn.send(("ok", {"sensor_port": world.sensor_port, "pid": os.getpid()}))
+        conn.send(("ok", {"sensor_port": world.sensor_port, "pid": os.getpid(), "drives_pid": world._drives.pid}))
         world.run(conn)
     except (EOFError, BrokenPipeError, ConnectionResetError):
         return 0  # the host went away
+    except _DrivesEnded:
+        return DRIVES_ENDED
     finally:
         world.close()
         conn.close()
