@@ -958,10 +958,7 @@ class FakeURProcess:
         self._proc: Any = subprocess.Popen([sys.executable, "-m", "flickctl.hardware.emulated.fake_ur",
                                             json.dumps(kwargs)],
                                            stdin=subprocess.PIPE, stdout=subprocess.PIPE, text=True, bufsize=1,
-                                           pass_fds=fds, start_new_session=True)
-        # its own session: a terminal's Ctrl-C reaches the host only, which stops the cell through the controller
-        # (the fake died of the same SIGINT before, and the stop's speedStop met a dropped link); it exits when
-        # the host's end of its stdin closes (the host closed it, or exited)
+                                           pass_fds=fds)
         assert self._proc.stdout is not None  # stdout=PIPE
         line = self._proc.stdout.readline()
         if not line:
@@ -1015,5 +1012,11 @@ if __name__ == "__main__":
     import json as _json
     import sys as _sys
 
+    import signal as _signal
+
+    # a terminal's Ctrl-C goes to the whole process group: the host stops the cell through this controller (its
+    # speedStop), so the controller ignores it and exits when the host's end of its stdin closes (the host closed
+    # it, or exited). Not a new session: that would move it to an autogroup of its own and change its CPU share
+    _signal.signal(_signal.SIGINT, _signal.SIG_IGN)
     logging.basicConfig(level=logging.WARNING, stream=_sys.stderr)
     _serve(_json.loads(_sys.argv[1]) if len(_sys.argv) > 1 else {})
