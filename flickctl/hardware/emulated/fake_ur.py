@@ -1010,9 +1010,8 @@ class FakeURProcess:
 
 if __name__ == "__main__":
     import json as _json
-    import sys as _sys
-
     import signal as _signal
+    import sys as _sys
 
     # a terminal's Ctrl-C goes to the whole process group: the host stops the cell through this controller (its
     # speedStop), so the controller ignores it and exits when the host's end of its stdin closes (the host closed
