@@ -97,12 +97,30 @@ def latency(profile_file: str, planner: str, calls: int = 400) -> tuple[float, f
 BINS = ((0.0, 0.5), (0.5, 0.8), (0.8, 0.9), (0.9, 0.95), (0.95, 0.99), (0.99, 1.0001))
 
 
+def count_range(ps, level: float = 0.95) -> tuple[int, int]:
+    """The central ``level`` range of the number of trials in the bucket when each trial lands with its own predicted
+    probability ``ps[i]`` (the Poisson-binomial distribution, exact by convolution): the smallest k_lo with
+    P(X < k_lo) <= (1 - level)/2 and the largest k_hi with P(X > k_hi) <= (1 - level)/2. An observed count inside
+    it is what these predictions give 95 % of the time. Beside the Wilson reading because that interval of a mean
+    prediction below 1 never holds n/n (its upper bound is below 1 for every p < 1), while a bin of 350 trials at
+    0.998 lands all 350 half of the time (0.998**350 = 0.50)."""
+    dist = np.ones(1)
+    for p in ps:
+        dist = np.concatenate([dist * (1 - p), [0.0]]) + np.concatenate([[0.0], dist * p])
+    tail = (1 - level) / 2
+    cdf = np.cumsum(dist)
+    k_lo = int(np.searchsorted(cdf, tail, side="right"))  # P(X < k_lo) = cdf[k_lo - 1] <= tail
+    sf = cdf[-1] - cdf  # P(X > k)
+    k_hi = int(np.argmax(sf <= tail + 1e-15))
+    return k_lo, k_hi
+
+
 def _bins(preds: list[tuple[float, bool]]):
     """Per non-empty bin of BINS: (low, high, trials, mean predicted p_success, trials in the bucket)."""
     for lo_b, hi_b in BINS:
         sel = [(p, o) for p, o in preds if lo_b <= p < hi_b]
         if sel:
-            yield lo_b, hi_b, len(sel), float(np.mean([p for p, _ in sel])), sum(o for _, o in sel)
+            yield lo_b, hi_b, len(sel), float(np.mean([p for p, _ in sel])), sum(o for _, o in sel), [p for p, _ in sel]
 
 
 def pairs(trials: list[dict]) -> list[tuple[float, bool]]:
@@ -119,18 +137,21 @@ def reliability(preds: list[tuple[float, bool]]) -> list[str]:
     """The reliability table: per bin of predicted p_success, the observed rate against the Wilson 95 % interval
     of the bin's mean prediction (issue 16's check, in every bin of at least 20 trials: the interval of mean·n
     successes in n, the mean's count rounded to a whole trial, as Wilson's interval is for counts), and the standard
-    reading beside it (the mean prediction inside the Wilson interval of the observed count)."""
+    reading beside it (the mean prediction inside the Wilson interval of the observed count), and the exact one: the
+    observed count inside the central 95 % of the count the bin's predictions give (:func:`count_range`)."""
     lines = ["", f"reliability of flickctl's odds over {len(preds)} bucket trials:", "",
              "| p_success bin | trials | mean predicted | observed | Wilson 95 % of the mean prediction | observed "
-             "inside | Wilson 95 % of the observed | mean inside |",
-             "|---|---|---|---|---|---|---|---|"]
-    for lo_b, hi_b, n, mp, obs in _bins(preds):
+             "inside | Wilson 95 % of the observed | mean inside | exact 95 % range of the count | count inside |",
+             "|---|---|---|---|---|---|---|---|---|---|"]
+    for lo_b, hi_b, n, mp, obs, ps in _bins(preds):
         lo, hi = wilson(round(mp * n), n)
         lo_o, hi_o = wilson(obs, n)
+        k_lo, k_hi = count_range(ps)
         few = "" if n >= 20 else " (under 20 trials)"
         lines.append(f"| {lo_b:.2f}-{min(hi_b, 1):.2f} | {n} | {mp:.3f} | {obs}/{n} = {obs / n:.3f} | "
                      f"[{lo:.3f}, {hi:.3f}] | {'yes' if lo <= obs / n <= hi else 'NO'}{few} | "
-                     f"[{lo_o:.3f}, {hi_o:.3f}] | {'yes' if lo_o <= mp <= hi_o else 'NO'}{few} |")
+                     f"[{lo_o:.3f}, {hi_o:.3f}] | {'yes' if lo_o <= mp <= hi_o else 'NO'}{few} | "
+                     f"{k_lo}-{k_hi} of {n} | {'yes' if k_lo <= obs <= k_hi else 'NO'}{few} |")
     return lines
 
 
@@ -142,7 +163,7 @@ def reliability_figure(preds: list[tuple[float, bool]], path: str) -> None:
 
     fig, ax = plt.subplots(figsize=(5, 5))
     ax.plot([0, 1], [0, 1], color="0.6", lw=1, label="perfectly calibrated")
-    for _, _, n, mp, hits in _bins(preds):
+    for _, _, n, mp, hits, _ps in _bins(preds):
         obs = hits / n
         lo, hi = wilson(round(mp * n), n)
         ax.plot([mp, mp], [lo, hi], color="tab:blue", lw=6, alpha=0.3)
