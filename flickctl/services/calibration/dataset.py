@@ -103,8 +103,14 @@ class FlightData:
                                 if getattr(self, f) is not None})
 
 
-def load_flights(path: str | Path) -> FlightData:
-    """The flights of a dataset, validated: every used value finite, at least 10 flights."""
+#: flights a dataset needs for a model of its own; a fine-tune from another model (``--init``) needs only
+#: ``MIN_FLIGHTS_INIT`` (the network keeps two to train on and one to validate)
+MIN_FLIGHTS = 10
+MIN_FLIGHTS_INIT = 3
+
+
+def load_flights(path: str | Path, *, min_flights: int = MIN_FLIGHTS) -> FlightData:
+    """The flights of a dataset, validated: every used value finite, at least ``min_flights`` flights."""
     rows = read_rows(path)
 
     def order(i_r):  # collected rows by sample number (parallel workers append them as they finish), others after
@@ -134,8 +140,8 @@ def load_flights(path: str | Path) -> FlightData:
         except ValueError:
             v = math.nan
         drag.append(v if math.isfinite(v) else math.nan)
-    if len(used) < 10:
-        raise DatasetError(f"only {len(used)} usable flights (at least 10 are needed)", file=str(path))
+    if len(used) < min_flights:
+        raise DatasetError(f"only {len(used)} usable flights (at least {min_flights} are needed)", file=str(path))
     return FlightData(
         mass=np.array(cols["mass_kg"]), a=np.array(cols["a"]), b=np.array(cols["b"]), c=np.array(cols["c"]),
         alpha_i=np.radians(cols["alpha_i_deg"]), alpha_f=np.radians(cols["alpha_f_deg"]),

@@ -44,7 +44,7 @@ from ...domain.ballistics import Parabola
 from ...domain.profile import REMOVED_KEYS, fields_hash
 from ...errors import ModelUnavailable
 from .dataset import file_hash
-from .flights import CalibrationFlights, FlightLookup
+from .flights import FlightLookup
 from .modelfile import (
     _LAYERS,
     FORMAT,
@@ -57,6 +57,7 @@ from .modelfile import (
     key_differences,
     mismatch_message,
 )
+from .prior import PriorParts, read_prior
 
 # --------------------------------------------------------------------------------------------------------------------
 # numpy forward pass
@@ -128,8 +129,10 @@ class LearnedFingerModel(FlightLookup):
         raw_meta = payload.get("meta")
         meta = raw_meta if isinstance(raw_meta, dict) else {}
         fl = meta.get("flights")
+        #: the model's prior (:mod:`.prior`): kind none (absent in the file), physics, and the init it started from
+        self.prior = PriorParts(read_prior(payload, file))
         try:
-            self._flights = (CalibrationFlights(np.array([[math.nan if v is None else v for v in row] for row in fl],
+            self._flights = (self.prior.flights(np.array([[math.nan if v is None else v for v in row] for row in fl],
                                                          dtype=float)) if isinstance(fl, list) and fl else None)
         except (TypeError, ValueError) as e:
             raise ModelUnavailable(f"the stored calibration flights are malformed ({e}); {RETRAIN}", file=file,
@@ -138,6 +141,7 @@ class LearnedFingerModel(FlightLookup):
         self.domain = payload.get("domain", {})
         self.val_mae_deg = payload.get("val_mae_deg")
         self.meta = payload.get("meta") or {}
+        self._raw_weights, self._raw_norm = weights, norm
         p = _fold(weights, norm)
         self._W1, self._b1, self._W2, self._b2, self._W3, self._b3 = (p[k] for k in _LAYERS)
         self._W1_rows = [self._W1[i].copy() for i in range(4)]
@@ -254,6 +258,8 @@ class LearnedFingerModel(FlightLookup):
         h = np.tanh(z)
         h = np.tanh(h @ self._W2 + self._b2)
         y = h @ self._W3 + self._b3
+        if self.prior.physics is not None:
+            y = y + self.prior.physics.inverse_batch(np.array([[mass, parabola.a, parabola.b, parabola.c]]))[0]
         ai, af = float(y[0]), float(y[1])
         if not (math.isfinite(ai) and math.isfinite(af)):
             raise ValueError(f"non-finite model input: mass {mass!r}, parabola {parabola!r}")
@@ -266,7 +272,14 @@ class LearnedFingerModel(FlightLookup):
             raise ValueError(f"inputs must have shape (N, 4), got {x.shape}")
         h = np.tanh(x @ self._W1 + self._b1)
         h = np.tanh(h @ self._W2 + self._b2)
-        return h @ self._W3 + self._b3
+        y = h @ self._W3 + self._b3
+        if self.prior.physics is not None:
+            y = y + self.prior.physics.inverse_batch(x)
+        return y
+
+    def raw_weights(self) -> dict:
+        """The network's weights and normalisation as trained (unfolded): what ``--init`` fine-tunes from."""
+        return {"weights": self._raw_weights, "normalisation": self._raw_norm}
 
     def __repr__(self) -> str:
         return f"LearnedFingerModel({self.path!r}, hash={self.hash[:12]}, hidden={self.hidden})"

@@ -189,16 +189,38 @@ def content_hash(payload: dict) -> str:
 
 def save_model(path, result: TrainResult, *, dataset_hash: str, profile_hash: str, query_c: float | None = None,
                meta: dict | None = None, flick: dict | None = None, box: dict | None = None,
-               dataset_file: str | Path | None = None) -> Path:
+               dataset_file: str | Path | None = None, prior: dict | None = None) -> Path:
     """Write ``result`` as one model file (JSON: plain lists and floats, no torch needed to read it), atomically.
 
     ``query_c`` is the c the planner should use for target parabolas (normally the median c of the training
     flights, ``result.query_c``, which is used when it is not given). ``flick``: the flick key (:func:`flick_key`);
     ``box``: the commandable box the flicks were drawn from ({alpha_i_range, alpha_f_range} [rad]);
     ``dataset_file``: the dataset, stored relative to the model's folder so that loading can check its hash.
+    ``prior``: the model's prior record (:mod:`.prior`; None for prior none without init, written as before).
     The same arguments give the same bytes (no creation time is stored).
     """
     p = Path(path)  # checked up front by calibration_train (support.paths.check_output_file)
+    payload = model_payload(result, dataset_hash=dataset_hash, profile_hash=profile_hash, query_c=query_c, meta=meta,
+                            flick=flick, box=box, dataset_file=(None if dataset_file is None else Path(
+                                os.path.relpath(Path(dataset_file).resolve(), p.parent.resolve())).as_posix()),
+                            prior=prior)
+    fd, tmp = tempfile.mkstemp(dir=p.parent, prefix=f".{p.name}.", suffix=".tmp")
+    try:
+        with os.fdopen(fd, "w", encoding="utf-8") as fh:
+            json.dump(payload, fh)
+        os.replace(tmp, p)
+    except BaseException:
+        with contextlib.suppress(OSError):
+            os.unlink(tmp)
+        raise
+    return p
+
+
+def model_payload(result: TrainResult, *, dataset_hash: str = "", profile_hash: str = "", query_c: float | None = None,
+                  meta: dict | None = None, flick: dict | None = None, box: dict | None = None,
+                  dataset_file: str | None = None, prior: dict | None = None) -> dict:
+    """The model file's content as plain data (what :func:`save_model` writes; a model in memory is built from it
+    too, so both predict alike). ``dataset_file`` relative to the model's folder."""
     qc = result.query_c if query_c is None else float(query_c)
     if not math.isfinite(qc):
         raise ValueError("query_c must be finite")
@@ -210,8 +232,7 @@ def save_model(path, result: TrainResult, *, dataset_hash: str, profile_hash: st
         "normalisation": {k: np.asarray(v, dtype=float).tolist() for k, v in result.normalisation.items()},
         "weights": {k: np.asarray(result.weights[k], dtype=float).tolist() for k in _LAYERS},
         "dataset_hash": str(dataset_hash),
-        "dataset_file": (None if dataset_file is None else
-                         Path(os.path.relpath(Path(dataset_file).resolve(), p.parent.resolve())).as_posix()),
+        "dataset_file": dataset_file,
         "profile_hash": str(profile_hash),
         "flick_key": None if flick is None else _plain(flick),
         "commandable_box": None if box is None else _plain(box),
@@ -227,16 +248,9 @@ def save_model(path, result: TrainResult, *, dataset_hash: str, profile_hash: st
         "domain": _plain(result.domain),
         "meta": _plain(meta or {}),
     }
-    fd, tmp = tempfile.mkstemp(dir=p.parent, prefix=f".{p.name}.", suffix=".tmp")
-    try:
-        with os.fdopen(fd, "w", encoding="utf-8") as fh:
-            json.dump(payload, fh)
-        os.replace(tmp, p)
-    except BaseException:
-        with contextlib.suppress(OSError):
-            os.unlink(tmp)
-        raise
-    return p
+    if prior is not None:  # absent for prior none without init: such a model's file is as it always was
+        payload["prior"] = _plain(prior)
+    return payload
 
 
 def _box(raw, file: str) -> dict[str, tuple[float, float]] | None:

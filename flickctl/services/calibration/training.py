@@ -82,6 +82,11 @@ def density_weights(height, range_, bins: int = 20, sigma_bins: float = 1.0) -> 
 # --------------------------------------------------------------------------------------------------------------------
 # training
 
+#: L2-SP weight of a fine-tune (``train(init=...)``) per squared weight change, in the loss's normalised units: the
+#: 4-64-64-2 network has ~4,500 weights, so moving them all by 0.05 costs ~1e-2, about the loss of a fitted model
+#: (1e-2-1e-1): a few flicks can bend the map where they are, not rewrite it
+INIT_ANCHOR = 1e-3
+
 
 @dataclass
 class TrainResult:
@@ -154,6 +159,9 @@ def train(
     patience: int = 200,
     seed: int = 0,
     on_epoch: Callable[[int, float, float], object] | None = None,
+    base: Callable[[np.ndarray], np.ndarray] | None = None,
+    init: dict | None = None,
+    anchor: float = INIT_ANCHOR,
 ) -> TrainResult:
     """Fit f: (m, a, b, c) -> (α_i, α_f) to ``data`` (see the module docstring for the network and the loss).
 
@@ -162,6 +170,12 @@ def train(
     ``epochs`` epochs or when the validation loss has not improved for ``patience`` epochs; the weights of the best
     validation loss are kept (with ``val_fraction = 0`` the training loss decides). ``on_epoch(epoch, train_loss,
     val_loss)`` is called after every epoch (``val_loss`` is nan without a validation split).
+
+    ``base`` (a prior, :mod:`.prior`): (N, 4) inputs -> (N, 2) the prior's command; the network then learns the
+    residual ``targets − base(inputs)`` (its last layer starts at zero, so training starts from the prior plus the
+    residuals' mean). ``init`` ({weights, normalisation} of another model, unfolded): fine-tune from those weights in
+    that model's normalisation, each weight pulled toward its start by ``anchor``·Σ(w − w₀)² (L2-SP: a few flicks
+    adjust the map instead of replacing it). Without both, training is exactly as before.
 
     Deterministic: the same data and seed give bit-identical weights (float64, single thread, deterministic
     algorithms; torch's global settings and RNG state are restored afterwards).
@@ -173,6 +187,8 @@ def train(
         raise ValueError("val_fraction must lie in [0, 1)")
     X_all = data.inputs().astype(float)
     Y_all = data.targets().astype(float)
+    if base is not None:
+        Y_all = Y_all - np.asarray(base(X_all), dtype=float)
     if not (np.all(np.isfinite(X_all)) and np.all(np.isfinite(Y_all))):
         raise ValueError("the flight data holds non-finite values")
     n_val = 0 if val_fraction == 0 else int(min(max(1, round(val_fraction * n)), n - 2))
@@ -182,8 +198,14 @@ def train(
     val_idx, tr_idx = np.sort(perm[:n_val]), np.sort(perm[n_val:])
     tr = data.subset(tr_idx)
 
-    x_mean, x_std = X_all[tr_idx].mean(axis=0), _std(X_all[tr_idx])
-    y_mean, y_std = Y_all[tr_idx].mean(axis=0), _std(Y_all[tr_idx])
+    if init is not None:
+        nm = init["normalisation"]
+        x_mean, x_std, y_mean, y_std = (np.asarray(nm[k], dtype=float) for k in ("x_mean", "x_std", "y_mean",
+                                                                                  "y_std"))
+        hidden = int(np.asarray(init["weights"]["W1"]).shape[1])
+    else:
+        x_mean, x_std = X_all[tr_idx].mean(axis=0), _std(X_all[tr_idx])
+        y_mean, y_std = Y_all[tr_idx].mean(axis=0), _std(Y_all[tr_idx])
     Xn = (X_all - x_mean) / x_std
     Yn = (Y_all - y_mean) / y_std
 
@@ -201,6 +223,18 @@ def train(
             torch.nn.Linear(hidden, hidden, dtype=dt), torch.nn.Tanh(),
             torch.nn.Linear(hidden, 2, dtype=dt),
         )
+        lin = [m for m in net if isinstance(m, torch.nn.Linear)]
+        start: list = []
+        if init is not None:
+            with torch.no_grad():
+                for i, m in enumerate(lin, start=1):
+                    m.weight.copy_(torch.tensor(np.asarray(init["weights"][f"W{i}"], dtype=float).T, dtype=dt))
+                    m.bias.copy_(torch.tensor(np.asarray(init["weights"][f"b{i}"], dtype=float), dtype=dt))
+            start = [q.detach().clone() for q in net.parameters()]
+        elif base is not None:
+            with torch.no_grad():
+                lin[-1].weight.zero_()
+                lin[-1].bias.zero_()
         opt = torch.optim.Adam(net.parameters(), lr=lr)
         xt, yt = torch.tensor(Xn[tr_idx], dtype=dt), torch.tensor(Yn[tr_idx], dtype=dt)
         wt = torch.tensor(w_tr / w_tr.sum(), dtype=dt)
@@ -223,6 +257,9 @@ def train(
             opt.zero_grad(set_to_none=True)
             e = ((net(xt) - yt) ** 2).mean(dim=1)
             loss = (wt * e).sum()
+            if start:
+                loss = loss + anchor * sum(((q - q0) ** 2).sum() for q, q0 in zip(net.parameters(), start,
+                                                                                  strict=True))
             loss.backward()
             if n_val:
                 with torch.no_grad():

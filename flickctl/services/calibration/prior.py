@@ -1,0 +1,267 @@
+"""Priors of the finger model (issue 17 item 3): what the network learns on top of, and the forward look-up it
+corrects.
+
+- ``none`` (the paper's, the default): the network learns f: (m, a, b, c) -> (α_i, α_f) itself and the planner's
+  forward look-up is the calibration flicks' local fit (:class:`.flights.CalibrationFlights`).
+- ``physics``: the flick's physics model (:mod:`.physics`), fitted to the flicks, inverted over the commandable box,
+  gives the command; the network learns only what it gets wrong (TossingBot's residual physics on the paper's map).
+  The forward look-up is the physics model plus the flicks' residuals from it, fitted locally the same way
+  (:class:`CorrectedFlights`), so a few flicks correct it where they are and the physics carries it elsewhere.
+- ``--init MODEL``: start from another model's network (and physics parameters, pulled toward them) and fine-tune on
+  this cell's flicks; the forward look-up is that model's, corrected by this cell's residuals from it.
+
+The model file records it as ``prior`` {kind, physics, fit, init, base_flights}; a file without it (every model
+trained before) is prior ``none``, and a model trained with prior none and no init is written byte for byte as
+before (no ``prior`` key)."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from ...errors import FlickctlError, ModelUnavailable
+from .flights import NEAREST, CalibrationFlights
+from .physics import PhysicsFlick
+
+PRIORS = ("none", "physics")
+
+#: ridge on the residual fit's slopes (per scaled unit of 10 g / 5° / 5°): against the k ≈ 24 neighbours' Σw·dx² of
+#: ~10-50, it leaves a well-supported slope alone and keeps a handful of flicks from tilting the correction (five
+#: flicks and four unknowns would interpolate their noise)
+RESIDUAL_RIDGE = 2.0
+#: fewer flicks than this: the residual is one constant per column (the weighted mean), no slopes
+RESIDUAL_MIN_LOCAL = 8
+
+
+class _ResidualFit(CalibrationFlights):
+    _RIDGE = RESIDUAL_RIDGE
+
+
+class CorrectedFlights(CalibrationFlights):
+    """The calibration flicks ``rows`` over a base forward model: each answer is the base's (``base(mass, α_i,
+    α_f)`` -> (N, 3) apex, range, c; NaN where it has none) plus the local fit of the flicks' residuals from it (k =
+    min(24, flicks) nearest, a heavier ridge on the slopes; a mean below ``RESIDUAL_MIN_LOCAL`` flicks). The drag
+    area factor (column 6) has no base: it is the flicks' own local fit, or their median with fewer than 24.
+    ``rows`` stay what the flicks flew (the planner's reach and the odds' spread read them)."""
+
+    def __init__(self, rows, base):
+        super().__init__(rows)
+        self._base = base
+        r = self.rows
+        pred = np.full((len(r), 3), np.nan)
+        for m in np.unique(r[:, 0]):
+            sel = r[:, 0] == m
+            pred[sel] = base(float(m), r[sel, 1], r[sel, 2])
+        self._resid_rows = np.column_stack([r[:, :3], r[:, 3:6] - pred]) if r.shape[1] >= 6 else None
+        self._resid = None
+        if self._resid_rows is not None:
+            ok = np.all(np.isfinite(self._resid_rows), axis=1)
+            self._resid_ok = self._resid_rows[ok]
+            if len(self._resid_ok) >= RESIDUAL_MIN_LOCAL:
+                self._resid = _ResidualFit(self._resid_ok)
+
+    def residual_rms(self) -> list[float] | None:
+        """RMS of the flicks' residuals from the base (apex, range, c) [m]."""
+        if self._resid_rows is None or not len(self._resid_ok):
+            return None
+        return [float(v) for v in np.sqrt((self._resid_ok[:, 3:6] ** 2).mean(axis=0))]
+
+    def _residual(self, mass: float, alpha_i, alpha_f) -> np.ndarray:
+        n = len(alpha_i)
+        if self._resid_rows is None or not len(self._resid_ok):
+            return np.zeros((n, 3))
+        if self._resid is None:
+            return np.tile(self._resid_ok[:, 3:6].mean(axis=0), (n, 1))
+        k = min(NEAREST, len(self._resid_ok))
+        out = self._resid.forward_batch(mass, alpha_i, alpha_f, cols=(3, 4, 5), k=k)
+        return np.zeros((n, 3)) if out is None else out
+
+    def forward_batch(self, mass: float, alpha_i, alpha_f, cols=(3, 4, 5), k: int = NEAREST) -> np.ndarray | None:
+        cols = tuple(cols)
+        ai, af = np.asarray(alpha_i, dtype=float), np.asarray(alpha_f, dtype=float)
+        out = np.full((len(ai), len(cols)), np.nan)
+        need = [c for c in cols if 3 <= c <= 5]
+        if need:
+            base = np.asarray(self._base(float(mass), ai, af), dtype=float)
+            full = base + self._residual(float(mass), ai, af)
+            for j, c in enumerate(cols):
+                if 3 <= c <= 5:
+                    out[:, j] = full[:, c - 3]
+        for j, c in enumerate(cols):
+            if c == 6:
+                if self.rows.shape[1] <= 6:
+                    return None
+                own = super().forward_batch(mass, ai, af, cols=(6,), k=k)
+                if own is not None:
+                    out[:, j] = own[:, 0]
+                else:
+                    phi = self.rows[:, 6][np.isfinite(self.rows[:, 6])]
+                    if not len(phi):
+                        return None
+                    out[:, j] = float(np.median(phi))
+            elif not 3 <= c <= 5:
+                return None
+        if np.isnan(out).any():
+            # a command the base has no flight for: the flicks' own look-up where it can answer
+            own = super().forward_batch(mass, ai, af, cols=cols, k=min(k, len(self.rows)))
+            bad = np.isnan(out)
+            if own is not None:
+                out[bad] = own[bad]
+        return out
+
+
+def physics_base(phys: PhysicsFlick):
+    """The base forward of a physics prior: (mass, α_i, α_f) -> (N, 3) apex, range, c."""
+    def base(mass, ai, af):
+        return phys.forward(np.full(len(np.atleast_1d(ai)), mass), np.atleast_1d(ai), np.atleast_1d(af))
+    return base
+
+
+def flights_base(rows, inner=None):
+    """The base forward of an init model: its own forward look-up (its flicks, over its own base when it has one)."""
+    table = CalibrationFlights(rows) if inner is None else CorrectedFlights(rows, inner)
+
+    def base(mass, ai, af):
+        ai = np.atleast_1d(ai)
+        out = table.forward_batch(float(mass), ai, np.atleast_1d(af), cols=(3, 4, 5),
+                                  k=min(NEAREST, len(table.rows)))
+        return np.full((len(ai), 3), np.nan) if out is None else out
+    return base
+
+
+def read_prior(payload: dict, file: str) -> dict | None:
+    """The ``prior`` record of a model file, checked (None: prior none, no init)."""
+    raw = payload.get("prior")
+    if raw is None:
+        return None
+    if not isinstance(raw, dict) or raw.get("kind") not in PRIORS:
+        raise ModelUnavailable(f"prior is {raw!r}, not a record with kind {' or '.join(PRIORS)}; retrain with "
+                               "`flickctl calibrate train`", file=file, field="prior")
+    if raw["kind"] == "physics":
+        try:
+            PhysicsFlick.from_dict(raw["physics"])
+        except (KeyError, TypeError, ValueError) as e:
+            raise ModelUnavailable(f"prior.physics is malformed ({e}); retrain with `flickctl calibrate train`",
+                                   file=file, field="prior.physics") from None
+    bf = raw.get("base_flights")
+    if bf is not None and not (isinstance(bf, list) and all(isinstance(r, list) and len(r) >= 6 for r in bf)):
+        raise ModelUnavailable("prior.base_flights is malformed; retrain with `flickctl calibrate train`", file=file,
+                               field="prior.base_flights")
+    return raw
+
+
+class PriorParts:
+    """What a model's prior adds at prediction time: the base inverse (physics) and the forward look-up's base."""
+
+    def __init__(self, record: dict | None):
+        self.record = record
+        self.kind = "none" if record is None else str(record["kind"])
+        self.physics = (PhysicsFlick.from_dict(record["physics"]) if record is not None and self.kind == "physics"
+                        else None)
+        bf = None if record is None else record.get("base_flights")
+        inner = None
+        if record is not None and record.get("base_physics") is not None:
+            inner = physics_base(PhysicsFlick.from_dict(record["base_physics"]))
+        self.base_forward = (flights_base(_nan_rows(bf), inner) if bf else
+                             physics_base(self.physics) if self.physics is not None else None)
+
+    def inverse_batch(self, x: np.ndarray) -> np.ndarray | None:
+        return None if self.physics is None else self.physics.inverse_batch(x)
+
+    def flights(self, rows: np.ndarray) -> CalibrationFlights:
+        return CalibrationFlights(rows) if self.base_forward is None else CorrectedFlights(rows, self.base_forward)
+
+
+def _nan_rows(rows) -> np.ndarray:
+    return np.array([[math.nan if v is None else v for v in r] for r in rows], dtype=float)
+
+
+#: what makes a model "of another finger" for --init: the fields that give (α_i, α_f) their meaning (the links, the
+#: blade's length and the fixed δ's). A changed blade angle, friction or gain is a changed cell of the same finger:
+#: that is what --init is for.
+SAME_FINGER = ("finger.geometry.proximal", "finger.geometry.distal", "finger.geometry.blade_length",
+               "finger.delta_i", "finger.delta_s", "finger.delta_f")
+
+
+def check_init(init, profile, init_file: str, prior: str | None) -> None:
+    """FlickctlError (field --init) when ``init`` (a loaded model) cannot start this profile's training."""
+    from .modelfile import flick_key
+
+    if init.flick_key is None:
+        raise FlickctlError("the init model carries no flick key, so nothing says which finger it is of; retrain it "
+                            "with `flickctl calibrate train --force`", file=init_file, field="--init")
+    mine = flick_key(profile, init.flick_key)["fields"]
+    theirs = init.flick_key["fields"]
+    for k in SAME_FINGER:
+        if k in theirs and theirs.get(k) != mine.get(k):
+            raise FlickctlError(f"the init model is of another finger: {k} is {theirs.get(k)!r} in it, "
+                                f"{mine.get(k)!r} in the profile", file=init_file, field="--init")
+    if prior is not None and prior != init.prior.kind:
+        raise FlickctlError(f"--prior {prior} does not match the init model's prior {init.prior.kind}; leave --prior "
+                            "out to keep the init model's", file=init_file, field="--prior")
+
+
+#: the pull of an --init physics fit toward the init model's parameters (``fit_physics``'s prior_weight): a
+#: parameter one SCALE from the init's costs as much as a 1 cm miss on this many flicks, so five flicks move the
+#: parameters about as far as their evidence against the prior's
+INIT_PHYSICS_WEIGHT = 5.0
+
+
+def measured_phi(profile, flights) -> float | None:
+    """The flights' median drag area factor (their measured drag as a share of face + side area), or None."""
+    from .dataset import drag_area_factors
+
+    phi = drag_area_factors(profile, flights)
+    phi = phi[np.isfinite(phi)]
+    return float(np.median(phi)) if len(phi) else None
+
+
+def fit_prior(profile, flights, *, prior: str = "none", init=None, seed: int = 0, epochs: int = 3000,
+              density_weighting: bool = True, on_epoch=None):
+    """Train the network with its prior: (TrainResult, the prior record or None for prior none without init).
+
+    ``init``: a loaded model (checked with :func:`check_init` by the caller) whose network, and physics parameters
+    for a physics prior, the training starts from; its forward look-up becomes the base this cell's flicks correct."""
+    from .physics import FlickGeometry, fit_physics
+    from .training import train
+
+    if prior not in PRIORS:
+        raise FlickctlError(f"unknown prior {prior!r}; use {' or '.join(PRIORS)}", field="--prior")
+    if init is None and prior == "none":
+        return train(flights, epochs=epochs, density_weighting=density_weighting, seed=seed, on_epoch=on_epoch), None
+    record: dict = {"kind": prior}
+    base_inverse = None
+    if prior == "physics":
+        geom = FlickGeometry.from_profile(profile, measured_phi(profile, flights))
+        y = np.column_stack([flights.height, flights.range, flights.c])
+        start = None if init is None else init.prior.physics.params
+        params, info = fit_physics(geom, flights.mass, flights.alpha_i, flights.alpha_f, y, prior=start,
+                                   prior_weight=INIT_PHYSICS_WEIGHT)
+        phys = PhysicsFlick(geom, params)
+        record["physics"] = phys.as_dict()
+        record["fit"] = info
+        base_inverse = phys.inverse_batch
+    if init is not None:
+        rows = init.flights.rows if init.flights is not None else None
+        record["init"] = {"hash": init.hash, "file": str(init.path), "n_train": init.n_train}
+        record["base_flights"] = None if rows is None else [[None if not math.isfinite(v) else float(v) for v in r]
+                                                            for r in rows]
+        if init.prior.record is not None and init.prior.record.get("base_flights") is None and \
+                init.prior.physics is not None:
+            record["base_physics"] = init.prior.physics.as_dict()
+    result = train(flights, epochs=epochs, density_weighting=density_weighting, seed=seed, on_epoch=on_epoch,
+                   base=base_inverse, init=None if init is None else init.raw_weights())
+    return result, record
+
+
+def model_in_memory(profile, flights, result, record):
+    """A trained network with its prior as the planner uses it, without writing a file (same class, same answers
+    as the file :func:`.modelfile.save_model` would write)."""
+    from .dataset import flight_table
+    from .model import LearnedFingerModel
+    from .modelfile import content_hash, model_payload
+
+    rows = [[float(v) if math.isfinite(v) else None for v in r] for r in flight_table(profile, flights)]
+    payload = model_payload(result, prior=record, meta={"flights": rows})
+    return LearnedFingerModel(payload, file_hash=content_hash(payload))
