@@ -11,17 +11,19 @@ The finger's side (``flickctl.domain.kinematics``, ``flickctl.services.controlle
   with I_finger the links', blade's and two rotors' inertia about the axis from the profile's geometry (thin bars,
   as the plant builds them), r the object's centre of mass's distance from the axis, x_obj its horizontal lever.
   κ scales the finger's inertia (fitted: the plant's parallelogram is not exactly rigid, δ is only held by the PD).
-- The object rides the blade while the blade accelerates it; it leaves when the turn starts to brake (2·τ < 0, the
-  blade falls away from it), ``lag`` seconds later (fitted: the contact needs time to unload). From there it flies:
-  launch speed η·ψ̇·r (fitted η: slip on the blade and the compliance of the contact take some of the blade's speed),
-  perpendicular to the lever arm turned by ε (fitted: the object also slides outward along the blade as it turns).
+- The object rides the blade while the blade accelerates it; it leaves when the motors' torque falls below ρ·τ_max
+  (fitted; ρ = 0 is the braking onset, where the blade falls away from it). From there it flies: launch speed
+  η·ψ̇·r (fitted η: slip on the blade and the compliance of the contact take some of the blade's speed), from the
+  centre of mass raised by dz (fitted: the object is tilted on the blade and pivots on its rear edge), perpendicular
+  to the lever arm turned by ε + γ·ψ_release + σ·(m − 30 g)/10 g (fitted: the object rolls and slides outward on the
+  blade as it turns, and a compliant contact lets a heavier object lag the blade more).
 - The flight is integrated with the plant's drag law on average, k = ½·ρ·Cd·(face + side)·φ / m (φ the flights'
   measured drag area factor, median of the calibration flicks, else 2/π: an evenly tumbling disc), 2 ms RK2 steps,
   and measured as the plant measures it: apex, the landing x at table height, and c, the height at x = 0.
 
 Frame: the flick frame of the dataset, x = 0 at the blade's edge at the start of the flick, z = 0 the table.
 
-The four fitted parameters (κ, η, ε, lag) come from the calibration flicks by least squares over (apex, range, c)
+The fitted parameters (``PARAMS``: κ, η, ε, ρ, μ, dz, γ, σ; values of the lab fit in calibration/README.md) come from the calibration flicks by least squares over (apex, range, c)
 (:func:`fit_physics`, Levenberg–Marquardt with a numerical Jacobian; with a ``prior`` the fit is pulled toward the
 prior's parameters, for fine-tuning from a few flicks). :class:`PhysicsFlick` evaluates many commands at once and
 inverts the map over the commandable box (:meth:`PhysicsFlick.inverse`), which the finger model then corrects with
@@ -44,16 +46,19 @@ PARAMS = (
     ("kappa", "finger inertia scale (1 = the profile's links, blade and rotors as rigid thin bars)", "1", 1.0),
     ("eta", "launch speed efficiency (launch speed / the blade's speed at the object's centre of mass)", "1", 1.0),
     ("epsilon", "launch direction offset from the perpendicular of the lever arm (+: upward)", "rad", 0.0),
-    ("lag", "release delay after the braking onset", "s", 0.0),
+    ("rho", "release when the motors' torque falls below this share of their limit (0: at the braking onset; "
+            "+: earlier, while the blade still pushes)", "1", 0.0),
     ("mu", "the object's share in the turn's inertia (1 = its whole mass at its centre of mass)", "1", 1.0),
     ("dz", "height offset of the launch point from the centre of mass on the blade", "m", 0.0),
     ("gamma", "extra turn of the launch direction per radian of finger turn before release (the object rolls and "
               "slides on the blade as it turns)", "1", 0.0),
+    ("sigma", "launch direction change per 10 g of object mass above 30 g (a compliant contact: a heavier object "
+              "lags the blade more as it accelerates it)", "rad", 0.0),
 )
 NAMES = tuple(p[0] for p in PARAMS)
 START = np.array([p[3] for p in PARAMS])
 #: scale of each parameter in the least squares (its plausible spread): the step sizes and the prior's width
-SCALE = np.array([0.5, 0.2, math.radians(10.0), 0.005, 0.5, 0.01, 0.5])
+SCALE = np.array([0.5, 0.2, math.radians(10.0), 0.2, 0.5, 0.01, 0.5, math.radians(5.0)])
 
 #: integration step of the flick (the plant's PD runs at the physics rate; 0.1 ms resolves the ~30 ms flick)
 FLICK_DT = 1e-4
@@ -144,9 +149,9 @@ def _rot(x, z, ang):
 
 def simulate(geom: FlickGeometry, params, mass, alpha_i, alpha_f) -> np.ndarray:
     """(N, 3) rows of (apex, stationary range, c) [m] of the commands (mass, α_i, α_f) [kg, rad, rad] (arrays of
-    one length or scalars), for the parameters ``params`` = (κ, η, ε, lag). NaN where the model has no flight
+    one length or scalars), for the parameters ``params`` (``PARAMS``' order). NaN where the model has no flight
     (the object is never launched upward)."""
-    kappa, eta, eps, lag, mu, dz, gamma = (float(v) for v in params)
+    kappa, eta, eps, rho, mu, dz, gamma, sigma = (float(v) for v in params)
     m, ai, af = np.broadcast_arrays(np.asarray(mass, float), np.asarray(alpha_i, float), np.asarray(alpha_f, float))
     m, ai, af = m.ravel(), ai.ravel(), af.ravel()
     n = len(m)
@@ -165,7 +170,6 @@ def simulate(geom: FlickGeometry, params, mass, alpha_i, alpha_f) -> np.ndarray:
     psi = np.zeros(n)
     w = np.zeros(n)
     released = np.zeros(n, dtype=bool)
-    braking_t = np.full(n, np.nan)
     rel_psi = np.full(n, np.nan)
     rel_w = np.full(n, np.nan)
     t = 0.0
@@ -174,9 +178,7 @@ def simulate(geom: FlickGeometry, params, mass, alpha_i, alpha_f) -> np.ndarray:
         tau = np.clip(kp * (target - psi) - kd * w, -tl, tl)
         lever_x, _ = _rot(ox, oz, psi)
         acc = (2.0 * tau - m * G * lever_x) / inertia
-        newly = ~released & np.isnan(braking_t) & (tau < 0.0)
-        braking_t[newly] = t
-        go = ~released & np.isfinite(braking_t) & (t >= braking_t + max(lag, 0.0) - 1e-12)
+        go = ~released & (tau < rho * tl) & (t > 0.0)
         if go.any():
             rel_psi[go], rel_w[go] = psi[go], w[go]
             released |= go
@@ -190,7 +192,7 @@ def simulate(geom: FlickGeometry, params, mass, alpha_i, alpha_f) -> np.ndarray:
     px, pz = _rot(ox, oz, rel_psi)
     x0, z0 = px - ex, pz - ez + dz
     speed = eta * rel_w * np.sqrt(r2)
-    ang = np.arctan2(pz, px) + math.pi / 2 + eps + gamma * rel_psi  # perpendicular to the lever arm, turned by ε
+    ang = np.arctan2(pz, px) + math.pi / 2 + eps + gamma * rel_psi + sigma * (m - 0.03) / 0.01  # perpendicular to the lever arm, turned by ε
     vx, vz = speed * np.cos(ang), speed * np.sin(ang)
     return _flight(geom, m, x0, z0, vx, vz)
 
@@ -240,7 +242,7 @@ def _flight(geom: FlickGeometry, m, x0, z0, vx, vz) -> np.ndarray:
 
 def fit_physics(geom: FlickGeometry, mass, alpha_i, alpha_f, targets, *, prior=None, prior_weight: float = 1.0,
                 iterations: int = 30) -> tuple[np.ndarray, dict]:
-    """Least-squares fit of (κ, η, ε, lag) to flights ``targets`` (N, 3) of (apex, range, c) [m] of the commands.
+    """Least-squares fit of the ``PARAMS`` to flights ``targets`` (N, 3) of (apex, range, c) [m] of the commands.
 
     Residuals are in metres over all three columns; with ``prior`` (parameters of an earlier fit) each parameter
     also pays ((p − prior) / SCALE)² · ``prior_weight`` · (0.01 m)², i.e. a parameter one SCALE away from the prior
@@ -276,7 +278,7 @@ def fit_physics(geom: FlickGeometry, mass, alpha_i, alpha_f, targets, *, prior=N
             step = -np.linalg.solve(A + lam * np.diag(np.diag(A) + 1e-12), gvec)
             pn = p + step * SCALE
             pn[0] = max(pn[0], 0.05)
-            pn[3] = max(pn[3], 0.0)
+            pn[3] = min(max(pn[3], -0.99), 0.99)
             rn = resid(pn)
             cn = float(rn @ rn)
             if cn < cost:
