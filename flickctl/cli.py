@@ -779,6 +779,11 @@ def calibrate_train(
     force: bool = typer.Option(False, "--force", help="Overwrite an existing model file (without it, an existing "
                                "file is refused: give --out with a new name)."),
     as_json: bool = typer.Option(False, "--json", help="Print the training summary as JSON."),
+    prior: str | None = typer.Option(None, "--prior", help="'none' (the default: the paper's network alone) or "
+                                     "'physics' (a fitted physics model of the flick, the network learning its "
+                                     "residual)."),
+    init: Path | None = typer.Option(None, "--init", help="Start from this model (its network and physics "
+                                     "parameters) and fine-tune on the flicks: a changed cell of the same finger."),
 ) -> None:
     """Train the finger model f: (m, a, b, c) -> (α_i, α_f) (paper Eq. (2), density-weighted loss Eq. (3)).
 
@@ -787,14 +792,19 @@ def calibrate_train(
     from .api import calibration_train
 
     summary = calibration_train(profile, data, out, epochs=epochs, density_weighting=not no_density_weighting,
-                                seed=seed, force=force)
+                                seed=seed, force=force, prior=prior, init=init)
     if as_json:
         _emit_json(summary)
     else:
         mae = summary["val_mae_deg"] or (float("nan"), float("nan"))
         typer.echo(f"{summary['model']}: {summary['flights']} flights ({summary['n_train']} train, {summary['n_val']} "
                    f"validation), best epoch {summary['best_epoch']} of {summary['epochs_run']}, validation MAE "
-                   f"alpha_i {mae[0]:.2f} deg, alpha_f {mae[1]:.2f} deg")
+                   f"alpha_i {mae[0]:.2f} deg, alpha_f {mae[1]:.2f} deg; prior {summary['prior']}"
+                   + (f", from {summary['init']}" if summary.get("init") else ""))
+        if summary.get("physics"):
+            rms = summary["physics"]["fit_rms_m"]
+            typer.echo("physics fit: " + ", ".join(f"{k} {v:.4g}" for k, v in summary["physics"]["params"].items())
+                       + f"; rms apex {100 * rms[0]:.1f} cm, range {100 * rms[1]:.1f} cm, c {100 * rms[2]:.1f} cm")
         if summary.get("warning"):
             typer.echo(f"warning: {summary['warning']}", err=True)
         if summary.get("hint"):
@@ -894,6 +904,10 @@ def calibrate_curve(
     trials: int = typer.Option(5, "--trials", min=1, help="Throws per query and size."),
     seed: int = typer.Option(0, "--seed", help="Seed of the subsets, the training and the throws."),
     as_json: bool = typer.Option(False, "--json", help="Print the rows as JSON."),
+    prior: str = typer.Option("none,physics", "--prior", help="The priors to draw a curve for, comma separated: "
+                              "none, physics."),
+    init: Path | None = typer.Option(None, "--init", help="Also draw the curve of fine-tuning this model (a changed "
+                                     "cell of the same finger) on the subsets."),
 ) -> None:
     """Learning curves (the paper's Fig. 6): apex and range errors of a low-, a moderate- and a high-density query
     against the number of training flicks, each the mean absolute error of simulated throws.
@@ -908,14 +922,16 @@ def calibrate_curve(
         raise FlickctlError(f"{sizes!r} is not a comma-separated list of numbers", field="--sizes") from None
     if not size_list or min(size_list) < 10:
         raise FlickctlError("training-set sizes must be at least 10", field="--sizes")
-    res = calibration_curve(profile, data, out=out, sizes=size_list, object_name=object, trials=trials, seed=seed)
+    priors = tuple(v.strip() for v in prior.split(",") if v.strip())
+    res = calibration_curve(profile, data, out=out, sizes=size_list, object_name=object, trials=trials, seed=seed,
+                            priors=priors, init=init)
     if as_json:
         _emit_json(res)
     else:
         for r in res["rows"]:
             h = "n/a" if r["height_mae_m"] is None else f"{100 * r['height_mae_m']:.1f} cm"
             rr = "n/a" if r["range_mae_m"] is None else f"{100 * r['range_mae_m']:.1f} cm"
-            typer.echo(f"n {r['n_samples']:4d} {r['query']:9s} apex MAE {h:>8}, range MAE {rr:>8}")
+            typer.echo(f"n {r['n_samples']:4d} {r['prior']:7s} {r['query']:9s} apex MAE {h:>8}, range MAE {rr:>8}")
         typer.echo(f"wrote {res['png']} and {res['csv']}")
 
 

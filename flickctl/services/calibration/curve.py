@@ -4,6 +4,10 @@ Three queries are picked from the data's density over range × height — the fu
 count (moderate) and a sparsely filled bin (low) — and for each training-set size a model is trained on a seeded
 subset; each query is then thrown ``trials`` times, arm still, on the open table, with an object whose mass is not
 in the training set (disc35 by default), and the error is the mean absolute error of apex and range.
+
+One curve per prior (:mod:`.prior`: ``none``, the paper's network alone; ``physics``, the network on a fitted
+physics model of the flick) and, with an ``init`` model, one for fine-tuning that model on the subsets (``init``):
+the same subsets, training seed and throw seeds for every curve, so they differ by the prior alone.
 """
 
 from __future__ import annotations
@@ -15,6 +19,7 @@ import numpy as np
 from ..planning.service import make_plan, planned_angles
 from .dataset import FlightData, flight_table
 from .flights import CalibrationFlights, FlightLookup
+from .prior import fit_prior, model_in_memory
 from .training import train
 
 
@@ -67,7 +72,7 @@ def query_errors(lp, plant, model, queries: dict[str, tuple[float, float]], *, o
 
 
 def learning_curve(lp, data: FlightData, sizes, *, object_name: str = "disc35", trials: int = 5, seed: int = 0,
-                   on_row=None) -> list[dict]:
+                   on_row=None, priors=("none",), init=None) -> list[dict]:
     from ...sim.noise import NoiseModel
     from ...sim.plant import BulletPlant, PlantSettings
     queries = pick_queries(data, mass=lp.profile.object(object_name).mass)
@@ -79,13 +84,19 @@ def learning_curve(lp, data: FlightData, sizes, *, object_name: str = "disc35", 
             n = min(int(n), len(data))
             idx = np.sort(order[:n])
             sub = data.subset(idx)
-            model = _InMemoryModel(train(sub, seed=seed), CalibrationFlights(flight_table(lp.profile, sub)))
-            for row in query_errors(lp, plant, model, queries, object_name=object_name, trials=trials,
-                                    seed_base=seed * 1000 + 10 * n):
-                row = {"n_samples": n, **row}
-                rows.append(row)
-                if on_row:
-                    on_row(row)
+            series = [(p, p, None) for p in priors] + ([("init", init.prior.kind, init)] if init is not None else [])
+            for label, prior, start in series:
+                if prior == "none" and start is None:  # the paper's curve, as it always was drawn
+                    model = _InMemoryModel(train(sub, seed=seed), CalibrationFlights(flight_table(lp.profile, sub)))
+                else:
+                    res, rec = fit_prior(lp.profile, sub, prior=prior, init=start, seed=seed)
+                    model = model_in_memory(lp.profile, sub, res, rec)
+                for row in query_errors(lp, plant, model, queries, object_name=object_name, trials=trials,
+                                        seed_base=seed * 1000 + 10 * n):
+                    row = {"n_samples": n, "prior": label, **row}
+                    rows.append(row)
+                    if on_row:
+                        on_row(row)
     return rows
 
 

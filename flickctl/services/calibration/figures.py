@@ -64,22 +64,28 @@ def density_figure(data: FlightData, out, queries: Iterable | None = None, *, bi
     return p
 
 
+#: line styles of the learning curves' priors (rows without a prior are the paper's network: solid)
+PRIOR_STYLES = {"none": "o-", "physics": "s--", "init": "^:"}
+
+
 def learning_curve_figure(rows: list[dict], out) -> Path:
-    """Height error (top) and range error (bottom) [m] against the number of training samples, one line per query.
+    """Height error (top) and range error (bottom) [m] against the number of training samples, laid out as the
+    paper's Fig. 6: one colour per query and, when rows carry a ``prior`` (none / physics / init), one line style per
+    prior; the paper's saturation at about 440 samples is marked.
 
     ``rows``: dicts with n_samples, query ("low"/"moderate"/"high"; others drawn in grey), height_mae_m and
-    range_mae_m. Rows of the same query and sample count are averaged.
+    range_mae_m, optionally prior. Rows of the same query, prior and sample count are averaged.
     """
     p = Path(out)  # checked up front by the command (support.paths.check_output_file)
     need = ("n_samples", "query", "height_mae_m", "range_mae_m")
     if not rows:
         raise FlickctlError("no learning-curve rows to draw", file=str(p))
-    series: dict[str, dict[int, list[tuple[float, float]]]] = {}
+    series: dict[tuple[str, str], dict[int, list[tuple[float, float]]]] = {}
     for i, r in enumerate(rows):
         missing = [k for k in need if k not in r]
         if missing:
             raise FlickctlError(f"row {i} lacks {', '.join(missing)}", file=str(p), field="rows")
-        series.setdefault(str(r["query"]), {}).setdefault(int(r["n_samples"]), []).append(
+        series.setdefault((str(r["query"]), str(r.get("prior") or "")), {}).setdefault(int(r["n_samples"]), []).append(
             (float(r["height_mae_m"]), float(r["range_mae_m"])))
     from matplotlib.backends.backend_agg import FigureCanvasAgg
     from matplotlib.figure import Figure
@@ -88,21 +94,33 @@ def learning_curve_figure(rows: list[dict], out) -> Path:
     FigureCanvasAgg(fig)
     ax_h = fig.add_subplot(2, 1, 1)
     ax_r = fig.add_subplot(2, 1, 2, sharex=ax_h)
-    known = [q for q in QUERY_COLOURS if q in series]
-    for q in known + sorted(set(series) - set(known)):
-        ns = sorted(series[q])
-        h = [np.mean([v[0] for v in series[q][n]]) for n in ns]
-        rr = [np.mean([v[1] for v in series[q][n]]) for n in ns]
-        colour = QUERY_COLOURS.get(q, "grey")
-        ax_h.plot(ns, h, "o-", color=colour, label=q)
-        ax_r.plot(ns, rr, "o-", color=colour, label=q)
+    priors = sorted({pr for _, pr in series}, key=lambda pr: (list(PRIOR_STYLES).index(pr)
+                                                             if pr in PRIOR_STYLES else len(PRIOR_STYLES), pr))
+    order = [q for q in QUERY_COLOURS if any(k[0] == q for k in series)]
+    order += sorted({q for q, _ in series} - set(order))
+    for q in order:
+        for pr in priors:
+            if (q, pr) not in series:
+                continue
+            s = series[(q, pr)]
+            ns = sorted(s)
+            h = [np.mean([v[0] for v in s[n]]) for n in ns]
+            rr = [np.mean([v[1] for v in s[n]]) for n in ns]
+            colour = QUERY_COLOURS.get(q, "grey")
+            style = PRIOR_STYLES.get(pr, "o-")
+            label = q if len(priors) == 1 else f"{q}, prior {pr}"
+            ax_h.plot(ns, h, style, color=colour, label=label)
+            ax_r.plot(ns, rr, style, color=colour, label=label)
+    for ax in (ax_h, ax_r):  # the paper's Fig. 6: "approximately 440 samples required" to saturate
+        ax.axvline(440, color="0.6", linestyle=":", linewidth=1.0)
+    ax_h.text(440, 0, " paper: ~440", color="0.4", fontsize=7, va="bottom")
     ax_h.set_ylabel("height error [m]")
     ax_r.set_ylabel("range error [m]")
     ax_r.set_xlabel("number of training samples")
     for ax in (ax_h, ax_r):
         ax.grid(True, alpha=0.3)
         ax.set_ylim(bottom=0)
-    ax_h.legend(title="query", fontsize=8)
+    ax_h.legend(title="query" if len(priors) == 1 else "query, prior", fontsize=7)
     ax_h.tick_params(labelbottom=False)
     fig.tight_layout()
     fig.savefig(p, format="png")

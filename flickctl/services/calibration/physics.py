@@ -23,7 +23,8 @@ The finger's side (``flickctl.domain.kinematics``, ``flickctl.services.controlle
 
 Frame: the flick frame of the dataset, x = 0 at the blade's edge at the start of the flick, z = 0 the table.
 
-The fitted parameters (``PARAMS``: κ, η, ε, ρ, μ, dz, γ, σ; values of the lab fit in calibration/README.md) come from the calibration flicks by least squares over (apex, range, c)
+The fitted parameters (``PARAMS``: κ, η, ε, ρ, μ, dz, γ, σ; the lab's fitted values in calibration/README.md) come
+from the calibration flicks by least squares over (apex, range, c)
 (:func:`fit_physics`, Levenberg–Marquardt with a numerical Jacobian; with a ``prior`` the fit is pulled toward the
 prior's parameters, for fine-tuning from a few flicks). :class:`PhysicsFlick` evaluates many commands at once and
 inverts the map over the commandable box (:meth:`PhysicsFlick.inverse`), which the finger model then corrects with
@@ -60,10 +61,13 @@ START = np.array([p[3] for p in PARAMS])
 #: scale of each parameter in the least squares (its plausible spread): the step sizes and the prior's width
 SCALE = np.array([0.5, 0.2, math.radians(10.0), 0.2, 0.5, 0.01, 0.5, math.radians(5.0)])
 
-#: integration step of the flick (the plant's PD runs at the physics rate; 0.1 ms resolves the ~30 ms flick)
-FLICK_DT = 1e-4
-#: integration step of the flight [s]
-FLIGHT_DT = 2e-3
+#: integration step of the flick: 0.2 ms resolves the ~30 ms flick (the PD's fastest rate, 2·D/I ≈ 1,700 /s, times
+#: the step is 0.34: stable and smooth); the release is interpolated inside the step, so the model is smooth in its
+#: parameters (the least squares differentiates it numerically)
+FLICK_DT = 2e-4
+#: integration step of the flight [s]; the apex of the step over the top is z + v²/2g from the state before it,
+#: so it is not sampled at the step
+FLIGHT_DT = 4e-3
 
 
 @dataclass(frozen=True)
@@ -149,12 +153,14 @@ def _rot(x, z, ang):
 
 def simulate(geom: FlickGeometry, params, mass, alpha_i, alpha_f) -> np.ndarray:
     """(N, 3) rows of (apex, stationary range, c) [m] of the commands (mass, α_i, α_f) [kg, rad, rad] (arrays of
-    one length or scalars), for the parameters ``params`` (``PARAMS``' order). NaN where the model has no flight
+    one length or scalars), for the parameters ``params`` (``PARAMS``' order; one set, or (N, P) one per command). NaN where the model has no flight
     (the object is never launched upward)."""
-    kappa, eta, eps, rho, mu, dz, gamma, sigma = (float(v) for v in params)
     m, ai, af = np.broadcast_arrays(np.asarray(mass, float), np.asarray(alpha_i, float), np.asarray(alpha_f, float))
     m, ai, af = m.ravel(), ai.ravel(), af.ravel()
     n = len(m)
+    pa = np.asarray(params, dtype=float)
+    # one parameter set for every command, or one row per command (the least squares' Jacobian in one call)
+    kappa, eta, eps, rho, mu, dz, gamma, sigma = (np.broadcast_to(pa[..., j], (n,)) for j in range(len(NAMES)))
     kin = geom.kin
     a_s = geom.alpha_s(ai)
     th1, th2 = kin.motors_from_config(a_s, geom.delta_s)
@@ -165,7 +171,7 @@ def simulate(geom: FlickGeometry, params, mass, alpha_i, alpha_f) -> np.ndarray:
     ox = cx + along * np.cos(bdir) - geom.half_thickness * np.sin(bdir)
     oz = cz + along * np.sin(bdir) + geom.half_thickness * np.cos(bdir)
     r2 = ox * ox + oz * oz
-    inertia = max(kappa, 1e-3) * geom.inertia_finger + max(mu, 0.0) * m * r2
+    inertia = np.maximum(kappa, 1e-3) * geom.inertia_finger + np.maximum(mu, 0.0) * m * r2
     target = a_s - af  # the turn ψ_f the setpoint asks for
     psi = np.zeros(n)
     w = np.zeros(n)
@@ -174,16 +180,22 @@ def simulate(geom: FlickGeometry, params, mass, alpha_i, alpha_f) -> np.ndarray:
     rel_w = np.full(n, np.nan)
     t = 0.0
     tl, kp, kd = geom.torque_limit, geom.kp, geom.kd
+    prev_psi, prev_w, prev_u = psi.copy(), w.copy(), np.full(n, np.inf)
     for _ in range(int(0.25 / FLICK_DT)):
         tau = np.clip(kp * (target - psi) - kd * w, -tl, tl)
         lever_x, _ = _rot(ox, oz, psi)
         acc = (2.0 * tau - m * G * lever_x) / inertia
-        go = ~released & (tau < rho * tl) & (t > 0.0)
+        u = tau - rho * tl  # the release where u crosses zero, interpolated between the steps
+        go = ~released & (u < 0.0) & (t > 0.0)
         if go.any():
-            rel_psi[go], rel_w[go] = psi[go], w[go]
+            f = np.where(np.isfinite(prev_u[go]), prev_u[go] / np.maximum(prev_u[go] - u[go], 1e-300), 1.0)
+            f = np.clip(f, 0.0, 1.0)
+            rel_psi[go] = prev_psi[go] + f * (psi[go] - prev_psi[go])
+            rel_w[go] = prev_w[go] + f * (w[go] - prev_w[go])
             released |= go
             if released.all():
                 break
+        prev_psi, prev_w, prev_u = psi, w, u
         # semi-implicit Euler (the plant's PD runs explicitly at the physics rate too)
         w = w + acc * FLICK_DT
         psi = psi + w * FLICK_DT
@@ -192,7 +204,8 @@ def simulate(geom: FlickGeometry, params, mass, alpha_i, alpha_f) -> np.ndarray:
     px, pz = _rot(ox, oz, rel_psi)
     x0, z0 = px - ex, pz - ez + dz
     speed = eta * rel_w * np.sqrt(r2)
-    ang = np.arctan2(pz, px) + math.pi / 2 + eps + gamma * rel_psi + sigma * (m - 0.03) / 0.01  # perpendicular to the lever arm, turned by ε
+    # perpendicular to the lever arm, turned by ε, γ per radian of turn and σ per 10 g
+    ang = np.arctan2(pz, px) + math.pi / 2 + eps + gamma * rel_psi + sigma * (m - 0.03) / 0.01
     vx, vz = speed * np.cos(ang), speed * np.sin(ang)
     return _flight(geom, m, x0, z0, vx, vz)
 
@@ -230,6 +243,10 @@ def _flight(geom: FlickGeometry, m, x0, z0, vx, vz) -> np.ndarray:
             f = z[down] / (z[down] - zn[down])
             land[down] = x[down] + f * (xn[down] - x[down])
         apex = np.where(alive, np.maximum(apex, zn), apex)
+        # the step over the top: the apex from the state before it, z + v²/2g (drag over < 4 ms of ~0.04 m/s of
+        # vertical speed is negligible), not the step's sample
+        over = alive & (v > 0) & (vn <= 0)
+        apex[over] = np.maximum(apex[over], z[over] + v[over] ** 2 / (2 * G))
         x, z, u, v = (np.where(alive, a, b) for a, b in ((xn, x), (zn, z), (un, u), (vn, v)))
         alive &= ~down
     # a release ahead of x = 0 never crosses it: extrapolate the launch line back (first order)
@@ -252,13 +269,23 @@ def fit_physics(geom: FlickGeometry, mass, alpha_i, alpha_f, targets, *, prior=N
     p0 = START.copy() if prior is None else np.asarray(prior, dtype=float).copy()
     pr = None if prior is None else np.asarray(prior, dtype=float)
 
+    m, ai, af = (np.broadcast_to(np.asarray(v, dtype=float), (len(y),)) for v in (mass, alpha_i, alpha_f))
+
+    def resids(ps):
+        """The residual vectors of several parameter sets at once (one simulation of len(ps) × N commands)."""
+        k = len(ps)
+        pred = simulate(geom, np.repeat(ps, len(y), axis=0), np.tile(m, k), np.tile(ai, k), np.tile(af, k))
+        out = []
+        for i in range(k):
+            r = (pred[i * len(y):(i + 1) * len(y)] - y).ravel()
+            r = np.where(np.isfinite(r), r, 1.0)  # no flight: a 1 m miss
+            if pr is not None:
+                r = np.concatenate([r, math.sqrt(prior_weight) * 0.01 * (ps[i] - pr) / SCALE])
+            out.append(r)
+        return out
+
     def resid(p):
-        pred = simulate(geom, p, mass, alpha_i, alpha_f)
-        r = (pred - y).ravel()
-        r = np.where(np.isfinite(r), r, 1.0)  # no flight: a 1 m miss
-        if pr is not None:
-            r = np.concatenate([r, math.sqrt(prior_weight) * 0.01 * (p - pr) / SCALE])
-        return r
+        return resids(np.array([p]))[0]
 
     p = p0
     r = resid(p)
@@ -266,11 +293,8 @@ def fit_physics(geom: FlickGeometry, mass, alpha_i, alpha_f, targets, *, prior=N
     lam = 1e-2
     it = 0
     for it in range(1, iterations + 1):  # noqa: B007 - reported
-        J = np.empty((len(r), len(p)))
-        for j in range(len(p)):
-            dp = np.zeros(len(p))
-            dp[j] = 1e-3 * SCALE[j]
-            J[:, j] = (resid(p + dp) - r) / 1e-3  # per scaled unit
+        shifted = p + np.diag(1e-3 * SCALE)  # one row per parameter, nudged by 1e-3 of its scale
+        J = np.column_stack([(rj - r) / 1e-3 for rj in resids(shifted)])  # per scaled unit
         A = J.T @ J
         gvec = J.T @ r
         improved = False
@@ -287,7 +311,7 @@ def fit_physics(geom: FlickGeometry, mass, alpha_i, alpha_f, targets, *, prior=N
             lam *= 4
         if not improved or np.max(np.abs(step)) < 1e-5:
             break
-    pred = simulate(geom, p, mass, alpha_i, alpha_f)
+    pred = simulate(geom, p, m, ai, af)
     err = pred - y
     rms = [float(np.sqrt(np.nanmean(err[:, i] ** 2))) for i in range(3)]
     return p, {"rms_m": rms, "n": int(len(y)), "iterations": it, "cost": cost}
@@ -297,7 +321,7 @@ class PhysicsFlick:
     """The fitted physics model: forward (m, α_i, α_f) -> (apex, range, c) and its inverse over the box."""
 
     #: the inverse's grid over the commandable box [rad]: one vectorised simulation per mass, kept
-    GRID_STEP = math.radians(0.25)
+    GRID_STEP = math.radians(0.5)
 
     def __init__(self, geom: FlickGeometry, params):
         self.geom = geom

@@ -88,16 +88,39 @@ def flight_rows(profile, flights) -> list[list[float | None]]:
     return [[float(v) if math.isfinite(v) else None for v in row] for row in flight_table(profile, flights)]
 
 
+def load_init(path, profile, prior: str | None):
+    """The model ``--init`` names, loaded and checked against ``profile`` (:func:`.prior.check_init`); every failure
+    is one line naming the file and --init."""
+    from ...errors import ModelUnavailable
+    from .model import LearnedFingerModel
+    from .prior import check_init
+
+    p = Path(path)
+    if not p.is_file():
+        raise FlickctlError("no finger model here to start from", file=str(p), field="--init")
+    try:
+        init = LearnedFingerModel.load(p)
+    except ModelUnavailable as e:
+        raise FlickctlError(e.reason, file=str(p), field="--init") from None
+    check_init(init, profile, str(p), prior)
+    return init
+
+
 def calibration_train(profile, data=None, out=None, *, epochs: int = 3000, density_weighting: bool = True,
-                      seed: int = 0, on_epoch=None, force: bool = False) -> dict:
+                      seed: int = 0, on_epoch=None, force: bool = False, prior: str | None = None,
+                      init=None) -> dict:
     """Train planner step 1 on a flick dataset; writes the model with its provenance. Returns a summary.
+
+    ``prior`` (:mod:`.prior`): ``none`` (the default: the paper's network alone) or ``physics`` (the flick's physics
+    model inverted, the network learning its residual). ``init``: a model file to start from (its network and,
+    for a physics prior, its physics parameters), fine-tuned on these flicks (a changed cell); it must be a model of
+    the same finger, and its prior is kept (a different --prior is refused).
 
     An existing model file is not overwritten unless ``force``: it may be the one the profile's planner uses and the
     campaigns in the store were planned with (their model hash names it)."""
     from ...support.paths import check_output_file
     from .dataset import file_hash, flick_basis, load_flights, read_rows
     from .modelfile import flick_key, save_model
-    from .training import train
 
     lp = profile if isinstance(profile, LoadedProfile) else load_profile(profile)
     data = _dataset(lp, data)
@@ -114,15 +137,23 @@ def calibration_train(profile, data=None, out=None, *, epochs: int = 3000, densi
         raise FlickctlError(f"a finger model exists here ({_model_users(lp, out, others)}); give --force to replace "
                             "it, or --out with a new file name", file=str(out), field="--out")
     check_output_file(out, "--out")
-    flights = load_flights(data)
+    from .dataset import MIN_FLIGHTS, MIN_FLIGHTS_INIT
+    from .prior import PRIORS, fit_prior
+
+    if prior is not None and prior not in PRIORS:
+        raise FlickctlError(f"unknown prior {prior!r}; use {' or '.join(PRIORS)}", field="--prior")
+    init_model = None if init is None else load_init(init, lp.profile, prior)
+    kind = (prior or "none") if init_model is None else init_model.prior.kind
+    flights = load_flights(data, min_flights=MIN_FLIGHTS if init_model is None else MIN_FLIGHTS_INIT)
     basis = flick_basis(data)
     key = flick_key(lp.profile, basis)
     box = {name: [min(getattr(lp.profile.finger, name)[0], float(vals.min())),
                   max(getattr(lp.profile.finger, name)[1], float(vals.max()))]
            for name, vals in (("alpha_i_range", flights.alpha_i), ("alpha_f_range", flights.alpha_f))}
-    result = train(flights, epochs=epochs, density_weighting=density_weighting, seed=seed, on_epoch=on_epoch)
+    result, record = fit_prior(lp.profile, flights, prior=kind, init=init_model, seed=seed, epochs=epochs,
+                               density_weighting=density_weighting, on_epoch=on_epoch)
     save_model(out, result, dataset_hash=file_hash(data), profile_hash=lp.hash, flick=key, box=box,
-               dataset_file=data,
+               dataset_file=data, prior=record,
                meta={"dataset": str(data), "profile": str(lp.path), "seed": seed,
                      "code_version": provenance(profile_hash=lp.hash)["code_version"],
                      # the calibration flicks (m, α_i, α_f, apex, range, c, drag area factor or null): the
@@ -132,7 +163,10 @@ def calibration_train(profile, data=None, out=None, *, epochs: int = 3000, densi
     summary = {"model": str(out), "dataset": str(data), "flights": len(flights), "n_train": result.n_train,
                "n_val": result.n_val, "best_epoch": result.best_epoch, "epochs_run": result.epochs_run,
                "val_mae_deg": result.val_mae_deg, "density_weighting": density_weighting, "profile_hash": lp.hash,
-               "flick_key": key["hash"], "used_by_profile": mine is not None and _same_file(mine, out)}
+               "flick_key": key["hash"], "used_by_profile": mine is not None and _same_file(mine, out),
+               "prior": kind, "init": None if init_model is None else str(init),
+               "physics": None if record is None or "physics" not in record else
+               {"params": record["physics"]["params"], "fit_rms_m": record["fit"]["rms_m"]}}
     collected = sorted({str(r.get("source") or "").split(":")[1] for r in read_rows(data)
                         if str(r.get("source") or "").startswith("sim:")} - {lp.hash[:12]})
     if collected:
@@ -205,8 +239,11 @@ def calibration_density(profile, data=None, out="density.png") -> str:
 
 
 def calibration_curve(profile, data=None, *, out="curve.png", csv_out=None, sizes=(50, 100, 200, 300, 440),
-                      object_name: str = "disc35", trials: int = 5, seed: int = 0, on_row=None) -> dict:
-    """The paper's Fig. 6 learning curves, as PNG and CSV."""
+                      object_name: str = "disc35", trials: int = 5, seed: int = 0, on_row=None,
+                      priors=("none", "physics"), init=None) -> dict:
+    """The paper's Fig. 6 learning curves, as PNG and CSV: one curve per prior in ``priors`` (:mod:`.prior`) and,
+    with ``init`` (a model file of the same finger, checked as ``calibrate train --init`` checks it), one for
+    fine-tuning that model on the subsets."""
     import csv
 
     from ...support.paths import check_output_file
@@ -220,9 +257,17 @@ def calibration_curve(profile, data=None, *, out="curve.png", csv_out=None, size
         check_output_file(p, "--out")
     lp = profile if isinstance(profile, LoadedProfile) else load_profile(profile)
     lp.profile.object(object_name)
+    from .prior import PRIORS
+
+    bad = [p for p in priors if p not in PRIORS]
+    if bad or not priors:
+        raise FlickctlError(f"unknown prior {', '.join(bad) or '(none given)'}; use none and/or physics",
+                            field="--prior")
+    init_model = None if init is None else load_init(init, lp.profile, None)
     data = _dataset(lp, data)
     flights = load_flights(data)
-    rows = learning_curve(lp, flights, sizes, object_name=object_name, trials=trials, seed=seed, on_row=on_row)
+    rows = learning_curve(lp, flights, sizes, object_name=object_name, trials=trials, seed=seed, on_row=on_row,
+                          priors=tuple(priors), init=init_model)
     with open(csv_out, "w", newline="") as fh:
         w = csv.DictWriter(fh, fieldnames=list(rows[0]))
         w.writeheader()
