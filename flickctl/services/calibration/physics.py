@@ -153,8 +153,8 @@ def _rot(x, z, ang):
 
 def simulate(geom: FlickGeometry, params, mass, alpha_i, alpha_f) -> np.ndarray:
     """(N, 3) rows of (apex, stationary range, c) [m] of the commands (mass, α_i, α_f) [kg, rad, rad] (arrays of
-    one length or scalars), for the parameters ``params`` (``PARAMS``' order; one set, or (N, P) one per command). NaN where the model has no flight
-    (the object is never launched upward)."""
+    one length or scalars), for the parameters ``params`` (``PARAMS``' order; one set, or (N, P) one per
+    command). NaN where the model has no flight (the object is never launched upward)."""
     m, ai, af = np.broadcast_arrays(np.asarray(mass, float), np.asarray(alpha_i, float), np.asarray(alpha_f, float))
     m, ai, af = m.ravel(), ai.ravel(), af.ravel()
     n = len(m)
