@@ -108,11 +108,14 @@ def learning_curve_figure(rows: list[dict], out) -> Path:
             rr = [np.mean([v[1] for v in s[n]]) for n in ns]
             colour = QUERY_COLOURS.get(q, "grey")
             style = PRIOR_STYLES.get(pr, "o-")
-            label = q if len(priors) == 1 else f"{q}, prior {pr}"
+            label = q if len(priors) == 1 else f"{q}, {'init model' if pr == 'init' else 'prior ' + pr}"
             ax_h.plot(ns, h, style, color=colour, label=label)
             ax_r.plot(ns, rr, style, color=colour, label=label)
+    ns_all = [n for s in series.values() for n in s]
     for ax in (ax_h, ax_r):  # the paper's Fig. 6: "approximately 440 samples required" to saturate
         ax.axvline(440, color="0.6", linestyle=":", linewidth=1.0)
+        if min(ns_all) > 0 and max(ns_all) >= 10 * min(ns_all):  # 10 ... 440 flicks: a log axis spreads them
+            ax.set_xscale("log")
     ax_h.text(440, 0, " paper: ~440", color="0.4", fontsize=7, va="bottom")
     ax_h.set_ylabel("height error [m]")
     ax_r.set_ylabel("range error [m]")
