@@ -63,6 +63,8 @@ _REEXPORTS = {
     "scoop_map": "flickctl.services.scoopmap",
     "load_profile": "flickctl.domain.profile",
     "plot_scoop_maps": "flickctl.services.scoopmap",
+    "list_objects": "flickctl.services.planning.adapt",
+    "reset_object": "flickctl.services.planning.adapt",
 }
 
 

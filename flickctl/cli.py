@@ -167,6 +167,8 @@ def plan(
     store: Path | None = typer.Option(None, "--store", help="Trial store whose campaign trials feed the flickctl "
                                       "planner's scoop model, as batch's do (default runs/flickctl.sqlite, or "
                                       "$FLICKCTL_STORE; a missing file adds nothing).", show_default=False),
+    no_adapt: bool = typer.Option(False, "--no-adapt", help="Plan on the forward model as it is, without the "
+                                  "object's learned residuals (flickctl objects)."),
     as_json: bool = typer.Option(False, "--json", help="Print one JSON object instead of a table."),
 ) -> None:
     """Plan a throw: apex, flight time, arm speed, landing point and bar clearance (the two-step planner).
@@ -179,7 +181,7 @@ def plan(
     r = _quantity_option(range_, "length", "--range")
     v = _quantity_option(arm_speed, "speed", "--arm-speed")
     result = make_plan(profile, object, bucket=bucket, height=h, range_=r, arm_speed=v, drag=not no_drag,
-                       planner=planner, store=_scoop_store(store))
+                       planner=planner, store=_scoop_store(store), adapt=not no_adapt)
     _show(result, as_json, "print_plan")
     if explain and not as_json:
         _show(result, False, "print_candidates")
@@ -227,6 +229,8 @@ def throw(
                                       "feed the flickctl planner's scoop model, as batch's do (default "
                                       "runs/flickctl.sqlite, or $FLICKCTL_STORE; read only, the throws are not "
                                       "recorded in it).", show_default=False),
+    no_adapt: bool = typer.Option(False, "--no-adapt", help="Plan on the forward model as it is, without the "
+                                  "object's learned residuals (flickctl objects)."),
 ) -> None:
     """Throw an object and measure where it lands (apex, range, bucket): with given finger parameters, or planned.
 
@@ -268,7 +272,7 @@ def throw(
                        noise_file=noise, trace=trace, plot=plot, video=video, on_result=on_result,
                        hardware=hardware, emulate=emulate, realtime=realtime, enter_outcome=enter, bucket=bucket,
                        height=h, range_=r, stop=stop, fidelity=fidelity, planner=planner,
-                       store=_scoop_store(store))
+                       store=_scoop_store(store), adapt=not no_adapt)
     except KeyboardInterrupt:  # the second Ctrl-C: the finished throws are still shown (and plotted by run_throws)
         aborted = True
     except FlickctlError:
@@ -370,6 +374,9 @@ def batch(
                                  "every result."),
     planner: str | None = typer.Option(None, "--planner", help="flickctl, paper or model (overrides the campaign "
                                        "file's; new campaigns)."),
+    no_adapt: bool = typer.Option(False, "--no-adapt", help="No online correction: every trial of a cell is planned "
+                                  "alike, on the forward model as it is (overrides the campaign file's adapt; new "
+                                  "campaigns)."),
 ) -> None:
     """Run a campaign of throws into the trial store and print its report (the paper's Table I/II layout).
 
@@ -405,7 +412,8 @@ def batch(
         with _ctrl_c("trials") as stop:
             report = run_batch(campaign, resume=resume, store=store, trials=trials, workers=workers, engine=engine,
                                address=address, on_start=on_start, on_trial=on_trial, stop=stop,
-                               replan=replan, on_notice=_notice, profile=profile, fidelity=fidelity, planner=planner)
+                               replan=replan, on_notice=_notice, profile=profile, fidelity=fidelity, planner=planner,
+                               adapt=False if no_adapt else None)
     except KeyboardInterrupt:  # the second Ctrl-C: what is committed stays; say how far it got
         if progress.get("bar") is not None:
             progress["bar"].stop()
@@ -688,6 +696,51 @@ def import_landing_cmd(
     else:
         typer.echo(f"trial {trial}: {res.get('outcome')} (apex {res['max_height_m']:.3f} m, landing "
                    f"{res['landing_x_m'] if res['landing_x_m'] is None else round(res['landing_x_m'], 3)} m)")
+
+
+objects_app = typer.Typer(cls=_Group, invoke_without_command=True)  # its help is the callback's docstring
+app.add_typer(objects_app, name="objects")
+
+
+@objects_app.callback(invoke_without_command=True)
+def objects(
+    ctx: typer.Context,
+    profile: Path | None = ProfileOpt,
+    store: Path | None = StoreOpt,
+    as_json: bool = typer.Option(False, "--json", help="Print the objects as JSON."),
+) -> None:
+    """Show what online correction learned per object (the default), or forget it (objects reset).
+
+    Each object of the cell's catalog: its landing and apex offsets from the forward model, their uncertainty, and
+    the trials behind them (learned from every campaign trial with a known landing; the plant's, a Tracker import or
+    the operator's in/short/long).
+    Example: flickctl objects --json
+    """
+    if ctx.invoked_subcommand is not None:
+        return
+    from .api import list_objects
+
+    _show(list_objects(profile, store), as_json, "print_objects")
+
+
+@objects_app.command("reset")
+def objects_reset(
+    object: str = typer.Argument(..., help="Object name from the profile's catalog."),
+    profile: Path | None = ProfileOpt,
+    store: Path | None = StoreOpt,
+    as_json: bool = typer.Option(False, "--json", help="Print what was forgotten as JSON."),
+) -> None:
+    """Forget an object's learned residuals on this cell (its trials stay in the store).
+
+    Example: flickctl objects reset carton
+    """
+    from .api import reset_object
+
+    res = reset_object(object, profile, store)
+    if as_json:
+        _emit_json(res)
+    else:
+        typer.echo(f"forgot {res['dropped']} observations of {res['object']} on cell {res['cell']}")
 
 
 calibrate_app = typer.Typer(cls=_Group, help="Calibration: flick data, Tracker import, the finger model, figures.",

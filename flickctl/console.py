@@ -351,3 +351,28 @@ def trials_table(rows: list[dict]) -> Table:
 
 def print_trials(rows: list[dict]) -> None:
     console.print(trials_table(rows))
+
+
+def objects_table(rows: list[dict]) -> Table:
+    """``flickctl objects``: each object's learned residuals (issue 17): the landing's as a fraction of the
+    distance and in cm at each bucket, the apex's in cm, each with its posterior sd; the trials behind them."""
+    t = _table()
+    buckets = list((rows[0].get("at_buckets") or {}) if rows else {})
+    cols: list[tuple[str, _Justify]] = [("object", "left"), ("landing\n(%)", "right"), ("+-\n(%)", "right")]
+    cols += [(f"at {b}\n(cm)", "right") for b in buckets]
+    cols += [("apex\n(cm)", "right"), ("+-\n(cm)", "right"), ("trials", "right")]
+    for col, just in cols:
+        t.add_column(col, justify=just, no_wrap=True)
+    for r in rows:
+        at = [f"{100 * r['at_buckets'][b]['offset_m']:+.1f}" for b in buckets]
+        n = str(r["trials"]) + (f" ({r['bounds']} bounds)" if r["bounds"] else "")
+        t.add_row(str(r["object"]), f"{100 * r['landing_offset']:+.2f}", f"{100 * r['landing_sd']:.2f}", *at,
+                  f"{100 * r['apex_offset_m']:+.1f}", f"{100 * r['apex_sd_m']:.1f}", n)
+    return t
+
+
+def print_objects(rows: list[dict]) -> None:
+    console.print(objects_table(rows))
+    if rows:
+        err_console.print(f"cell {rows[0]['cell']}: offsets learned from the trials with a known landing (no trials: "
+                          "the prior, from the calibration flicks' residual spread)", markup=False, highlight=False)

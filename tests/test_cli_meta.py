@@ -57,7 +57,7 @@ def test_help_exits_0(capsys, path, cmd):
 
 
 # groups that do something of their own without a subcommand (``runs`` lists the campaigns)
-LISTING_GROUPS = {("runs",)}
+LISTING_GROUPS = {("runs",), ("objects",)}
 
 
 @pytest.mark.parametrize("path", [p for p, c in TREE if getattr(c, "commands", None) and p not in LISTING_GROUPS],
@@ -297,7 +297,7 @@ RESULT_COMMANDS = {("plan",), ("throw",), ("batch",), ("report",), ("runs",), ("
                    ("import-landing",), ("calibrate", "collect"), ("calibrate", "import-tracker"),
                    ("calibrate", "train"), ("calibrate", "mass"), ("calibrate", "curve"), ("calibrate", "density"),
                    ("hardware", "check"), ("profile", "show"), ("profile", "validate"),
-                   ("cell", "new"), ("sim", "scoop-map")}
+                   ("cell", "new"), ("sim", "scoop-map"), ("objects",), ("objects", "reset")}
 
 
 @pytest.mark.parametrize("path", sorted(RESULT_COMMANDS), ids=" ".join)

@@ -29,10 +29,13 @@ profile: {profile}
 backend: sim
 trials: 3
 base_seed: 77
+adapt: false
 cells:
   - {{object: disc14, bucket: bucket1}}
   - {{object: disc24, alpha_i: 20 deg, alpha_f: -10 deg, arm_speed: 0.5 m/s}}
 """
+# adapt: false: the trials here are independent of one another, so a trial that dies changes no other; with online
+# correction (issue 17) an aborted trial teaches its object nothing and the object's later trials plan otherwise
 PLANNED = 6
 KEEP = ("outcome", "bucket", "landing_x_m", "max_height_m", "range_m", "seed", "alpha_i_deg", "alpha_f_deg")
 

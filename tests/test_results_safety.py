@@ -162,7 +162,7 @@ def test_a_format_1_store_is_migrated_and_its_imported_landings_count_as_measure
     assert con.execute("SELECT value FROM meta").fetchone()[0] == 1
     con.close()
     with open_store(path) as st:
-        assert st.format_version == FORMAT_VERSION == 3  # format 3 (plan runs, owners) came after
+        assert st.format_version == FORMAT_VERSION == 4  # formats 3 (plan runs, owners) and 4 (residuals) came after
         assert st.snapshot(cid) is None and st.measurements(cid) == []
         with pytest.raises(StoreError) as ei:
             st.update_landing(cid, 0, {"outcome": "short"}, source="tracker:new.trk")

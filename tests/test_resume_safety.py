@@ -28,10 +28,13 @@ backend: sim
 trials: 2
 base_seed: 77
 paper_table: table2
+adapt: false
 cells:
   - {object: disc14, bucket: bucket1}
   - {object: disc24, alpha_i: 20 deg, alpha_f: -10 deg, arm_speed: 0.5 m/s}
 """
+# adapt: false: these campaigns resume from the stored cell plans alone; online correction (issue 17) plans each trial
+# again with the finger model, which these tests move, edit or delete (its resume: tests/test_adapt17.py)
 KEEP = ("outcome", "bucket", "landing_x_m", "max_height_m", "range_m", "seed", "alpha_i_deg", "alpha_f_deg")
 
 

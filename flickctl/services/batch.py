@@ -15,13 +15,14 @@ from .planning.service import load_model, model_path
 def run_batch(campaign_file=None, *, resume: str | None = None, store=None, trials: int | None = None,
               workers: int = 1, engine: str = "local", address: str | None = None, on_start=None, on_trial=None,
               stop=lambda: False, replan: bool = False, on_notice=None, profile=None,
-              fidelity: str = "reference", planner: str | None = None) -> dict:
+              fidelity: str = "reference", planner: str | None = None, adapt: bool | None = None) -> dict:
     """Run a campaign (or resume one) into the trial store and return its report.
 
     A new campaign stores what it was planned with (see :func:`campaign_snapshot`); ``resume`` runs the missing
     trials from that snapshot alone, so it needs none of the files, and reports (``on_notice``, one line) when the
     campaign file, the profile or the model on disk changed since. ``replan`` (with ``resume``) plans a new campaign
-    from the current files instead and leaves the old one as it is."""
+    from the current files instead and leaves the old one as it is. ``adapt``: False turns the campaign's online
+    correction off (a new campaign; None keeps the campaign file's ``adapt``)."""
     from ..support.paths import check_store_writable
     from ..support.store import default_store_path, open_store
     from .campaign import CampaignError, load_campaign, planned_trials, run_campaign
@@ -36,6 +37,9 @@ def run_batch(campaign_file=None, *, resume: str | None = None, store=None, tria
     if replan and resume is None:
         raise CampaignError("--replan goes with --resume ID (it plans that campaign again from the current files)",
                             field="--replan")
+    if adapt is not None and resume is not None and not replan:
+        raise CampaignError("--no-adapt plans a new campaign; a resume runs with the correction the campaign was "
+                            "planned with (add --replan to plan it again)", field="--no-adapt")
     if profile is not None and resume is not None and not replan:
         raise CampaignError("--profile plans a new campaign; a resume runs with the profile the campaign stored "
                             "(add --replan to plan it again with this profile)", field="--profile")
@@ -57,19 +61,30 @@ def run_batch(campaign_file=None, *, resume: str | None = None, store=None, tria
                 raise CampaignError(f"unknown planner {planner!r}; use one of {', '.join(PLANNERS)}",
                                     field="--planner")
             camp = camp.model_copy(update={"planner": planner})
+        if adapt is not None:
+            camp = camp.model_copy(update={"adapt": bool(adapt)})
         needs_model = any(c.alpha_i is None for c in camp.cells)
         model = load_model(lp, required=True) if needs_model else None
-        # the flickctl planner's scoop model takes in this store's trials (odds.odds_models): read before any write
-        plans = cell_plans(camp, lp, model, store=store if store is not None else default_store_path())
-        snapshot = campaign_snapshot(camp, lp, model, plans, replanned_from=replanned_from)
-        prepared = (camp, lp, text, model, snapshot)
+        # the flickctl planner's scoop model takes in this store's trials (odds.odds_models): read before any write;
+        # with online correction every trial is planned with these same models (kept in the snapshot for a resume)
+        store_path = store if store is not None else default_store_path()
+        models = None
+        if camp.adapt and camp.planner == "flickctl" and model is not None:
+            from .planning.odds import odds_models
+
+            models = odds_models(lp, model=model, store=store_path)
+        plans = cell_plans(camp, lp, model, store=store_path, models=models)
+        snapshot = campaign_snapshot(camp, lp, model, plans, replanned_from=replanned_from, models=models)
+        prepared = (camp, lp, text, model, snapshot, models)
     with open_store(store) as st:
         if resume is not None:
             camp, lp, plans = _resume_state(st, resume, on_notice)
+            models = _resume_models(st.snapshot(resume), lp)
+            camp = _resume_adapt(camp, lp, st.snapshot(resume), resume, on_notice)
             cid = resume
         else:
             assert prepared is not None
-            camp, lp, text, model, snapshot = prepared
+            camp, lp, text, model, snapshot, models = prepared
             cid = st.create_campaign(name=camp.name, campaign_file=str(Path(campaign_file).resolve()),
                                      campaign_yaml=text, profile_path=str(lp.path), profile_hash=lp.hash,
                                      model_hash=model.hash if model is not None else None,
@@ -82,7 +97,7 @@ def run_batch(campaign_file=None, *, resume: str | None = None, store=None, tria
         if on_start:
             on_start(cid, st.campaign(cid))
         run_campaign(st, cid, camp, lp, workers=workers, engine=engine, address=address, on_trial=on_trial, stop=stop,
-                     plans=plans, fidelity=fidelity)
+                     plans=plans, fidelity=fidelity, adapt_models=models)
         report = _report(st, cid)
     return report
 
@@ -143,14 +158,19 @@ def profile_from_snapshot(snap: dict, *, campaign_id: str | None = None) -> Load
         raise StoreError(f"is incomplete ({e!r}); start a new campaign with --replan", file=where) from None
 
 
-def campaign_snapshot(camp, lp: LoadedProfile, model, plans: list[dict], *, replanned_from: str | None = None) -> dict:
+def campaign_snapshot(camp, lp: LoadedProfile, model, plans: list[dict], *, replanned_from: str | None = None,
+                      models=None) -> dict:
     """What a new campaign is planned with, stored beside it: the campaign's resolved settings (trials per cell,
-    the hardware file), the resolved profile, the finger model's file and hash, and the cell plans."""
+    the hardware file, the planner and online correction), the resolved profile, the finger model's file and hash,
+    the cell plans, and with online correction the scoop model's rows every trial is planned with (``models``: the
+    (tumble, scoop) models; a resume plans with the same)."""
     mp = model_path(lp)
     return {
         "version": SNAPSHOT_VERSION,
         "campaign": {"trials": camp.trials, "hardware": camp.hardware, "emulate": camp.emulate,
-                     "backend": camp.backend},
+                     "backend": camp.backend, "planner": camp.planner, "adapt": camp.adapt},
+        "adapt": None if models is None else {"scoop_rows": [list(r) for r in models[1].rows],
+                                              "scoop_prior_n": models[1].prior_n},
         "profile": profile_snapshot(lp),
         "model": {"path": None if mp is None else str(mp.resolve()),
                   "hash": None if model is None else model.hash, "used": model is not None},
@@ -214,7 +234,10 @@ def _resume_state(st, cid: str, on_notice):
         return camp, lp, None
     camp = _campaign_from_text(info["campaign_yaml"], f"stored campaign {cid}")
     c = snap.get("campaign") or {}
-    camp = camp.model_copy(update={"trials": c.get("trials", camp.trials), "hardware": c.get("hardware")})
+    camp = camp.model_copy(update={"trials": c.get("trials", camp.trials), "hardware": c.get("hardware"),
+                                   "planner": c.get("planner", camp.planner),
+                                   # a campaign stored before online correction planned every trial of a cell alike
+                                   "adapt": bool(c.get("adapt", False))})
     lp = profile_from_snapshot(snap["profile"], campaign_id=cid)
     changes = _changes_since(info, snap)
     if lp.hash != info["profile_hash"]:
@@ -224,6 +247,39 @@ def _resume_state(st, cid: str, on_notice):
         on_notice(f"since campaign {cid} was planned, " + "; ".join(changes) + "; resuming with the stored "
                   "snapshot (--replan starts a new campaign from the current files)")
     return camp, lp, snap["cell_plans"]
+
+
+def _resume_models(snap: dict | None, lp: LoadedProfile):
+    """The (tumble, scoop) models a campaign with online correction was planned with, from its snapshot (None
+    without them: the campaign runs with the scoop map alone, see ``campaign._Adapt``)."""
+    data = (snap or {}).get("adapt")
+    if not data:
+        return None
+    from .planning.odds import ScoopModel, odds_models
+
+    tumble, _ = odds_models(lp)
+    rows = [(str(r[0]), str(r[1]), float(r[2]), float(r[3]), int(r[4]), int(r[5])) for r in data["scoop_rows"]]
+    return tumble, ScoopModel(rows=rows, prior_n=float(data.get("scoop_prior_n", 4.0)))
+
+
+def _resume_adapt(camp, lp: LoadedProfile, snap: dict | None, cid: str, on_notice):
+    """A resumed campaign keeps its online correction only with the finger model it was planned with (correction
+    plans each trial again, with that model): when the model file is gone or changed, the missing trials run with
+    the stored cell plans, and the notice says so."""
+    if not camp.adapt:
+        return camp
+    want = ((snap or {}).get("model") or {}).get("hash")
+    try:
+        model = load_model(lp)
+    except FlickctlError:
+        model = None
+    if want is None or (model is not None and model.hash == want):
+        return camp
+    if on_notice is not None:
+        why = "is gone" if model is None else f"changed (hash {want[:12]} -> {model.hash[:12]})"
+        on_notice(f"online correction is off for the rest of campaign {cid}: the finger model it was planned with "
+                  f"{why}; the missing trials run with the stored cell plans")
+    return camp.model_copy(update={"adapt": False})
 
 
 def _changes_since(info: dict, snap: dict) -> list[str]:
@@ -405,4 +461,23 @@ def import_landing(campaign_id: str, trial_index: int, tracker_file, *, store=No
                 if abs(landing - b.range) <= b.opening_diameter / 2:
                     kind, fields["bucket"] = "in_bucket", b.name
             fields["outcome"] = kind
-        return st.update_landing(campaign_id, trial_index, fields, source=source, replace=replace)
+        return st.update_landing(campaign_id, trial_index, fields, source=source, replace=replace,
+                                 residual=_landing_residual(lp, trial, snap))
+
+
+def _landing_residual(lp: LoadedProfile, trial: dict, snap: dict | None):
+    """For import-landing: what the measured landing teaches the trial's object's residuals (a point, replacing the
+    operator's bound), when the trial was planned with online correction on."""
+    plan = (trial.get("result") or {}).get("plan") or {}
+    if not (plan.get("adapt") or {}).get("on"):
+        return None
+    from .planning.adapt import cell_name, encode, observation
+
+    model_hash = ((snap or {}).get("model") or {}).get("hash")
+
+    def residual(result: dict):
+        obs = observation(lp.profile, result, measured=True)
+        return None if obs is None else {"cell": cell_name(lp), "object": trial["object"], "model_hash": model_hash,
+                                         "observation": encode(obs)}
+
+    return residual

@@ -195,6 +195,9 @@ class Campaign(BaseModel):
         "flickctl", description="Planner: flickctl (the command with the highest odds of landing in the bucket), "
         "paper (the paper's two steps, Sec. IV-C, the baseline) or model (the calibrated look-up cascade).")
     open_table: bool = Field(False, description="Throw on the open table (no bar or buckets).")
+    adapt: bool = Field(True, description="Online correction (issue 17): the flickctl planner plans each bucket "
+                        "trial on the forward model corrected by its object's residuals, learned from every earlier "
+                        "trial with a known landing (flickctl objects); false plans every trial of a cell alike.")
     paper_table: Literal["table1", "table2"] | None = Field(None, description="Paper table to compare with.")
     cells: list[TableCell] = Field(min_length=1, description="Object × target cells of the results table.")
 
@@ -268,7 +271,7 @@ def planned_trials(camp: Campaign) -> list[dict]:
     return out
 
 
-def cell_plans(camp: Campaign, lp: LoadedProfile, model=None, store=None) -> list[dict]:
+def cell_plans(camp: Campaign, lp: LoadedProfile, model=None, store=None, models=None) -> list[dict]:
     """Finger parameters and arm speed per cell (planned once; the same for every trial of a cell). ``model``: the
     profile's finger model if already loaded (else loaded when a cell needs it); ``store``: the trial store whose
     trials' scoop outcomes the flickctl planner's scoop model takes in (``odds.odds_models``)."""
@@ -283,7 +286,7 @@ def cell_plans(camp: Campaign, lp: LoadedProfile, model=None, store=None) -> lis
             model = load_model(lp, required=True)
         try:
             plan = make_plan(lp, c.object, bucket=c.bucket, height=c.height, range_=c.range, arm_speed=c.arm_speed,
-                             model=model, planner=camp.planner, store=store)
+                             model=model, planner=camp.planner, store=store, adapt=camp.adapt, models=models)
         except PlanningError as e:  # name the campaign's field, not the command line's
             field = {"--height": "height", "--range": "range", "--arm-speed": "arm_speed"}.get(e.field or "")
             raise PlanningError(e.reason, file=e.file, field=f"cells[{i}]" + (f".{field}" if field else "")) from None
@@ -349,6 +352,11 @@ def _run_trial(job: dict) -> dict:
     r.plan = job.get("plan")
     if world is not None:  # what the plant threw, beside what the plan assumed
         r.provenance = {**r.provenance, "world": world}
+    adapted = (r.plan or {}).get("adapt")
+    if adapted is not None:  # whether online correction was on, and the residual's state the plan used
+        r.provenance = {**r.provenance, "adapt": {k: adapted.get(k) for k in (
+            "on", "applied", "trials", "landing_offset_rel", "landing_sd_rel", "landing_offset_m", "landing_sd_m",
+            "apex_offset_m", "apex_sd_m")}}
     d = r.to_dict()
     path = r.outcome.path
     d["path"] = [list(p) for p in path[:: max(1, len(path) // 150)]] if path else []
@@ -376,7 +384,7 @@ def died_result(job: dict, lp: LoadedProfile, backend: str, reason: str, wall_ti
 def run_campaign(store, campaign_id: str, camp: Campaign, lp: LoadedProfile, *, workers: int = 1,
                  engine: str = "local", address: str | None = None, on_trial: Callable[[dict], None] | None = None,
                  stop: Callable[[], bool] = lambda: False, plans: list[dict] | None = None,
-                 fidelity: str = "reference") -> int:
+                 fidelity: str = "reference", adapt_models=None) -> int:
     """Run the missing trials of a campaign; every finished trial is committed before the next result is taken.
 
     Returns the number of trials run. ``stop()`` is polled between trials (the CLI sets it on Ctrl-C): the trials in
@@ -388,6 +396,13 @@ def run_campaign(store, campaign_id: str, camp: Campaign, lp: LoadedProfile, *, 
     campaign's ``error``). A worker process that dies mid-trial does not fail the campaign: that trial is recorded
     as ``aborted`` with ``abort_reason`` "worker died: ..." (see :func:`died_result`), a new worker takes the rest,
     and a campaign whose every trial is recorded is ``finished``, with that trial counted as a failure.
+
+    Online correction (``camp.adapt``, issue 17; ``adapt_models``: the (tumble, scoop) models the campaign was
+    planned with): each bucket trial of the flickctl planner is planned just before it starts, on the residuals its
+    object's earlier trials taught (:class:`_Adapt`), and its own observation is recorded with it. A trial's plan
+    then depends on the trials of the same object before it, in the campaign's order, and on nothing else: so the
+    trials of one object run one at a time in that order (each starts when the one before it is recorded), trials of
+    other objects beside them, and ``--workers N`` gives the results of ``--workers 1``.
     """
     missing = store.missing_trials(campaign_id)
     if not missing:
@@ -398,6 +413,9 @@ def run_campaign(store, campaign_id: str, camp: Campaign, lp: LoadedProfile, *, 
         raise CampaignError("--engine ray runs simulated campaigns only", field="--engine")
     if plans is None:
         plans = cell_plans(camp, lp)
+    gate = _Adapt(store, camp, lp, plans, adapt_models) if camp.adapt and camp.planner == "flickctl" else None
+    if gate is not None and not gate.cells:
+        gate = None
     jobs = []
     for t in missing:
         p = plans[t["cell_index"]]
@@ -410,8 +428,11 @@ def run_campaign(store, campaign_id: str, camp: Campaign, lp: LoadedProfile, *, 
 
     def record(job, result):
         nonlocal ran
+        residual = None if gate is None else gate.observation(job, result)
         store.record_trial(campaign_id, {k: job[k] for k in ("trial_index", "cell_index", "object", "target", "seed")},
-                           result, result.get("wall_time_s", 0.0))
+                           result, result.get("wall_time_s", 0.0), residual=residual)
+        if gate is not None:
+            gate.release(job)
         ran += 1
         if on_trial:
             on_trial({**result, "trial_index": job["trial_index"], "cell_index": job["cell_index"]})
@@ -422,18 +443,20 @@ def run_campaign(store, campaign_id: str, camp: Campaign, lp: LoadedProfile, *, 
     store.set_status(campaign_id, "running")
     try:
         if engine == "ray":
-            _run_ray(jobs, lp, camp.open_table, address, record, stop)
+            _run_ray(jobs, lp, camp.open_table, address, record, stop, gate)
         elif workers <= 1:
             _init_worker(lp, camp.open_table, backend, child=False)
             try:
                 for job in jobs:
                     if stop():
                         break
+                    if gate is not None:
+                        gate.prepare(job)
                     record(job, _run_trial(job))
             finally:
                 _close_worker()
         else:
-            _run_pool(jobs, workers, (lp, camp.open_table, backend), record, died, stop)
+            _run_pool(jobs, workers, (lp, camp.open_table, backend), record, died, stop, gate)
     except Exception as e:
         _end(store, campaign_id, "failed", e)
         raise
@@ -457,6 +480,78 @@ def _end(store, campaign_id: str, status: str, exc: BaseException) -> None:
         store.set_status(campaign_id, status, error=text)
     except Exception as e:  # noqa: BLE001 - the original error is what the user must see; this one rides along
         exc.add_note(f"(campaign {campaign_id} could not be marked {status}: {e})")
+
+
+class _Adapt:
+    """Online correction in a campaign (issue 17): which jobs it plans (the flickctl planner's bucket cells), the plan
+    of each just before it starts (on its object's residuals as the store holds them then, with the tumble and scoop
+    models the campaign was planned with), the observation each finished trial adds, and the order: a job waits
+    while another job of its object is in flight."""
+
+    def __init__(self, store, camp: Campaign, lp: LoadedProfile, plans: list[dict], models):
+        from .planning.service import load_model
+
+        self.store, self.camp, self.lp = store, camp, lp
+        self.cells = {i for i, (c, p) in enumerate(zip(camp.cells, plans, strict=True))
+                      if c.bucket is not None and (p.get("plan") or {}).get("adapt") is not None}
+        self.busy: set[str] = set()
+        self.model = load_model(lp, required=True) if self.cells else None
+        if models is None and self.cells:
+            from .planning.odds import odds_models
+
+            models = odds_models(lp, model=self.model, store=None)
+        self.models = models
+        self.measured = camp.backend == "sim" or camp.emulate
+
+    def ready(self, job: dict) -> bool:
+        return job["cell_index"] not in self.cells or job["object"] not in self.busy
+
+    def prepare(self, job: dict) -> None:
+        """Plan the job on its object's residuals now (its object is then in flight until :meth:`release`)."""
+        if job["cell_index"] not in self.cells:
+            return
+        from .planning.adapt import cell_name, mean_distance, state_from
+        from .planning.odds import launch_offsets
+
+        self.busy.add(job["object"])
+        c = self.camp.cells[job["cell_index"]]
+        launch = launch_offsets(self.lp)
+        off = None if launch is None else launch.get(c.object)
+        state = state_from(cell_name(self.lp), c.object, self.store.residual_observations(cell_name(self.lp),
+                                                                                          c.object),
+                           self.model, 0.0 if off is None else off[1], mean_distance(self.lp.profile))
+        plan = make_plan(self.lp, c.object, bucket=c.bucket, model=self.model, planner="flickctl", residual=state,
+                         models=self.models)
+        ai, af = planned_angles(self.lp, plan)
+        job.update(alpha_i=ai, alpha_f=af, arm_speed=plan["arm_speed_mps"],
+                   approach_speed=plan.get("approach_speed_mps"), plan=plan)
+
+    def release(self, job: dict) -> None:
+        if job["cell_index"] in self.cells:
+            self.busy.discard(job["object"])
+
+    def observation(self, job: dict, result: dict) -> dict | None:
+        """The row the finished trial adds to its object's residuals (None when it says nothing)."""
+        if job["cell_index"] not in self.cells:
+            return None
+        from .planning.adapt import cell_name, encode, observation
+
+        obs = observation(self.lp.profile, result, measured=self.measured)
+        if obs is None or self.model is None:
+            return None
+        return {"cell": cell_name(self.lp), "object": job["object"], "model_hash": self.model.hash,
+                "observation": encode(obs)}
+
+
+def _next_job(pending, gate) -> dict | None:
+    """The first pending job that may start now (removed from ``pending``), or None."""
+    if gate is None:
+        return pending.popleft() if pending else None
+    for k, job in enumerate(pending):
+        if gate.ready(job):
+            del pending[k]
+            return job
+    return None
 
 
 # ------------------------------------------------------------------------------------------------- the worker pool
@@ -544,7 +639,7 @@ class _Worker:
         self.conn.close()
 
 
-def _run_pool(jobs: list[dict], workers: int, initargs: tuple, record, died, stop) -> None:
+def _run_pool(jobs: list[dict], workers: int, initargs: tuple, record, died, stop, gate=None) -> None:
     import multiprocessing as mp
     import time
     from collections import deque
@@ -562,12 +657,16 @@ def _run_pool(jobs: list[dict], workers: int, initargs: tuple, record, died, sto
                     pool.remove(w)
                     w.close(force=True)
                     continue
+                if w is None and len(pool) >= workers:
+                    break
+                job = _next_job(pending, gate)
+                if job is None:  # every pending trial waits for one in flight (online correction's order)
+                    break
                 if w is None:
-                    if len(pool) >= workers:
-                        break
                     w = _Worker(ctx, initargs)
                     pool.append(w)
-                job = pending.popleft()
+                if gate is not None:
+                    gate.prepare(job)
                 w.job, w.t0 = job, time.perf_counter()
                 try:
                     w.conn.send(job)
@@ -621,7 +720,7 @@ RAY_LOCAL_CPUS = 2
 RAY_LOCAL_STORE_BYTES = 256 * 1024**2
 
 
-def _run_ray(jobs, lp, open_table, address, record, stop) -> None:
+def _run_ray(jobs, lp, open_table, address, record, stop, gate=None) -> None:
     """Run the jobs as Ray tasks: on the cluster at ``address`` (``auto``, ``HOST:PORT`` or ``ray://HOST:10001``), or
     on a local runtime started here and shut down at the end. The profile goes into Ray's object store once; each
     worker process fetches it once and keeps its plant for the trials it runs. As with the local pool, at most two
@@ -637,11 +736,17 @@ def _run_ray(jobs, lp, open_table, address, record, stop) -> None:
         spec = {"name": "sim"}  # run_campaign sends only simulated campaigns to Ray
         task = ray.remote(num_cpus=1)(_ray_trial)
         window = max(1, int(2 * ray.cluster_resources().get("CPU", 1)))
-        pending = list(jobs)
+        from collections import deque
+
+        pending = deque(jobs)
         in_flight: dict = {}
         while pending or in_flight:
             while pending and len(in_flight) < window and not stop():
-                job = pending.pop(0)
+                job = _next_job(pending, gate)
+                if job is None:
+                    break
+                if gate is not None:
+                    gate.prepare(job)
                 in_flight[task.remote(job, box, open_table, spec)] = job
             if not in_flight:
                 break

@@ -158,7 +158,7 @@ def run_throws(profile, object_name: str, alpha_i: float | None, alpha_f: float 
                plot=None, video=None, on_result=None, hardware=None, emulate: bool = False, realtime: bool = False,
                enter_outcome=None, bucket: str | None = None, height: float | None = None,
                range_: float | None = None, stop=lambda: False, fidelity: str = "reference",
-               planner: str = "flickctl", store=None) -> list[dict]:
+               planner: str = "flickctl", store=None, adapt: bool = True) -> list[dict]:
     """Throw ``trials`` times with fixed finger parameters; trial k uses seed + k.
 
     Each finished trial is handed to ``on_result`` (and appended to ``trace``) before the next one starts, so an
@@ -166,7 +166,8 @@ def run_throws(profile, object_name: str, alpha_i: float | None, alpha_f: float 
     it is true no further trial starts. ``plot`` is drawn from the trials that finished, however the run ends (a
     stop, an exception, a KeyboardInterrupt). Returns the trials as JSON-ready dicts. ``store`` (a trial store's
     path): its campaign trials feed the flickctl planner's scoop model for a target (read only; throws are not
-    recorded in it).
+    recorded in it). ``adapt``: a bucket target is planned on the object's learned residuals in ``store`` (False:
+    on the forward model as it is); the trials' provenance says which.
     """
     from ..support.paths import check_output_file
 
@@ -183,7 +184,7 @@ def run_throws(profile, object_name: str, alpha_i: float | None, alpha_f: float 
         if alpha_i is not None or alpha_f is not None:
             raise PlanningError("give either --alpha-i/--alpha-f or a target (--bucket, or --height/--range)")
         plan = make_plan(lp, object_name, bucket=bucket, height=height, range_=range_, arm_speed=arm_speed,
-                         require_model=True, planner=planner, store=store)
+                         require_model=True, planner=planner, store=store, adapt=adapt)
         if plan["alpha_i_deg"] is None:
             raise PlanningError("the planner gave no finger parameters")
         alpha_i, alpha_f = planned_angles(lp, plan)
@@ -218,6 +219,10 @@ def run_throws(profile, object_name: str, alpha_i: float | None, alpha_f: float 
                 res.plan = plan
                 if plan is not None:  # the model that planned the throw is part of what produced it
                     res.provenance = {**res.provenance, "model_hash": plan["provenance"].get("model_hash")}
+                    if plan.get("adapt") is not None:  # and whether online correction was on, with what state
+                        res.provenance["adapt"] = {k: plan["adapt"].get(k) for k in (
+                            "on", "applied", "trials", "landing_offset_rel", "landing_sd_rel", "landing_offset_m",
+                            "landing_sd_m", "apex_offset_m", "apex_sd_m")}
                 d = res.to_dict()
                 d["noise"] = noise
                 out.append(d)

@@ -39,7 +39,8 @@ resume needs neither the campaign file nor the profile nor the model.
 
 Format versions
 ---------------
-``meta.format_version``: 1 (campaigns, plans, trials), 2 (+ measurements, campaign_snapshots). A store of an older
+``meta.format_version``: 1 (campaigns, plans, trials), 2 (+ measurements, campaign_snapshots), 3 (+ plan_runs,
+campaign_owners), 4 (+ residual_observations, issue 17). A store of an older
 format is migrated when it is opened for writing (one transaction); opened read-only it is read as it is. A store of
 a newer format is refused.
 
@@ -87,7 +88,8 @@ from ..errors import FlickctlError
 
 #: 1: campaigns, planned_trials, trials. 2: + measurements (the history of hand-measured results) and
 #: campaign_snapshots (what a campaign was planned with, so a resume needs none of the files); see _migrate.
-FORMAT_VERSION = 3  # 3: + plan_runs (a campaign's plan stored compactly) and campaign_owners (its process)
+FORMAT_VERSION = 4  # 3: + plan_runs (a campaign's plan stored compactly) and campaign_owners (its process);
+# 4: + residual_observations (what each trial taught its object's residuals, issue 17)
 DEFAULT_STORE = Path("runs") / "flickctl.sqlite"
 STORE_ENV = "FLICKCTL_STORE"
 DEFAULT_BUSY_TIMEOUT_S = 5.0
@@ -183,6 +185,24 @@ CREATE TABLE IF NOT EXISTS plan_runs (
 );
 """
 _SCHEMA += _SCHEMA_V3
+# Format 4: per (cell, object), the observation each trial with a known landing made of the forward model's residuals
+# (issue 17, flickctl.services.planning.adapt): one row per trial, so a trial is never counted twice; ``seq`` is the
+# order they were recorded in (the posterior is their replay); deleted with its trial, or by ``objects reset``.
+_SCHEMA_V4 = """
+CREATE TABLE IF NOT EXISTS residual_observations (
+    cell        TEXT NOT NULL,
+    object      TEXT NOT NULL,
+    campaign_id TEXT NOT NULL,
+    trial_index INTEGER NOT NULL,
+    seq         INTEGER NOT NULL,
+    model_hash  TEXT,
+    observation TEXT NOT NULL,
+    recorded_at TEXT NOT NULL,
+    PRIMARY KEY (cell, object, campaign_id, trial_index),
+    FOREIGN KEY (campaign_id, trial_index) REFERENCES trials (campaign_id, trial_index) ON DELETE CASCADE
+);
+"""
+_SCHEMA += _SCHEMA_V4
 
 _PLANNED_FIELDS = ("cell_index", "object", "target", "seed")
 
@@ -439,7 +459,8 @@ class TrialStore:
         - to 3: the compact plan and the campaign owners (new tables), and ``campaigns`` rebuilt with the 'failed'
           status and the ``error`` column when it lacks them (:meth:`_rebuild_campaigns`). A store of format 1 or 2
           may lack them (format 2 and the failed status were made side by side); every format-3 store has them,
-          because format 3 came after both.
+          because format 3 came after both;
+        - to 4: the residual observations (a new table; an older store's trials taught nothing, so it starts empty).
 
         Foreign keys are off during the upgrade (the rebuild drops the old ``campaigns``, which must not cascade to
         the trials; the pragma is a no-op inside a transaction, so it is set around it) and checked before the
@@ -462,6 +483,11 @@ class TrialStore:
                             conn.execute(stmt)
                     self._rebuild_campaigns(conn)
                     version = 3
+                if version < 4:
+                    for stmt in _SCHEMA_V4.split(";"):
+                        if stmt.strip():
+                            conn.execute(stmt)
+                    version = 4
                 conn.execute("UPDATE meta SET value = ? WHERE key = 'format_version'", (version,))
         finally:
             self._conn.execute("PRAGMA foreign_keys = ON")
@@ -691,9 +717,11 @@ class TrialStore:
         return plan
 
     def record_trial(self, campaign_id: str, planned_trial: dict, result: dict, wall_time_s: float, *,
-                     started_at: str | None = None) -> bool:
+                     started_at: str | None = None, residual: dict | None = None) -> bool:
         """Commit one finished trial in its own transaction. True if inserted, False if it was already recorded
-        (the stored result is kept). The trial must be in the campaign's plan and agree with it."""
+        (the stored result is kept). The trial must be in the campaign's plan and agree with it. ``residual``
+        ({cell, object, model_hash, observation}): what the trial taught its object's residuals, stored in the same
+        transaction (only with a trial that is inserted: a re-run counts nothing twice)."""
         self._writable("record a trial")
         idx = planned_trial.get("trial_index") if isinstance(planned_trial, dict) else None
         if isinstance(idx, bool) or not isinstance(idx, int):
@@ -735,10 +763,66 @@ class TrialStore:
                 (campaign_id, idx, stored["cell_index"], stored["object"], plan[2], stored["seed"], outcome,
                  result_json, started_at, _iso(finished), wall))
             inserted = cur.rowcount == 1
+            if inserted and residual is not None:
+                self._put_residual(conn, campaign_id, idx, residual)
         return inserted
 
+    # ------------------------------------------------------------------ residual observations (format 4, issue 17)
+
+    def _put_residual(self, conn: sqlite3.Connection, campaign_id: str, trial_index: int, residual: dict) -> None:
+        """Insert (or, for a trial observed before, replace in its place in the order) one trial's observation."""
+        try:
+            text = _dumps(residual["observation"])
+        except (KeyError, TypeError, ValueError) as e:
+            raise self._err(f"trial {trial_index}: residual observation is not JSON serialisable ({e})",
+                            field="residual") from None
+        key = (residual["cell"], residual["object"])
+        old = conn.execute("SELECT seq FROM residual_observations WHERE cell = ? AND object = ? AND campaign_id = ?"
+                           " AND trial_index = ?", (*key, campaign_id, trial_index)).fetchone()
+        if old is not None:
+            conn.execute("UPDATE residual_observations SET observation = ?, model_hash = ?, recorded_at = ?"
+                         " WHERE cell = ? AND object = ? AND campaign_id = ? AND trial_index = ?",
+                         (text, residual.get("model_hash"), _iso(_now()), *key, campaign_id, trial_index))
+            return
+        seq = conn.execute("SELECT coalesce(max(seq), -1) + 1 FROM residual_observations WHERE cell = ? AND object = ?",
+                           key).fetchone()[0]
+        conn.execute("INSERT INTO residual_observations (cell, object, campaign_id, trial_index, seq, model_hash,"
+                     " observation, recorded_at) VALUES (?, ?, ?, ?, ?, ?, ?, ?)",
+                     (*key, campaign_id, trial_index, seq, residual.get("model_hash"), text, _iso(_now())))
+
+    def set_residual(self, campaign_id: str, trial_index: int, residual: dict) -> None:
+        """Record (or replace) what a finished trial taught its object's residuals, in its own transaction."""
+        self._writable("record a residual observation")
+        with self._guard("record a residual observation"), self._write() as conn:
+            if conn.execute("SELECT 1 FROM trials WHERE campaign_id = ? AND trial_index = ?",
+                            (campaign_id, trial_index)).fetchone() is None:
+                self._require_campaign(campaign_id)
+                raise self._err(f"campaign {campaign_id} has no finished trial {trial_index}", field="trial_index")
+            self._put_residual(conn, campaign_id, trial_index, residual)
+
+    def residual_observations(self, cell: str, obj: str | None = None) -> list[dict]:
+        """The residual observations of a cell (of one object), in the order they were recorded: {cell, object,
+        campaign_id, trial_index, seq, model_hash, observation, recorded_at}; [] for a store before format 4."""
+        with self._guard("read the residual observations"):
+            if not self._has("residual_observations"):
+                return []
+            where, args = ("", (cell,)) if obj is None else (" AND object = ?", (cell, obj))
+            rows = self._rows(f"SELECT * FROM residual_observations WHERE cell = ?{where} ORDER BY object, seq", args)
+        for r in rows:
+            r["observation"] = _loads(r["observation"])
+        return rows
+
+    def reset_residuals(self, cell: str, obj: str) -> int:
+        """Forget an object's residual observations on a cell (the trials stay); returns how many were dropped."""
+        self._writable("reset an object's residuals")
+        with self._guard("reset an object's residuals"), self._write() as conn:
+            if not self._has("residual_observations"):
+                return 0
+            cur = conn.execute("DELETE FROM residual_observations WHERE cell = ? AND object = ?", (cell, obj))
+        return int(cur.rowcount)
+
     def update_landing(self, campaign_id: str, trial_index: int, fields: dict, *, source: str,
-                       replace: bool = False) -> dict:
+                       replace: bool = False, residual=None) -> dict:
         """Merge a landing measured after the trial (operator, Tracker) into a stored result; returns the result.
 
         Nothing is lost: the result as the run recorded it and every measurement stay in the measurement history
@@ -778,6 +862,11 @@ class TrialStore:
                          (text, result.get("outcome"), campaign_id, trial_index))
             conn.execute("INSERT INTO measurements (campaign_id, trial_index, seq, measured_at, source, result)"
                          " VALUES (?, ?, ?, ?, ?, ?)", (campaign_id, trial_index, seq, now, source, text))
+            # what the measured landing teaches the object's residuals (replacing the operator's bound), in the same
+            # transaction: ``residual(result)`` -> {cell, object, model_hash, observation} or None
+            obs = None if residual is None else residual(result)
+            if obs is not None:
+                self._put_residual(conn, campaign_id, trial_index, obs)
         return result
 
     def measurements(self, campaign_id: str, trial_index: int | None = None) -> list[dict]:

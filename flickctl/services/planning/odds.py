@@ -40,6 +40,7 @@ import numpy as np
 
 from ...domain import ballistics
 from ...domain.ballistics import AIR_DENSITY, G
+from ...domain.residual import Correction
 
 SQRT2 = math.sqrt(2.0)
 #: the release delay τ without tumble data [s]: the middle of the lab's placed flicks' 0.018-0.028 s (the command to
@@ -521,8 +522,10 @@ class ForwardModel:
     SAMPLES = 56
 
     def __init__(self, profile, obj_name: str, flights, *, tumble: TumbleModel | None, scoop: ScoopModel | None,
-                 launch: LaunchOffsets | None = None):
+                 launch: LaunchOffsets | None = None, correction: Correction | None = None):
         self.profile = profile
+        #: the object's learned residual (issue 17, ``adapt.py``): None plans on the model as it is
+        self.correction = correction
         off = None if launch is None else launch.get(obj_name)
         #: the object's measured landing offset against this model and its uncertainty [m] (:class:`LaunchOffsets`)
         self.launch_x, self.launch_sd = (0.0, 0.0) if off is None else off
@@ -636,13 +639,15 @@ class ForwardModel:
         b = self._bucket
         # landing: where the path comes down through the rim plane
         land = _crossing(x, z, b.rim_height)
+        cr = self.correction or Correction()  # issue 17: the residual's mean shifts landing and height, its variance
+        land, z = land * (1.0 + cr.landing_rel), z + cr.apex_mean  # joins the spread (adapt.py)
         s_h, s_r = self.fit_spread(ai, af)
         # the local fit's cross-fitted range residual holds each calibration flick's own trial-to-trial scatter
         # (one noisy flight per flick), which SPREAD's land_m counts already for the throw: only the rest is the
         # forward model's error at the command (cal16)
         s_r_fit = np.sqrt(np.maximum(s_r ** 2 - SPREAD["flick_range_m"] ** 2, 0.0))
         sig_land = np.sqrt(SPREAD["land_m"] ** 2 + (SPREAD["land_per_mps"] * v) ** 2 + s_r_fit ** 2
-                           + self.launch_sd ** 2)
+                           + self.launch_sd ** 2 + cr.landing_var * land ** 2)
         half = b.opening_diameter / 2
         p_land = _phi((b.range + half - land) / sig_land) - _phi((b.range - half - land) / sig_land)
         # the bar: the body's lowest point where it is over the bar's x-span, at the attitude the tumble model gives.
@@ -693,9 +698,9 @@ class ForwardModel:
             z_ref = ref.z_sd if ref is not None and ref.z_sd is not None else 0.0
             s_apex = math.sqrt(s_apex ** 2 + max(0.0, spread.z_sd ** 2 - z_ref ** 2))
         if own_sig is not None:
-            sig_z = np.sqrt(own_sig ** 2 + 0.002 ** 2)
+            sig_z = np.sqrt(own_sig ** 2 + 0.002 ** 2 + cr.apex_var)
         else:
-            sig_z = np.sqrt(s_apex ** 2 + 0.002 ** 2 + s_h ** 2)
+            sig_z = np.sqrt(s_apex ** 2 + 0.002 ** 2 + s_h ** 2 + cr.apex_var)
         p_clear = np.ones(ai.shape)
         clear = np.full(ai.shape, np.inf)
         if p.cell.bar is not None:
@@ -870,7 +875,7 @@ class ForwardModel:
         H, R, c, phi = self._stat_cache(ai, af)
         tau = self._tau(ai, af)
         _, x, z, _ = self.paths(H, R, c, phi, v, tau, self.attitude(ai, af, v))
-        return _crossing(x, z, self._bucket.rim_height)
+        return _crossing(x, z, self._bucket.rim_height) * (1.0 + (self.correction or Correction()).landing_rel)
 
     def _tau(self, ai, af):
         if self.tumble is None:
@@ -1159,15 +1164,16 @@ def store_trials(store, model_hash: str) -> list[dict]:
 
 
 def best_commands(profile, obj_name: str, bucket: str, model, *, tumble: TumbleModel | None, scoop: ScoopModel,
-                  top: int = 5, step_deg: float = 1.0, launch: LaunchOffsets | None = None) -> Flights:
+                  top: int = 5, step_deg: float = 1.0, launch: LaunchOffsets | None = None,
+                  correction: Correction | None = None) -> Flights:
     """The ``top`` candidates with the highest P(success) into ``bucket``, best first (see the module's docstring).
-    Cached per (model, profile, object, bucket)."""
-    key = ("best", model.hash, id(profile), obj_name, bucket, id(tumble), id(scoop), id(launch), top)
+    Cached per (model, profile, object, bucket, correction)."""
+    key = ("best", model.hash, id(profile), obj_name, bucket, id(tumble), id(scoop), id(launch), top, correction)
     hit = _CACHE.get(key)
     if hit is not None:
         return hit
     fm = ForwardModel(profile, obj_name, model.flights, tumble=tumble, scoop=scoop,
-                      launch=launch).for_bucket(bucket)
+                      launch=launch, correction=correction).for_bucket(bucket)
     f = profile.finger
     (lo, hi), (lo_f, hi_f) = f.alpha_i_range, f.alpha_f_range
     st = math.radians(step_deg)
@@ -1220,7 +1226,8 @@ def best_commands(profile, obj_name: str, bucket: str, model, *, tumble: TumbleM
 
 def plan_odds(profile, object_name: str, *, bucket: str | None = None, height: float | None = None,
               range_: float | None = None, arm_speed: float | None = None, model, tumble: TumbleModel | None,
-              scoop: ScoopModel, top: int = 5, launch: LaunchOffsets | None = None):
+              scoop: ScoopModel, top: int = 5, launch: LaunchOffsets | None = None,
+              correction: Correction | None = None):
     """``planner: flickctl``: the command most likely to put the object in ``bucket`` (a Plan carrying p_success, its
     three factors and the ``top`` best candidates). An explicit (height, range[, arm speed]) target is a free flight,
     not a bucket: it is planned by the calibrated look-up (the cascade) and its plan says so."""
@@ -1235,7 +1242,8 @@ def plan_odds(profile, object_name: str, *, bucket: str | None = None, height: f
         raise PlanningError("--arm-speed is computed for a bucket target; give it only with --height/--range")
     if model is None or model.flights is None:
         raise PlanningError("planner 'flickctl' needs a finger model with its calibration flights (planner.model)")
-    best = best_commands(profile, object_name, bucket, model, tumble=tumble, scoop=scoop, top=top, launch=launch)
+    best = best_commands(profile, object_name, bucket, model, tumble=tumble, scoop=scoop, top=top, launch=launch,
+                         correction=correction)
     b = profile.cell.bucket(bucket)
     obj = profile.object(object_name)
     if len(best.p_success) == 0 or not best.p_success[0] > 0.0:
