@@ -22,7 +22,7 @@ def model_hash() -> str:
     return load_model(load_profile(LAB), required=True).hash
 
 
-def _failing_store(path: Path, model_hash: str, obj: str = "disc24", per_bin: int = 20) -> None:
+def _failing_store(path: Path, model_hash: str, obj: str = "disc24", per_bin: int = 80) -> None:
     """A campaign planned with this finger model in which every scoop of ``obj`` failed, at every approach speed
     the scoop map has (0.3, 0.5, 0.8 m/s) and every α_i of the commandable box (20-40°, 1° apart)."""
     planned, results = [], []
