@@ -3,18 +3,11 @@ is exactly 1)."""
 
 from __future__ import annotations
 
-import importlib.util
-from pathlib import Path
-
-ROOT = Path(__file__).resolve().parent.parent
+from benches import load_bench
 
 
 def _bench():
-    spec = importlib.util.spec_from_file_location("bench_planners", ROOT / "bench" / "planners.py")
-    assert spec is not None and spec.loader is not None
-    mod = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(mod)
-    return mod
+    return load_bench("planners")
 
 
 def test_wilson_bounds_are_exact_at_all_and_none():

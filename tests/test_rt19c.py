@@ -21,6 +21,7 @@ import can  # noqa: F401
 import pybullet  # noqa: F401
 import pytest
 import serial  # noqa: F401
+from benches import load_bench
 
 from flickctl.domain.profile import load_profile
 from flickctl.domain.setup import throw_setup
@@ -191,12 +192,7 @@ def test_a_realtime_throw_runs_through_the_devices_process_and_ends(lp, hw):
 
 
 def _bench():
-    import importlib.util
-
-    spec = importlib.util.spec_from_file_location("loop_timing", ROOT / "bench" / "loop_timing.py")
-    mod = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(mod)
-    return mod
+    return load_bench("loop_timing")
 
 
 @pytest.mark.realtime

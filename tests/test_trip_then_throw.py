@@ -7,7 +7,6 @@ trial, then stops the run with one line naming the trip, exit 2; bench/loop_timi
 
 from __future__ import annotations
 
-import importlib.util
 import json
 import re
 from pathlib import Path
@@ -15,6 +14,7 @@ from pathlib import Path
 # python-can and pyserial are test dependencies (the emulated cell): missing, this module errors, it never skips
 import can  # noqa: F401
 import serial  # noqa: F401
+from benches import load_bench
 
 from flickctl.cli import main
 
@@ -80,11 +80,7 @@ def test_the_cli_records_the_tripped_trial_with_its_reason_as_json(capsys, monke
 
 
 def _bench():
-    spec = importlib.util.spec_from_file_location("loop_timing_bench", ROOT / "bench" / "loop_timing.py")
-    assert spec is not None and spec.loader is not None
-    mod = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(mod)
-    return mod
+    return load_bench("loop_timing")
 
 
 def test_the_loop_timing_bench_reports_the_trip_per_throw():
