@@ -346,8 +346,9 @@ class FakeURController:
 
     def free_run(self, on: bool) -> None:
         """In lockstep: let the controller cycle on its own clock (``on``) while the host waits for it, or stop
-        doing so (calls nest)."""
-        with self._lock:
+        doing so (calls nest). Returns once no free cycle is under way (a cycle runs under the cycle lock), so that
+        the controller time read after it is the last free cycle's."""
+        with self._cycle_lock, self._lock:
             self._free = max(0, self._free + (1 if on else -1))
 
     @property

@@ -189,6 +189,10 @@ class URLink:
                 link.fake.free_run(False)
                 link._inputs = None  # the free cycles took what was sent
                 link._sent = 0
+                # the last free cycle's package may still be on its way to ur_rtde's receive thread: the host's next
+                # read would give the cycle before it (a CI run under load read a lockstep clock one cycle behind)
+                link._running = bool(link.fake.program_running)  # the free cycles may have stopped it
+                link._wait_received(float(link.fake.time_s))
 
     def _free_running(self) -> URLink._Free:
         return URLink._Free(self)
@@ -219,7 +223,11 @@ class URLink:
         returns once ur_rtde's receive thread has the package (so the next period reads this cycle's state)."""
         if not self.link_up:
             return
-        t = float(self.fake.cycle_end(x, v))
+        self._wait_received(float(self.fake.cycle_end(x, v)))
+
+    def _wait_received(self, t: float) -> None:
+        """Wait until ur_rtde's receive interface has the package of controller time ``t`` (and its control
+        interface the program's state of that cycle)."""
         r = self._receive
         if r is None:
             return
