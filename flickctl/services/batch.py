@@ -471,13 +471,7 @@ def _landing_residual(lp: LoadedProfile, trial: dict, snap: dict | None):
     plan = (trial.get("result") or {}).get("plan") or {}
     if not (plan.get("adapt") or {}).get("on"):
         return None
-    from .planning.adapt import cell_name, encode, observation
+    from .planning.adapt import residual_row
 
     model_hash = ((snap or {}).get("model") or {}).get("hash")
-
-    def residual(result: dict):
-        obs = observation(lp.profile, result, measured=True)
-        return None if obs is None else {"cell": cell_name(lp), "object": trial["object"], "model_hash": model_hash,
-                                         "observation": encode(obs)}
-
-    return residual
+    return lambda result: residual_row(lp, trial["object"], result, model_hash, measured=True)

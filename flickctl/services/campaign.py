@@ -534,13 +534,11 @@ class _Adapt:
         """The row the finished trial adds to its object's residuals (None when it says nothing)."""
         if job["cell_index"] not in self.cells:
             return None
-        from .planning.adapt import cell_name, encode, observation
+        from .planning.adapt import residual_row
 
-        obs = observation(self.lp.profile, result, measured=self.measured)
-        if obs is None or self.model is None:
+        if self.model is None:
             return None
-        return {"cell": cell_name(self.lp), "object": job["object"], "model_hash": self.model.hash,
-                "observation": encode(obs)}
+        return residual_row(self.lp, job["object"], result, self.model.hash, measured=self.measured)
 
 
 def _next_job(pending, gate) -> dict | None:

@@ -263,6 +263,15 @@ def observation(profile, result: dict, *, measured: bool) -> dict | None:
     return {"kind": "bound", "outcome": outcome, "landing": [lo - bl, hi - bl], "apex": None, "scale_m": bl}
 
 
+def residual_row(lp, obj: str, result: dict, model_hash: str | None, *, measured: bool) -> dict | None:
+    """The store row a finished trial of ``obj`` adds to its cell's residuals (None when its result says nothing):
+    what a campaign records after each trial and import-landing records in its place."""
+    obs = observation(lp.profile, result, measured=measured)
+    if obs is None:
+        return None
+    return {"cell": cell_name(lp), "object": obj, "model_hash": model_hash, "observation": encode(obs)}
+
+
 def _finite(v):
     """JSON has no infinity: an open end of a bound is stored as None."""
     return [None if not math.isfinite(e) else e for e in v]
