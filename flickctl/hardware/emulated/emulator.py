@@ -199,20 +199,19 @@ class EmulatedCell(_TxSwitch):
         s = profile.finger.sensor
         self.sensor = EmulatedIRSensor(window=(s.window_min, s.window_max))
         try:
-            self.rtde = URLink(axis=hw.arm.x_axis, origin=hw.arm.x_origin, external_tcp=True, lockstep=not realtime)
+            self.rtde = URLink(axis=hw.arm.x_axis, origin=hw.arm.x_origin, external_tcp=True, lockstep=True)
         except BaseException:
             self.sensor.close()
             self.device_bus.shutdown()
             raise
         self.faults = tuple(faults)
-        self.realtime = realtime
+        self.realtime = False  # realtime=True constructs a RealtimeCell (__new__), which has its own __init__
         self.flight = self.plant.flight
         self._state: CellState | None = None
         self._held: list[tuple[int, int, bytes]] = []  # (release period, arb, data) of delayed frames
         self._period = 0
         self._slow: list[float] = []
         self._wall0 = time.perf_counter()
-        self._rt_speed = 0.0
         self.frozen = False  # an rtde_freeze fault has frozen the arm's controller
 
     # -- wiring the real drivers ---------------------------------------------------------------------------------
@@ -252,7 +251,6 @@ class EmulatedCell(_TxSwitch):
         # the arm is where the plant starts it: the controller reports that position before the host's first read
         # (in real time the package that carries it comes up to a cycle later; without the wait, the first period
         # of a throw read the previous throw's end, or the controller's initial pose)
-        self._rt_speed = 0.0
         if not self.rtde.place_tcp(self._state.tcp_x, self._state.tcp_v):
             raise BackendError("the emulated UR controller's start pose did not reach ur_rtde's receive interface "
                                "(the link is down, or the machine is too loaded)")
@@ -284,29 +282,17 @@ class EmulatedCell(_TxSwitch):
         if self._state is not None and self._slow and self._slow[0] <= t + 1e-12:
             at = self._slow.pop(0)
             extra = next(f.extra_s for f in self.faults if f.kind == "slow_period" and f.at == at)
-            if self.realtime:
-                time.sleep(extra)
         if self._state is not None and self.rtde.link_up and any(True for _ in self._active("rtde_disconnect")):
             self.rtde.drop_link()
         if self._state is not None and not self.frozen and any(True for _ in self._active("rtde_freeze")):
             self.rtde.fake.freeze()
             self.frozen = True
-        if self.realtime:
-            speed = self._rt_speed  # what the controller commanded as of the last period's end (see below)
-        else:
-            speed, _ = self.rtde.cycle_begin()
+        speed, _ = self.rtde.cycle_begin()
         if self._state is None:  # no throw set up yet: the arm's controller cycles, the plant stands
-            if not self.realtime:
-                self.rtde.cycle_end()
+            self.rtde.cycle_end()
             return dt + extra
         self._on_period(dt, speed)
-        x, v = self._state.tcp_x, self._state.tcp_v
-        if self.realtime:
-            # one round trip to the controller's process per period: publish the plant's TCP and take the speed
-            # the controller commands now, for the next period's plant step
-            self._rt_speed = float(self.rtde.fake.set_tcp(x, v))
-        else:
-            self.rtde.cycle_end(x, v)
+        self.rtde.cycle_end(self._state.tcp_x, self._state.tcp_v)
         return dt + extra
 
     def _on_period(self, dt: float, arm_speed: float) -> None:
