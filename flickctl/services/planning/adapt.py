@@ -43,7 +43,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from ...domain.residual import Correction, Gaussian, replay
-from .odds import SPREAD, ForwardModel, _crossing, fit_residuals
+from .odds import SPREAD, ForwardModel, fit_residuals
 
 #: the landing's trial-to-trial noise [m]: SPREAD['land_m'], where the centre of mass comes down through the rim
 #: plane, its sd about its cell's mean over 14 cells x 16 seeds (pooled 2.06 cm; /work/notes/odds3-figures.md)
@@ -180,23 +180,18 @@ def load_state(store, lp, obj: str, model, launch_sd: float = 0.0) -> ResidualSt
 def base_prediction(profile, obj: str, bucket: str, model, tumble, launch, alpha_i_deg: float, alpha_f_deg: float,
                     arm_speed: float) -> tuple[float, float]:
     """(landing through the bucket's rim plane, apex) [m] the forward model predicts for this command without any
-    correction: the residuals are measured against these. The apex is the path's highest point moved, as the bar's
-    odds move it, by the object's own measured bar-height residual (tumble.csv, held within its lowest and highest),
-    so the residual learns only what the planner does not know already. Cached per command."""
+    correction: the residuals are measured against these. :meth:`.odds.ForwardModel.base_prediction`, on the path
+    the planner's odds are read from; the apex is the path's highest point moved, as the bar's odds move it, by the
+    object's own measured bar-height residual (tumble.csv, held within its lowest and highest), so the residual
+    learns only what the planner does not know already. Cached per command."""
     key = ("base", model.hash, id(profile), obj, bucket, id(tumble), id(launch), round(alpha_i_deg, 9),
            round(alpha_f_deg, 9), round(float(arm_speed), 9))
     hit = _CACHE.get(key)
     if hit is not None and hit[0] is profile:
         return hit[1]
     fm = ForwardModel(profile, obj, model.flights, tumble=tumble, scoop=None, launch=launch).for_bucket(bucket)
-    A, F, V = np.radians([alpha_i_deg]), np.radians([alpha_f_deg]), np.array([float(arm_speed)])
-    H, R, c, phi = fm.stationary(A, F)
-    _, x, z, _ = fm.paths(H, R, c, phi, V, fm._tau(A, F), fm.attitude(A, F, V))
-    apex = float(z.max())
-    hb = fm._height_at_bar()
-    if hb is not None:
-        apex += float(np.clip(hb.fit(np.array([alpha_i_deg]), np.array([alpha_f_deg]), V), hb.lowest, hb.highest)[0])
-    out = float(_crossing(x, z, profile.cell.bucket(bucket).rim_height)[0]), apex
+    land, apex = fm.base_prediction(np.array([alpha_i_deg]), np.array([alpha_f_deg]), np.array([float(arm_speed)]))
+    out = float(land[0]), float(apex[0])
     if len(_CACHE) > 4096:
         _CACHE.clear()
     _CACHE[key] = (profile, out)

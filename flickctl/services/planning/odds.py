@@ -624,18 +624,17 @@ class ForwardModel:
         """The odds of each candidate (α_i, α_f [rad], arm speed, approach speed [m/s]) into ``self.bucket``."""
         p = self.profile
         ai, af, v, approach = np.broadcast_arrays(*(np.asarray(a, dtype=float) for a in (ai, af, v, approach)))
-        H, R, c, phi = self.stationary(ai, af)
+        H, R, c, tau, t, x, z, k = self.base_path(ai, af, v)
         ai_d, af_d, m_g = np.degrees(ai), np.degrees(af), 1e3 * self.obj.mass
         x_rel = None
         spread = None
         if self.tumble is not None:
             tm, ts = self.tumble.predict(self.name, ai_d, af_d, m_g, v)
-            tau, th0, w, x_rel = tm["tau"], tm["pitch0"], tm["rate"], tm["x_rel"]
+            th0, w, x_rel = tm["pitch0"], tm["rate"], tm["x_rel"]
             s_rate = ts["rate"]
             spread = self.tumble.spread_of(self.name)
         else:
-            tau, th0, w, s_rate = np.full(ai.shape, DEFAULT_TAU_S), None, None, 0.0
-        t, x, z, k = self.paths(H, R, c, phi, v, tau, self.attitude(ai, af, v))
+            th0, w, s_rate = None, None, 0.0
         b = self._bucket
         # landing: where the path comes down through the rim plane
         land = _crossing(x, z, b.rim_height)
@@ -672,15 +671,14 @@ class ForwardModel:
         own_sig = None
         hb = self._height_at_bar()
         if hb is not None:
-            dz_bar = np.clip(hb.fit(ai_d, af_d, v), hb.lowest, hb.highest)
-            z_bar_path = z + dz_bar[:, None]
+            z_bar_path = z + self._held(hb, ai_d, af_d, v)[:, None]
             own_sig = np.hypot(hb.base_std, hb.fit.se(ai_d, af_d, v))
             win = self._height_window() if p.cell.bar is not None else None
             if win is not None:
                 bar = p.cell.bar
                 res = [hb, *win]
                 offs = np.array([r.offset for r in res])
-                dz = np.column_stack([np.clip(r.fit(ai_d, af_d, v), r.lowest, r.highest) for r in res])
+                dz = np.column_stack([self._held(r, ai_d, af_d, v) for r in res])
                 order = np.argsort(offs)
                 offs, dz = offs[order], dz[:, order]
                 z_bar_path = z + _interp_cols(x - bar.x, offs, dz)
@@ -714,6 +712,39 @@ class ForwardModel:
         return Flights(ai, af, v, approach, H, land, clear, sig_land, sig_z, ps, ps_sd, p_clear,
                        np.where(ok, p_land, 0.0),
                        R, c, k, tau)
+
+    def base_path(self, ai, af, v):
+        """(H, R, c, τ, t, x, z, k) of each command (α_i, α_f [rad], arm speed [m/s]; 1-D arrays) as this forward
+        model flies it without the object's learned residual (``correction``): the stationary calibrated flight
+        (:meth:`stationary`), the release delay τ (:meth:`_tau`) and the sampled path with its drag (:meth:`paths`,
+        at the tumble model's attitude). The one path the planner's odds (:meth:`evaluate`), its centring
+        (:meth:`centre_speed`) and the residual's reference (:meth:`base_prediction`, what a trial's landing is
+        measured against) are read from."""
+        H, R, c, phi = self.stationary(ai, af)
+        tau = self._tau(ai, af)
+        t, x, z, k = self.paths(H, R, c, phi, v, tau, self.attitude(ai, af, v))
+        return H, R, c, tau, t, x, z, k
+
+    @staticmethod
+    def _held(res: _Residual, ai_d, af_d, v) -> np.ndarray:
+        """A measured height residual's fit at the commands (α in degrees), held within the lowest and highest
+        residual measured (not extrapolated beyond them): how the bar's odds and the residual's reference move
+        the path's height."""
+        return np.clip(res.fit(ai_d, af_d, v), res.lowest, res.highest)
+
+    def base_prediction(self, ai_deg, af_deg, v) -> tuple[np.ndarray, np.ndarray]:
+        """(landing through ``self.bucket``'s rim plane, apex) [m] of each command (α in degrees) without the
+        object's learned residual: where :meth:`base_path` comes down through the rim plane (the landing
+        :meth:`evaluate` scales by the correction), and its highest point moved by the object's own measured
+        bar-height residual (:meth:`_height_at_bar`, held as :meth:`evaluate` holds it), so the apex residual
+        learns only what the planner does not know already."""
+        ai_deg, af_deg, v = (np.asarray(a, dtype=float) for a in (ai_deg, af_deg, v))
+        _, _, _, _, _, x, z, _ = self.base_path(np.radians(ai_deg), np.radians(af_deg), v)
+        apex = z.max(axis=1)
+        hb = self._height_at_bar()
+        if hb is not None:
+            apex = apex + self._held(hb, ai_deg, af_deg, v)
+        return _crossing(x, z, self._bucket.rim_height), apex
 
     def _height_at_bar(self) -> _Residual | None:
         """How much higher [m] the object's own measured throws (tumble.csv) crossed the bar's x than this forward
@@ -778,9 +809,7 @@ class ForwardModel:
         tumble.csv, computed once for the bar and every offset of the window."""
         def compute():
             ai, af, v, bx, _ = self.tumble.bar_rows[self.name].T
-            A, F = np.radians(ai), np.radians(af)
-            H, R, c, phi = self.stationary(A, F)
-            t, x, z, _ = self.paths(H, R, c, phi, v, self._tau(A, F), self.attitude(A, F, v))
+            t, x, z = self.base_path(np.radians(ai), np.radians(af), v)[4:7]
             return ai, af, v, bx, t, x, z
 
         return self._cached("zpaths", compute)
@@ -872,18 +901,15 @@ class ForwardModel:
         return v1
 
     def _landing(self, ai, af, v):
-        H, R, c, phi = self._stat_cache(ai, af)
-        tau = self._tau(ai, af)
-        _, x, z, _ = self.paths(H, R, c, phi, v, tau, self.attitude(ai, af, v))
+        """Where each command's path comes down through the rim plane, with the correction's scale (as
+        :meth:`evaluate`'s landing)."""
+        x, z = self.base_path(ai, af, v)[5:7]
         return _crossing(x, z, self._bucket.rim_height) * (1.0 + (self.correction or Correction()).landing_rel)
 
     def _tau(self, ai, af):
         if self.tumble is None:
             return np.full(len(ai), DEFAULT_TAU_S)
         return self.tumble.predict(self.name, np.degrees(ai), np.degrees(af), 1e3 * self.obj.mass)[0]["tau"]
-
-    def _stat_cache(self, ai, af):
-        return self.stationary(ai, af)
 
     def for_bucket(self, bucket: str) -> ForwardModel:
         self._bucket = self.profile.cell.bucket(bucket)

@@ -1,0 +1,85 @@
+"""The pieces the online correction (issue 17) shares with the planner and the store, each kept in one place
+(tidy20): the residual's reference is the planner's own uncorrected forward model, the residual state is assembled by
+one function, a resume reads its snapshot and its model once, and a residual observation is one upsert."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from flickctl.domain.profile import load_profile
+from flickctl.domain.residual import Correction
+from flickctl.services.planning import adapt
+from flickctl.services.planning.odds import ForwardModel, launch_offsets, odds_models
+from flickctl.services.planning.service import load_model
+
+ROOT = Path(__file__).resolve().parents[1]
+LAB = ROOT / "profiles" / "lab.yaml"
+#: (object, bucket, α_i°, α_f°, arm speed m/s): an object without throws of its own (disc14: no bar residual) and
+#: three with them (the carton, nut27, pcb2), at commands inside the lab's box and at both buckets
+COMMANDS = [("disc14", "bucket1", 22.0, -6.0, 0.8), ("carton", "bucket1", 30.0, -10.0, 1.1),
+            ("nut27", "bucket2", 38.0, -10.0, 0.5), ("pcb2", "bucket2", 26.0, -8.0, 1.0)]
+
+
+@pytest.fixture(scope="module")
+def lab():
+    lp = load_profile(LAB)
+    model = load_model(lp, required=True)
+    tumble, scoop = odds_models(lp, model=model, store=None)
+    return lp, model, tumble, scoop, launch_offsets(lp)
+
+
+def _fm(lab, obj, bucket, correction=None):
+    lp, model, tumble, scoop, launch = lab
+    return ForwardModel(lp.profile, obj, model.flights, tumble=tumble, scoop=scoop, launch=launch,
+                        correction=correction).for_bucket(bucket)
+
+
+def _evaluate(lab, fm, ai, af, v):
+    return fm.evaluate(np.radians([ai]), np.radians([af]), np.array([v]),
+                       np.array([lab[0].profile.arm.approach_speed]))
+
+
+def _base(lab, obj, bucket, ai, af, v):
+    lp, model, tumble, _, launch = lab
+    return adapt.base_prediction(lp.profile, obj, bucket, model, tumble, launch, ai, af, v)
+
+
+@pytest.mark.parametrize("obj,bucket,ai,af,v", COMMANDS)
+def test_the_residuals_reference_is_the_planners_uncorrected_landing(lab, obj, bucket, ai, af, v):
+    base_land, _ = _base(lab, obj, bucket, ai, af, v)
+    # the planner's odds and its centring, uncorrected: the landing the residual is measured against
+    assert float(_evaluate(lab, _fm(lab, obj, bucket), ai, af, v).landing[0]) == pytest.approx(base_land, rel=1e-12)
+    fm = _fm(lab, obj, bucket)
+    assert float(fm._landing(np.radians([ai]), np.radians([af]), np.array([v]))[0]) == pytest.approx(base_land,
+                                                                                                     rel=1e-12)
+    # corrected: the planner scales that same landing by the residual's mean (what the update assumes)
+    corr = Correction(landing_rel=0.03, landing_var=1e-4, apex_mean=0.004, apex_var=1e-6)
+    fm_c = _fm(lab, obj, bucket, corr)
+    assert float(_evaluate(lab, fm_c, ai, af, v).landing[0]) == pytest.approx(base_land * 1.03, rel=1e-12)
+    assert float(fm_c._landing(np.radians([ai]), np.radians([af]), np.array([v]))[0]) == pytest.approx(
+        base_land * 1.03, rel=1e-12)
+
+
+@pytest.mark.parametrize("obj,bucket,ai,af,v", [c for c in COMMANDS if c[0] != "disc14"])
+def test_the_bar_residual_moves_the_reference_and_the_bar_odds_alike(lab, monkeypatch, obj, bucket, ai, af, v):
+    """The object's measured bar-height residual, held within its range, is one piece: moved by 5 mm, the apex the
+    residual is measured against and the planner's stated bar clearance both move by 5 mm."""
+    before_apex = _base(lab, obj, bucket, ai, af, v)[1]
+    before_clear = float(_evaluate(lab, _fm(lab, obj, bucket), ai, af, v).clearance[0])
+    held = ForwardModel._held
+    monkeypatch.setattr(ForwardModel, "_held", staticmethod(lambda r, a, f, s: held(r, a, f, s) + 0.005))
+    monkeypatch.setattr(adapt, "_CACHE", {})  # base_prediction caches per command
+    assert _base(lab, obj, bucket, ai, af, v)[1] == pytest.approx(before_apex + 0.005, abs=1e-12)
+    after_clear = float(_evaluate(lab, _fm(lab, obj, bucket), ai, af, v).clearance[0])
+    assert after_clear - before_clear == pytest.approx(0.005, abs=2e-4)
+
+
+def test_without_throws_of_its_own_the_apex_is_the_paths_highest_point(lab):
+    obj, bucket, ai, af, v = COMMANDS[0]
+    fm = _fm(lab, obj, bucket)
+    assert fm._height_at_bar() is None
+    z = fm.base_path(np.radians([ai]), np.radians([af]), np.array([v]))[6]
+    assert _base(lab, obj, bucket, ai, af, v)[1] == float(z.max())
