@@ -83,3 +83,24 @@ def test_without_throws_of_its_own_the_apex_is_the_paths_highest_point(lab):
     assert fm._height_at_bar() is None
     z = fm.base_path(np.radians([ai]), np.radians([af]), np.array([v]))[6]
     assert _base(lab, obj, bucket, ai, af, v)[1] == float(z.max())
+
+
+def test_one_assembly_of_the_residual_state(lab, tmp_path):
+    """A plan, a campaign's trial and ``flickctl objects`` take an object's prior from one place: the calibration
+    spread with the object's launch-offset uncertainty over the cell's mean bucket distance."""
+    lp, model, _, _, launch = lab
+    base_sd, _ = adapt.prior_sds(model)
+    d = adapt.mean_distance(lp.profile)
+    with_offset = [n for n in lp.profile.objects if launch.get(n) is not None]
+    without = [n for n in lp.profile.objects if launch.get(n) is None]
+    assert with_offset and without
+    listed = {o["object"]: o for o in adapt.list_objects(lp, store=tmp_path / "none.sqlite")}
+    for name in (with_offset[0], without[0]):
+        off = launch.get(name)
+        want = float(np.hypot(base_sd, 0.0 if off is None else off[1] / d))
+        st = adapt.object_state(lp, name, [], model, launch)
+        assert st.prior_landing.sd == pytest.approx(want, rel=1e-12)
+        assert listed[name]["landing_prior_sd"] == pytest.approx(want, rel=1e-12)
+        loaded = adapt.load_state(tmp_path / "none.sqlite", lp, name, model, launch)
+        assert loaded.prior_landing.sd == st.prior_landing.sd
+    assert adapt.object_state(lp, with_offset[0], [], model, None).prior_landing.sd == pytest.approx(base_sd)

@@ -510,16 +510,13 @@ class _Adapt:
         """Plan the job on its object's residuals now (its object is then in flight until :meth:`release`)."""
         if job["cell_index"] not in self.cells:
             return
-        from .planning.adapt import cell_name, mean_distance, state_from
+        from .planning.adapt import cell_name, object_state
         from .planning.odds import launch_offsets
 
         self.busy.add(job["object"])
         c = self.camp.cells[job["cell_index"]]
-        launch = launch_offsets(self.lp)
-        off = None if launch is None else launch.get(c.object)
-        state = state_from(cell_name(self.lp), c.object, self.store.residual_observations(cell_name(self.lp),
-                                                                                          c.object),
-                           self.model, 0.0 if off is None else off[1], mean_distance(self.lp.profile))
+        state = object_state(self.lp, c.object, self.store.residual_observations(cell_name(self.lp), c.object),
+                             self.model, launch_offsets(self.lp))
         plan = make_plan(self.lp, c.object, bucket=c.bucket, model=self.model, planner="flickctl", residual=state,
                          models=self.models)
         ai, af = planned_angles(self.lp, plan)

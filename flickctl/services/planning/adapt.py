@@ -164,8 +164,19 @@ def state_from(cell: str, obj: str, observations: list[dict], model, launch_sd: 
                          apex_trials=len(apex_obs))
 
 
-def load_state(store, lp, obj: str, model, launch_sd: float = 0.0) -> ResidualState:
-    """An object's residuals from the store (its path; a missing file or a store without residuals: the prior)."""
+def object_state(lp, obj: str, observations: list[dict], model, launch) -> ResidualState:
+    """An object's residuals on the profile's cell after ``observations`` (its store rows, oldest first: see
+    :func:`state_from`), the landing's prior widened by the object's launch-offset uncertainty in ``launch`` (the
+    cell's :class:`.odds.LaunchOffsets`; None or an object without an offset: none) over the cell's mean bucket
+    distance. The one assembly of a plan's, a campaign trial's and ``flickctl objects``'s state."""
+    off = None if launch is None else launch.get(obj)
+    return state_from(cell_name(lp), obj, observations, model, 0.0 if off is None else off[1],
+                      mean_distance(lp.profile))
+
+
+def load_state(store, lp, obj: str, model, launch) -> ResidualState:
+    """An object's residuals from the store (its path; a missing file or a store without residuals: the prior), as
+    :func:`object_state` assembles them."""
     from pathlib import Path
 
     from ...support.store import open_store
@@ -174,7 +185,7 @@ def load_state(store, lp, obj: str, model, launch_sd: float = 0.0) -> ResidualSt
     if store is not None and Path(store).is_file():
         with open_store(store, create=False, readonly=True) as st:
             rows = st.residual_observations(cell_name(lp), obj)
-    return state_from(cell_name(lp), obj, rows, model, launch_sd, mean_distance(lp.profile))
+    return object_state(lp, obj, rows, model, launch)
 
 
 def base_prediction(profile, obj: str, bucket: str, model, tumble, launch, alpha_i_deg: float, alpha_f_deg: float,
@@ -301,11 +312,7 @@ def list_objects(profile=None, store=None) -> list[dict]:
 
     lp, model, path = _objects_context(profile, store)
     launch = launch_offsets(lp) if model is not None else None
-    out = []
-    for name in lp.profile.objects:
-        off = None if launch is None else launch.get(name)
-        out.append(load_state(path, lp, name, model, 0.0 if off is None else off[1]).as_dict(lp.profile.cell.buckets))
-    return out
+    return [load_state(path, lp, name, model, launch).as_dict(lp.profile.cell.buckets) for name in lp.profile.objects]
 
 
 def reset_object(obj: str, profile=None, store=None) -> dict:

@@ -81,9 +81,7 @@ def make_plan(profile: str | os.PathLike | LoadedProfile | None, object_name: st
             if adapt and on_bucket:
                 from .adapt import load_state
 
-                off = None if launch is None else launch.get(object_name)
-                state = residual if residual is not None else load_state(store, lp, object_name, model,
-                                                                         0.0 if off is None else off[1])
+                state = residual if residual is not None else load_state(store, lp, object_name, model, launch)
             plan = plan_odds(lp.profile, object_name, bucket=bucket, height=height, range_=range_,
                              arm_speed=arm_speed, model=model, tumble=tumble, scoop=scoop, launch=launch,
                              correction=None if state is None else state.correction())
