@@ -104,3 +104,53 @@ def test_one_assembly_of_the_residual_state(lab, tmp_path):
         loaded = adapt.load_state(tmp_path / "none.sqlite", lp, name, model, launch)
         assert loaded.prior_landing.sd == st.prior_landing.sd
     assert adapt.object_state(lp, with_offset[0], [], model, None).prior_landing.sd == pytest.approx(base_sd)
+
+
+CAMPAIGN = """\
+name: tidy20
+profile: {profile}
+backend: sim
+trials: 2
+base_seed: 28900
+cells:
+  - {{object: carton, bucket: bucket1, world: {{drag_coefficient: 1.8}}}}
+"""
+
+
+def test_a_resume_reads_its_snapshot_and_its_model_once(tmp_path, monkeypatch):
+    """A resumed campaign with online correction reads the stored snapshot once for the run (and once more for its
+    report) and the finger model once, and plans with them: its trials are the uninterrupted campaign's."""
+    from flickctl.api import run_batch
+    from flickctl.services.calibration.model import LearnedFingerModel
+    from flickctl.support.store import TrialStore, open_store
+
+    f = tmp_path / "c.yaml"
+    f.write_text(CAMPAIGN.format(profile=LAB))
+    whole = run_batch(f, store=tmp_path / "whole.sqlite", fidelity="fast")
+    store = tmp_path / "s.sqlite"
+    done: list = []
+    rep = run_batch(f, store=store, fidelity="fast", on_trial=done.append, stop=lambda: len(done) >= 1)
+    assert rep["finished_trials"] == 1
+    reads = {"snapshot": 0, "model": 0}
+    snapshot, load = TrialStore.snapshot, LearnedFingerModel.load.__func__
+
+    def counted_snapshot(self, cid):
+        reads["snapshot"] += 1
+        return snapshot(self, cid)
+
+    def counted_load(cls, *a, **k):
+        reads["model"] += 1
+        return load(cls, *a, **k)
+
+    monkeypatch.setattr(TrialStore, "snapshot", counted_snapshot)
+    monkeypatch.setattr(LearnedFingerModel, "load", classmethod(counted_load))
+    rep = run_batch(None, resume=rep["campaign_id"], store=store, fidelity="fast")
+    assert rep["status"] == "finished"
+    assert reads == {"snapshot": 2, "model": 1}
+
+    def key(path, cid):
+        with open_store(path, readonly=True) as st:
+            return [(t["trial_index"], t["result"]["outcome"], t["result"]["arm_speed_mps"],
+                     t["result"]["provenance"]["adapt"]["trials"]) for t in st.trials(cid)]
+
+    assert key(store, rep["campaign_id"]) == key(tmp_path / "whole.sqlite", whole["campaign_id"])

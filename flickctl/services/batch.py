@@ -78,9 +78,10 @@ def run_batch(campaign_file=None, *, resume: str | None = None, store=None, tria
         prepared = (camp, lp, text, model, snapshot, models)
     with open_store(store) as st:
         if resume is not None:
-            camp, lp, plans = _resume_state(st, resume, on_notice)
-            models = _resume_models(st.snapshot(resume), lp)
-            camp = _resume_adapt(camp, lp, st.snapshot(resume), resume, on_notice)
+            # the snapshot and the finger model are read once each and passed down
+            camp, lp, plans, snap = _resume_state(st, resume, on_notice)
+            models = _resume_models(snap, lp)
+            camp, model = _resume_adapt(camp, lp, snap, resume, on_notice)
             cid = resume
         else:
             assert prepared is not None
@@ -97,7 +98,7 @@ def run_batch(campaign_file=None, *, resume: str | None = None, store=None, tria
         if on_start:
             on_start(cid, st.campaign(cid))
         run_campaign(st, cid, camp, lp, workers=workers, engine=engine, address=address, on_trial=on_trial, stop=stop,
-                     plans=plans, fidelity=fidelity, adapt_models=models)
+                     plans=plans, fidelity=fidelity, adapt_models=models, adapt_model=model)
         report = _report(st, cid)
     return report
 
@@ -213,7 +214,8 @@ def _file_hash(path: Path) -> str | None:
 
 
 def _resume_state(st, cid: str, on_notice):
-    """(campaign, profile, cell plans) of a campaign to resume, from what the store holds."""
+    """(campaign, profile, cell plans, snapshot) of a campaign to resume, from what the store holds (the snapshot
+    None for a campaign stored without one)."""
     from .campaign import CampaignError, load_campaign
 
     info = st.campaign(cid)
@@ -231,7 +233,7 @@ def _resume_state(st, cid: str, on_notice):
             raise CampaignError(f"the profile changed since campaign {cid} started (hash {info['profile_hash'][:12]}"
                                 f" -> {lp.hash[:12]}) and the campaign has no stored snapshot (an older flickctl "
                                 "stored it); start a new campaign with --replan", field="--resume")
-        return camp, lp, None
+        return camp, lp, None, None
     camp = _campaign_from_text(info["campaign_yaml"], f"stored campaign {cid}")
     c = snap.get("campaign") or {}
     camp = camp.model_copy(update={"trials": c.get("trials", camp.trials), "hardware": c.get("hardware"),
@@ -246,7 +248,7 @@ def _resume_state(st, cid: str, on_notice):
     if changes and on_notice is not None:
         on_notice(f"since campaign {cid} was planned, " + "; ".join(changes) + "; resuming with the stored "
                   "snapshot (--replan starts a new campaign from the current files)")
-    return camp, lp, snap["cell_plans"]
+    return camp, lp, snap["cell_plans"], snap
 
 
 def _resume_models(snap: dict | None, lp: LoadedProfile):
@@ -263,23 +265,24 @@ def _resume_models(snap: dict | None, lp: LoadedProfile):
 
 
 def _resume_adapt(camp, lp: LoadedProfile, snap: dict | None, cid: str, on_notice):
-    """A resumed campaign keeps its online correction only with the finger model it was planned with (correction
-    plans each trial again, with that model): when the model file is gone or changed, the missing trials run with
-    the stored cell plans, and the notice says so."""
+    """(campaign, finger model) of a resume: a resumed campaign keeps its online correction only with the finger
+    model it was planned with (correction plans each trial again, with that model): when the model file is gone or
+    changed, the missing trials run with the stored cell plans, and the notice says so. The model is the one read
+    here (None when correction is off or it cannot be read), for the campaign to plan with."""
     if not camp.adapt:
-        return camp
+        return camp, None
     want = ((snap or {}).get("model") or {}).get("hash")
     try:
         model = load_model(lp)
     except FlickctlError:
         model = None
     if want is None or (model is not None and model.hash == want):
-        return camp
+        return camp, model
     if on_notice is not None:
         why = "is gone" if model is None else f"changed (hash {want[:12]} -> {model.hash[:12]})"
         on_notice(f"online correction is off for the rest of campaign {cid}: the finger model it was planned with "
                   f"{why}; the missing trials run with the stored cell plans")
-    return camp.model_copy(update={"adapt": False})
+    return camp.model_copy(update={"adapt": False}), None
 
 
 def _changes_since(info: dict, snap: dict) -> list[str]:

@@ -384,7 +384,7 @@ def died_result(job: dict, lp: LoadedProfile, backend: str, reason: str, wall_ti
 def run_campaign(store, campaign_id: str, camp: Campaign, lp: LoadedProfile, *, workers: int = 1,
                  engine: str = "local", address: str | None = None, on_trial: Callable[[dict], None] | None = None,
                  stop: Callable[[], bool] = lambda: False, plans: list[dict] | None = None,
-                 fidelity: str = "reference", adapt_models=None) -> int:
+                 fidelity: str = "reference", adapt_models=None, adapt_model=None) -> int:
     """Run the missing trials of a campaign; every finished trial is committed before the next result is taken.
 
     Returns the number of trials run. ``stop()`` is polled between trials (the CLI sets it on Ctrl-C): the trials in
@@ -398,11 +398,12 @@ def run_campaign(store, campaign_id: str, camp: Campaign, lp: LoadedProfile, *, 
     and a campaign whose every trial is recorded is ``finished``, with that trial counted as a failure.
 
     Online correction (``camp.adapt``, issue 17; ``adapt_models``: the (tumble, scoop) models the campaign was
-    planned with): each bucket trial of the flickctl planner is planned just before it starts, on the residuals its
-    object's earlier trials taught (:class:`_Adapt`), and its own observation is recorded with it. A trial's plan
-    then depends on the trials of the same object before it, in the campaign's order, and on nothing else: so the
-    trials of one object run one at a time in that order (each starts when the one before it is recorded), trials of
-    other objects beside them, and ``--workers N`` gives the results of ``--workers 1``.
+    planned with; ``adapt_model``: the finger model the caller read, else it is read here): each bucket trial of the
+    flickctl planner is planned just before it starts, on the residuals its object's earlier trials taught
+    (:class:`_Adapt`), and its own observation is recorded with it. A trial's plan then depends on the trials of the
+    same object before it, in the campaign's order, and on nothing else: so the trials of one object run one at a
+    time in that order (each starts when the one before it is recorded), trials of other objects beside them, and
+    ``--workers N`` gives the results of ``--workers 1``.
     """
     missing = store.missing_trials(campaign_id)
     if not missing:
@@ -413,7 +414,9 @@ def run_campaign(store, campaign_id: str, camp: Campaign, lp: LoadedProfile, *, 
         raise CampaignError("--engine ray runs simulated campaigns only", field="--engine")
     if plans is None:
         plans = cell_plans(camp, lp)
-    gate = _Adapt(store, camp, lp, plans, adapt_models) if camp.adapt and camp.planner == "flickctl" else None
+    gate = None
+    if camp.adapt and camp.planner == "flickctl":
+        gate = _Adapt(store, camp, lp, plans, adapt_models, adapt_model)
     if gate is not None and not gate.cells:
         gate = None
     jobs = []
@@ -488,14 +491,16 @@ class _Adapt:
     models the campaign was planned with), the observation each finished trial adds, and the order: a job waits
     while another job of its object is in flight."""
 
-    def __init__(self, store, camp: Campaign, lp: LoadedProfile, plans: list[dict], models):
+    def __init__(self, store, camp: Campaign, lp: LoadedProfile, plans: list[dict], models, model=None):
+        """``model``: the profile's finger model if the caller read it already (else read here when a job needs
+        it)."""
         from .planning.service import load_model
 
         self.store, self.camp, self.lp = store, camp, lp
         self.cells = {i for i, (c, p) in enumerate(zip(camp.cells, plans, strict=True))
                       if c.bucket is not None and (p.get("plan") or {}).get("adapt") is not None}
         self.busy: set[str] = set()
-        self.model = load_model(lp, required=True) if self.cells else None
+        self.model = (model if model is not None else load_model(lp, required=True)) if self.cells else None
         if models is None and self.cells:
             from .planning.odds import odds_models
 
