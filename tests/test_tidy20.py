@@ -154,3 +154,64 @@ def test_a_resume_reads_its_snapshot_and_its_model_once(tmp_path, monkeypatch):
                      t["result"]["provenance"]["adapt"]["trials"]) for t in st.trials(cid)]
 
     assert key(store, rep["campaign_id"]) == key(tmp_path / "whole.sqlite", whole["campaign_id"])
+
+
+def test_a_residual_observation_is_one_upsert_in_its_place(tmp_path):
+    """A trial's observation goes last in its object's order; recorded again (a measurement imported later), it
+    takes the new observation and model hash in the place it had; another object has an order of its own."""
+    import sqlite3
+
+    from flickctl.support.store import open_store
+
+    path = tmp_path / "s.sqlite"
+    st = open_store(path)
+    planned = [{"trial_index": k, "cell_index": 0, "object": "carton", "target": {"bucket": "bucket1"}, "seed": k}
+               for k in range(4)]
+    cid = st.create_campaign(name="t", campaign_file=None, campaign_yaml=None, profile_path=None, profile_hash=None,
+                             model_hash=None, code_version=None, backend="sim", base_seed=0, planned=planned)
+
+    def row(obj, x, h="m1"):
+        return {"cell": "lab", "object": obj, "model_hash": h,
+                "observation": {"kind": "point", "landing": [x, x], "apex": None, "scale_m": 1.15}}
+
+    for k, obj in enumerate(("carton", "carton", "nut27", "carton")):
+        assert st.record_trial(cid, planned[k], {"outcome": "short"}, 1.0, residual=row(obj, -0.01 * k))
+    st.set_residual(cid, 1, row("carton", 0.02, "m2"))
+    st.close()
+    with sqlite3.connect(path) as db:
+        got = db.execute("SELECT object, trial_index, seq, model_hash, observation FROM residual_observations"
+                         " ORDER BY object, seq").fetchall()
+    assert [g[:4] for g in got] == [("carton", 0, 0, "m1"), ("carton", 1, 1, "m2"), ("carton", 3, 2, "m1"),
+                                    ("nut27", 2, 0, "m1")]
+    assert '"landing": [0.02, 0.02]' in got[1][4] and '"landing": [-0.03, -0.03]' in got[2][4]
+
+
+def test_a_failed_migration_leaves_the_store_as_it_was(tmp_path, monkeypatch):
+    """The schema statements run inside the migration's one transaction: a step that fails after the new tables
+    were made rolls them back with it (sqlite3's executescript would have committed them)."""
+    import sqlite3
+
+    from flickctl.support import store as store_mod
+
+    path = tmp_path / "s.sqlite"
+    store_mod.open_store(path).close()
+    with sqlite3.connect(path) as db:  # back to format 3: without the residual observations
+        db.execute("DROP TABLE residual_observations")
+        db.execute("UPDATE meta SET value = 3 WHERE key = 'format_version'")
+    db.close()
+
+    real = store_mod._run_ddl
+
+    def then_fail(conn, *scripts):  # the step's tables made, then the disk fails before the commit
+        real(conn, *scripts)
+        raise sqlite3.OperationalError("disk I/O error")
+
+    monkeypatch.setattr(store_mod, "_run_ddl", then_fail)
+    with pytest.raises(store_mod.StoreError, match="disk I/O error"):
+        store_mod.open_store(path)
+    with sqlite3.connect(path) as db:
+        tables = {r[0] for r in db.execute("SELECT name FROM sqlite_master WHERE type = 'table'")}
+        version = db.execute("SELECT value FROM meta WHERE key = 'format_version'").fetchone()[0]
+    db.close()
+    assert "residual_observations" not in tables and int(version) == 3
+

@@ -217,6 +217,17 @@ CREATE TABLE IF NOT EXISTS campaign_owners (
 """
 
 
+def _run_ddl(conn: sqlite3.Connection, *scripts: str) -> None:
+    """The ";"-separated statements of each schema script, one by one, inside the caller's transaction: sqlite3's
+    executescript would COMMIT that transaction first (Python 3.11: a BEGIN IMMEDIATE open before it is committed,
+    so a failed migration could no longer roll back), and a store is created and migrated in one transaction each.
+    The scripts hold no ";" but between statements."""
+    for script in scripts:
+        for stmt in script.split(";"):
+            if stmt.strip():
+                conn.execute(stmt)
+
+
 def _runs(rows: list[tuple]) -> list[tuple]:
     """Planned rows (trial_index, cell_index, object, target JSON, seed) as runs (first_index, count, cell_index,
     object, target, first_seed) of consecutive indices with the same cell and consecutive seeds."""
@@ -425,10 +436,7 @@ class TrialStore:
                 with self._write():
                     has_meta = self._conn.execute(
                         "SELECT 1 FROM sqlite_master WHERE type = 'table' AND name = 'meta'").fetchone()
-                    # executescript would COMMIT our transaction; run the statements one by one instead.
-                    for stmt in _SCHEMA.split(";"):
-                        if stmt.strip():
-                            self._conn.execute(stmt)
+                    _run_ddl(self._conn, _SCHEMA)
                     if not has_meta:
                         self._conn.execute("INSERT OR IGNORE INTO meta (key, value) VALUES ('format_version', ?)",
                                            (FORMAT_VERSION,))
@@ -473,20 +481,14 @@ class TrialStore:
                 row = conn.execute("SELECT value FROM meta WHERE key = 'format_version'").fetchone()
                 version = int(row[0])  # another process may have upgraded it since it was read
                 if version < 2:
-                    for stmt in _SCHEMA_V2.split(";"):
-                        if stmt.strip():
-                            conn.execute(stmt)
+                    _run_ddl(conn, _SCHEMA_V2)
                     version = 2
                 if version < 3:
-                    for stmt in (*_SCHEMA_V3.split(";"), _SCHEMA_OWNERS):
-                        if stmt.strip():
-                            conn.execute(stmt)
+                    _run_ddl(conn, _SCHEMA_V3, _SCHEMA_OWNERS)
                     self._rebuild_campaigns(conn)
                     version = 3
                 if version < 4:
-                    for stmt in _SCHEMA_V4.split(";"):
-                        if stmt.strip():
-                            conn.execute(stmt)
+                    _run_ddl(conn, _SCHEMA_V4)
                     version = 4
                 conn.execute("UPDATE meta SET value = ? WHERE key = 'format_version'", (version,))
         finally:
@@ -777,18 +779,15 @@ class TrialStore:
             raise self._err(f"trial {trial_index}: residual observation is not JSON serialisable ({e})",
                             field="residual") from None
         key = (residual["cell"], residual["object"])
-        old = conn.execute("SELECT seq FROM residual_observations WHERE cell = ? AND object = ? AND campaign_id = ?"
-                           " AND trial_index = ?", (*key, campaign_id, trial_index)).fetchone()
-        if old is not None:
-            conn.execute("UPDATE residual_observations SET observation = ?, model_hash = ?, recorded_at = ?"
-                         " WHERE cell = ? AND object = ? AND campaign_id = ? AND trial_index = ?",
-                         (text, residual.get("model_hash"), _iso(_now()), *key, campaign_id, trial_index))
-            return
-        seq = conn.execute("SELECT coalesce(max(seq), -1) + 1 FROM residual_observations WHERE cell = ? AND object = ?",
-                           key).fetchone()[0]
+        # one upsert (SQLite >= 3.24): a new trial goes last in its object's order (seq), one observed before keeps
+        # its place and takes the new observation. VALUES, not SELECT, so that ON CONFLICT parses as the upsert
         conn.execute("INSERT INTO residual_observations (cell, object, campaign_id, trial_index, seq, model_hash,"
-                     " observation, recorded_at) VALUES (?, ?, ?, ?, ?, ?, ?, ?)",
-                     (*key, campaign_id, trial_index, seq, residual.get("model_hash"), text, _iso(_now())))
+                     " observation, recorded_at) VALUES (?, ?, ?, ?, (SELECT coalesce(max(seq), -1) + 1 FROM"
+                     " residual_observations WHERE cell = ? AND object = ?), ?, ?, ?)"
+                     " ON CONFLICT (cell, object, campaign_id, trial_index) DO UPDATE SET"
+                     " observation = excluded.observation, model_hash = excluded.model_hash,"
+                     " recorded_at = excluded.recorded_at",
+                     (*key, campaign_id, trial_index, *key, residual.get("model_hash"), text, _iso(_now())))
 
     def set_residual(self, campaign_id: str, trial_index: int, residual: dict) -> None:
         """Record (or replace) what a finished trial taught its object's residuals, in its own transaction."""
