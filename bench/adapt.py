@@ -55,7 +55,7 @@ def run_one(args: tuple) -> dict:
     """One campaign in a fresh store: its trials and the residual replay after each bucket's throws."""
     from flickctl.api import run_batch
     from flickctl.domain.profile import load_profile
-    from flickctl.services.planning.adapt import encode, mean_distance, observation, state_from
+    from flickctl.services.planning.adapt import encode, object_state, observation
     from flickctl.services.planning.odds import launch_offsets
     from flickctl.services.planning.service import load_model
     from flickctl.support.store import open_store
@@ -67,7 +67,6 @@ def run_one(args: tuple) -> dict:
     lp = load_profile(PROFILE)
     model = load_model(lp, required=True)
     launch = launch_offsets(lp)
-    off = None if launch is None else launch.get(obj)
     with open_store(store, readonly=True) as st:
         rows = st.trials(rep["campaign_id"])
     # the observations of every trial, as the correction makes them (the arm without correction made none: the
@@ -80,8 +79,7 @@ def run_one(args: tuple) -> dict:
                         "observation": encode(o)})
     out = {"trials": rows, "wall_s": wall, "after": {}}
     for b, upto in (("bucket1", trials), ("bucket2", 2 * trials)):
-        s = state_from("lab", obj, [o for o in obs if o["trial_index"] < upto], model, 0.0 if off is None else off[1],
-                       mean_distance(lp.profile))
+        s = object_state(lp, obj, [o for o in obs if o["trial_index"] < upto], model, launch)
         out["after"][b] = s.as_dict(lp.profile.cell.buckets)
     return out
 
