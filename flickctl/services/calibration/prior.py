@@ -32,6 +32,45 @@ PRIORS = ("none", "physics")
 RESIDUAL_RIDGE = 2.0
 #: fewer flicks than this: the residual is one constant per column (the weighted mean), no slopes
 RESIDUAL_MIN_LOCAL = 8
+#: the neighbour counts the residual look-up chooses among, per column, by leave-one-out on the flicks themselves
+#: (plus "all of them"). The best count is a bias-variance trade that differs by column and grows with the flicks:
+#: the apex residual is smooth and its flick-to-flick noise ~0.1 cm, so few neighbours follow its local shape; the
+#: range's noise is ~1 cm, so it needs more to average it (dev seeds 33000/33100, held-out flicks near the Table I
+#: command: at 40 flicks apex bias +0.18 cm with 24 neighbours, +0.02 to +0.09 with 8-12; range best with 24-40).
+#: 8 is the smallest a 4-unknown local fit with its ridge stays determined on.
+RESIDUAL_K_CANDIDATES = (8, 12, 16, 24, 32, 48, 64, 96)
+
+
+def loo_neighbours(rows: np.ndarray, cols=(3, 4, 5), ridge: float = RESIDUAL_RIDGE,
+                   candidates=RESIDUAL_K_CANDIDATES) -> tuple[dict[int, int], dict[int, dict[int, float]]]:
+    """Per column of ``rows`` (flicks: m, α_i, α_f, values...), the neighbour count of the local fit
+    (:class:`.flights.CalibrationFlights`' tricube-weighted linear fit, slopes ridged by ``ridge``) with the least
+    leave-one-out squared error: every flick predicted from the k nearest *other* flicks. Candidates are
+    ``candidates`` below the flick count and the count of all other flicks. Returns ({col: k}, {col: {k: rmse}});
+    the chosen k is then used on all the flicks (one more than each left-out fit had: a negligible difference)."""
+    rows = np.asarray(rows, dtype=float)
+    n = len(rows)
+    x = rows[:, :3] / CalibrationFlights._SCALE
+    d2 = ((x[:, None, :] - x[None, :, :]) ** 2).sum(axis=2)
+    np.fill_diagonal(d2, np.inf)  # a flick is never its own neighbour
+    ks = sorted({k for k in candidates if k <= n - 1} | {n - 1})
+    order = np.argsort(d2, axis=1, kind="stable")
+    scores: dict[int, dict[int, float]] = {c: {} for c in cols}
+    vals = rows[:, list(cols)]
+    for k in ks:
+        idx = order[:, :k]
+        d = np.sqrt(np.take_along_axis(d2, idx, axis=1))
+        w = (1.0 - (d / (d.max(axis=1, keepdims=True) * 1.0001 + 1e-12)) ** 3) ** 3
+        dx = x[idx] - x[:, None, :]
+        design = np.concatenate([np.ones(dx.shape[:2] + (1,)), dx], axis=2)
+        wd = design * w[:, :, None]
+        normal = np.einsum("nki,nkj->nij", wd, design) + ridge * np.diag([0.0, 1.0, 1.0, 1.0])
+        pred = np.linalg.solve(normal, np.einsum("nki,nkc->nic", wd, vals[idx]))[:, 0, :]
+        err = np.sqrt(np.mean((pred - vals) ** 2, axis=0))
+        for j, c in enumerate(cols):
+            scores[c][k] = float(err[j])
+    best = {c: min(scores[c], key=lambda k, c=c: (scores[c][k], k)) for c in cols}
+    return best, scores
 
 
 class _ResidualFit(CalibrationFlights):
@@ -40,8 +79,9 @@ class _ResidualFit(CalibrationFlights):
 
 class CorrectedFlights(CalibrationFlights):
     """The calibration flicks ``rows`` over a base forward model: each answer is the base's (``base(mass, α_i,
-    α_f)`` -> (N, 3) apex, range, c; NaN where it has none) plus the local fit of the flicks' residuals from it (k =
-    min(24, flicks) nearest, a heavier ridge on the slopes; a mean below ``RESIDUAL_MIN_LOCAL`` flicks). The drag
+    α_f)`` -> (N, 3) apex, range, c; NaN where it has none) plus the local fit of the flicks' residuals from it (per
+    column the neighbour count that predicts the flicks best left-one-out, :func:`loo_neighbours`; a heavier ridge on
+    the slopes; a mean below ``RESIDUAL_MIN_LOCAL`` flicks). The drag
     area factor (column 6) has no base: it is the flicks' own local fit, or their median with fewer than 24.
     ``rows`` stay what the flicks flew (the planner's reach and the odds' spread read them)."""
 
@@ -55,11 +95,16 @@ class CorrectedFlights(CalibrationFlights):
             pred[sel] = base(float(m), r[sel, 1], r[sel, 2])
         self._resid_rows = np.column_stack([r[:, :3], r[:, 3:6] - pred]) if r.shape[1] >= 6 else None
         self._resid = None
+        #: the residual look-up's neighbour count per column (3 apex, 4 range, 5 c) and the leave-one-out RMSE
+        #: of every candidate it was chosen from (empty below RESIDUAL_MIN_LOCAL flicks: the mean)
+        self.residual_k: dict[int, int] = {}
+        self.residual_loo: dict[int, dict[int, float]] = {}
         if self._resid_rows is not None:
             ok = np.all(np.isfinite(self._resid_rows), axis=1)
             self._resid_ok = self._resid_rows[ok]
             if len(self._resid_ok) >= RESIDUAL_MIN_LOCAL:
                 self._resid = _ResidualFit(self._resid_ok)
+                self.residual_k, self.residual_loo = loo_neighbours(self._resid_ok)
 
     def residual_rms(self) -> list[float] | None:
         """RMS of the flicks' residuals from the base (apex, range, c) [m]."""
@@ -73,9 +118,14 @@ class CorrectedFlights(CalibrationFlights):
             return np.zeros((n, 3))
         if self._resid is None:
             return np.tile(self._resid_ok[:, 3:6].mean(axis=0), (n, 1))
-        k = min(NEAREST, len(self._resid_ok))
-        out = self._resid.forward_batch(mass, alpha_i, alpha_f, cols=(3, 4, 5), k=k)
-        return np.zeros((n, 3)) if out is None else out
+        out = np.zeros((n, 3))
+        for k in sorted(set(self.residual_k.values())):
+            cols = tuple(c for c in (3, 4, 5) if self.residual_k[c] == k)
+            part = self._resid.forward_batch(mass, alpha_i, alpha_f, cols=cols, k=min(k, len(self._resid_ok)))
+            if part is not None:
+                for j, c in enumerate(cols):
+                    out[:, c - 3] = part[:, j]
+        return out
 
     def forward_batch(self, mass: float, alpha_i, alpha_f, cols=(3, 4, 5), k: int = NEAREST) -> np.ndarray | None:
         cols = tuple(cols)
