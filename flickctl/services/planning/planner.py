@@ -214,13 +214,45 @@ def _check_apex(h: float, c: float) -> None:
                             f"flick point ({c:.3f} m); aim higher", field="--height")
 
 
+#: the commandable box's sampling for the c a command can give (``_c_candidates``) [deg]: coarse, the look-up's c is
+#: smooth over the box
+C_BOX_STEP_DEG = 2.5
+
+
+def _c_candidates(flights, profile: Profile, mass: float, cr: tuple[float, float], candidates: int) -> np.ndarray:
+    """The c values step 1 tries: ``candidates`` evenly over the stored flights' 5th-95th percentile ``cr``, and, at
+    the same spacing, on beyond it up to the c the look-up gives anywhere in the commandable box for this mass. A
+    target can need a c the flicks' percentiles leave out (a changed cell from a few flicks: the blade at -15° from
+    20 flicks put the (0.40, 0.40) m target's consistent c above their 95th percentile, and the scan's best
+    candidate missed by 5 cm of range); a c no command gives is not tried."""
+    base = np.linspace(cr[0], cr[1], candidates)
+    (lo, hi), (lo_f, hi_f) = profile.finger.alpha_i_range, profile.finger.alpha_f_range
+    step = math.radians(C_BOX_STEP_DEG)
+    gi = np.linspace(lo, hi, max(2, round((hi - lo) / step) + 1))
+    gf = np.linspace(lo_f, hi_f, max(2, round((hi_f - lo_f) / step) + 1))
+    ii, ff = np.meshgrid(gi, gf, indexing="ij")
+    box = flights.forward_batch(mass, ii.ravel(), ff.ravel(), cols=(5,))
+    if box is None or candidates < 2 or not cr[1] > cr[0]:
+        return base
+    cb = box[:, 0][np.isfinite(box[:, 0])]
+    if not len(cb):
+        return base
+    d = (cr[1] - cr[0]) / (candidates - 1)
+    below = cr[0] - d * np.arange(1, int(max(0.0, cr[0] - cb.min()) / d) + 1)
+    above = cr[1] + d * np.arange(1, int(max(0.0, cb.max() - cr[1]) / d) + 1)
+    return np.concatenate([below[::-1], base, above])
+
+
 def _consistent_step1(profile: Profile, model: FingerModel, mass: float, h: float, r: float, c: float,
                       candidates: int = 16):
     """Step 1 with a consistent c. The target parabola's c (its height at the flick point) depends on the command,
     and the model answers very differently for different c: a c that no flick to (h, r) has gives an answer for
     the flicks it has seen with that c instead. So the planner asks for (h, r) with each c over the stored flights'
-    range and keeps the answer whose calibration flicks (the k nearest commands) best reproduce the query: apex,
-    range and the c itself. Models without stored flicks keep their ``query_c``."""
+    range (and beyond it, as far as the look-up's c over the box reaches: :func:`_c_candidates`) and keeps the answer
+    whose calibration flicks (the k nearest commands) best reproduce the query: apex, range and the c itself; then
+    once more between that candidate's neighbours (the network's answer moves ~1° per 2.5 mm of c, the scan's
+    spacing: a changed cell's lab model from 20 flicks missed (0.5, 0.5) m by 1.6 cm of range on the look-up at the
+    scan's best c, by 0.1 cm after the refinement). Models without stored flicks keep their ``query_c``."""
     _check_apex(h, c)
     flights = model.flights
     cr = flights.c_range() if flights is not None else None
@@ -228,14 +260,25 @@ def _consistent_step1(profile: Profile, model: FingerModel, mass: float, h: floa
         assert flights is not None  # cr came from it
         lo, hi = profile.finger.alpha_i_range
         lo_f, hi_f = profile.finger.alpha_f_range
-        cs = [cc for cc in np.linspace(cr[0], cr[1], candidates) if cc < h - 0.01] or [c]
-        pars = [ballistics.parabola_from_height_range(h, r, float(cc)) for cc in cs]
-        ans = np.asarray(model.predict_batch(np.array([[mass, p.a, p.b, p.c] for p in pars])))
-        fwd = flights.forward_batch(mass, np.clip(ans[:, 0], lo, hi), np.clip(ans[:, 1], lo_f, hi_f))
-        if fwd is not None:
+        cs = [float(cc) for cc in _c_candidates(flights, profile, mass, cr, candidates) if cc < h - 0.01] or [c]
+        best = None
+        for _ in range(2):  # the scan, then the same count of candidates between the best one's neighbours
+            pars = [ballistics.parabola_from_height_range(h, r, cc) for cc in cs]
+            ans = np.asarray(model.predict_batch(np.array([[mass, p.a, p.b, p.c] for p in pars])))
+            fwd = flights.forward_batch(mass, np.clip(ans[:, 0], lo, hi), np.clip(ans[:, 1], lo_f, hi_f))
+            if fwd is None:
+                break
             miss = (fwd[:, 0] - h) ** 2 + (fwd[:, 1] - r) ** 2 + (fwd[:, 2] - np.array(cs)) ** 2
             j = int(np.argmin(miss))
-            return pars[j], float(ans[j, 0]), float(ans[j, 1])
+            if best is None or miss[j] < best[0]:
+                best = (float(miss[j]), pars[j], float(ans[j, 0]), float(ans[j, 1]))
+            if len(cs) < 3:
+                break
+            # the miss is continuous in c and the network's answer moves ~1 deg per 2.5 mm of c: refine the bracket
+            cs = [float(v) for v in np.linspace(cs[max(j - 1, 0)], cs[min(j + 1, len(cs) - 1)], candidates)
+                  if v < h - 0.01] or cs
+        if best is not None:
+            return best[1], best[2], best[3]
     parabola = ballistics.parabola_from_height_range(h, r, c)
     return (parabola, *model.predict(mass, parabola))
 
