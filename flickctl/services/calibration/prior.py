@@ -7,8 +7,11 @@ corrects.
   gives the command; the network learns only what it gets wrong (TossingBot's residual physics on the paper's map).
   The forward look-up is the physics model plus the flicks' residuals from it, fitted locally the same way
   (:class:`CorrectedFlights`), so a few flicks correct it where they are and the physics carries it elsewhere.
-- ``--init MODEL``: start from another model's network (and physics parameters, pulled toward them) and fine-tune on
-  this cell's flicks; the forward look-up is that model's, corrected by this cell's residuals from it.
+- ``--init MODEL``: start from another model of the same finger; the forward look-up is that model's, corrected by
+  this cell's residuals from it. A prior-none init model keeps its network as it is and gets a low-dimensional
+  correction of its commands fitted on this cell's flicks (:func:`fit_command_offset`, recorded in
+  ``prior.init.correction``); a physics init model's parameters are refitted pulled toward its own and its network
+  fine-tuned.
 
 The model file records it as ``prior`` {kind, physics, fit, init, base_flights}; a file without it (every model
 trained before) is prior ``none``, and a model trained with prior none and no init is written byte for byte as
@@ -194,6 +197,17 @@ def read_prior(payload: dict, file: str) -> dict | None:
         except (KeyError, TypeError, ValueError) as e:
             raise ModelUnavailable(f"prior.physics is malformed ({e}); retrain with `flickctl calibrate train`",
                                    file=file, field="prior.physics") from None
+    corr = raw.get("init", {}).get("correction") if isinstance(raw.get("init"), dict) else None
+    if corr is not None:
+        try:
+            ok = (corr["kind"] == "command_offset" and np.asarray(corr["beta"], dtype=float).shape == (2, 5)
+                  and np.asarray(corr["x_mean"], dtype=float).shape == (4,)
+                  and np.all(np.asarray(corr["x_std"], dtype=float) > 0))
+        except (KeyError, TypeError, ValueError):
+            ok = False
+        if not ok:
+            raise ModelUnavailable("prior.init.correction is malformed; retrain with `flickctl calibrate train`",
+                                   file=file, field="prior.init.correction")
     bf = raw.get("base_flights")
     if bf is not None and not (isinstance(bf, list) and all(isinstance(r, list) and len(r) >= 6 for r in bf)):
         raise ModelUnavailable("prior.base_flights is malformed; retrain with `flickctl calibrate train`", file=file,
@@ -215,9 +229,25 @@ class PriorParts:
             inner = physics_base(PhysicsFlick.from_dict(record["base_physics"]))
         self.base_forward = (flights_base(_nan_rows(bf), inner) if bf else
                              physics_base(self.physics) if self.physics is not None else None)
+        corr = None if record is None or not isinstance(record.get("init"), dict) else \
+            record["init"].get("correction")
+        #: the --init model's command correction (:func:`fit_command_offset`), or None
+        self.correction = corr if isinstance(corr, dict) and corr.get("kind") == "command_offset" else None
+        if self.correction is not None:
+            c = self.correction
+            self._off_mean = np.asarray(c["x_mean"], dtype=float)
+            self._off_std = np.asarray(c["x_std"], dtype=float)
+            self._off_beta = np.asarray(c["beta"], dtype=float)  # (2, 5): intercept and the 4 input slopes
 
     def inverse_batch(self, x: np.ndarray) -> np.ndarray | None:
         return None if self.physics is None else self.physics.inverse_batch(x)
+
+    def command_offset(self, x: np.ndarray) -> np.ndarray | None:
+        """(N, 2) the --init correction added to the network's (α_i, α_f) for inputs x (N, 4), or None."""
+        if self.correction is None:
+            return None
+        xn = (np.atleast_2d(np.asarray(x, dtype=float)) - self._off_mean) / self._off_std
+        return np.column_stack([np.ones(len(xn)), xn]) @ self._off_beta.T
 
     def flights(self, rows: np.ndarray) -> CalibrationFlights:
         return CalibrationFlights(rows) if self.base_forward is None else CorrectedFlights(rows, self.base_forward)
@@ -258,6 +288,72 @@ def check_init(init, profile, init_file: str, prior: str | None) -> None:
 INIT_PHYSICS_WEIGHT = 5.0
 
 
+#: the --init command correction's Gaussian prior, sd per output [rad]: the intercept (a changed cell's command
+#: for the same flight: the blade 2° steeper moved the lab's commands by ~1-2°, so 5° is weakly informative) and
+#: each slope per standard deviation of its input (the init model's normalisation): 0.5°, i.e. a correction that
+#: varies by ~2° across the trained domain's ±2 sd before its flicks say otherwise (a small structural change
+#: shifts the map; it does not reshape it)
+OFFSET_PRIOR_SD = (math.radians(5.0), math.radians(0.5))
+#: the command noise when the init model records no validation error [rad] (the lab model's 0.21° / 0.13° MAE)
+OFFSET_NOISE_FALLBACK = math.radians(0.25)
+
+
+def fit_command_offset(init, flights) -> dict:
+    """The --init correction for a model of a changed cell: the init model's network kept as it is, plus an affine
+    map of its inputs added to its command, δ(x) = β₀ + B·(x − x̄)/s (x̄, s: the init model's normalisation), fitted
+    to this cell's flicks (each flick's command minus what the init model answers for its flight) as the posterior
+    mean of a Gaussian linear model: prior sd ``OFFSET_PRIOR_SD`` on β₀ and on each slope, noise sd per output the
+    init model's own validation error (MAE · √(π/2), a Gaussian's sd from its mean absolute deviation) — 10
+    numbers from the flicks instead of the network's ~4,500 weights. The record says what was fitted and how well."""
+    x = flights.inputs().astype(float)
+    y = flights.targets().astype(float)
+    d = y - np.asarray(init.predict_batch(x), dtype=float)
+    nm = init.raw_weights()["normalisation"]
+    x_mean, x_std = np.asarray(nm["x_mean"], dtype=float), np.asarray(nm["x_std"], dtype=float)
+    design = np.column_stack([np.ones(len(x)), (x - x_mean) / x_std])
+    val = getattr(init, "val_mae_deg", None)
+    noise = (np.radians(np.asarray(val, dtype=float)) * math.sqrt(math.pi / 2) if val is not None and len(val) == 2
+             else np.full(2, OFFSET_NOISE_FALLBACK))
+    prior_var = np.array([OFFSET_PRIOR_SD[0]] + [OFFSET_PRIOR_SD[1]] * 4) ** 2
+    beta = np.empty((2, 5))
+    post_sd = np.empty(2)
+    for j in range(2):
+        a = design.T @ design / noise[j] ** 2 + np.diag(1.0 / prior_var)
+        beta[j] = np.linalg.solve(a, design.T @ d[:, j] / noise[j] ** 2)
+        post_sd[j] = math.sqrt(float(np.linalg.inv(a)[0, 0]))
+    after = d - design @ beta.T
+    return {"kind": "command_offset", "x_mean": x_mean.tolist(), "x_std": x_std.tolist(),
+            "beta": [[float(v) for v in row] for row in beta], "n": int(len(x)),
+            "noise_sd_deg": [round(float(v), 6) for v in np.degrees(noise)],
+            "prior_sd_deg": [round(math.degrees(v), 6) for v in OFFSET_PRIOR_SD],
+            "intercept_deg": [round(float(v), 6) for v in np.degrees(beta[:, 0])],
+            "intercept_sd_deg": [round(float(v), 6) for v in np.degrees(post_sd)],
+            "rms_before_deg": [round(float(v), 6) for v in np.degrees(np.sqrt((d ** 2).mean(axis=0)))],
+            "rms_after_deg": [round(float(v), 6) for v in np.degrees(np.sqrt((after ** 2).mean(axis=0)))]}
+
+
+def _kept_network(init, flights, correction: dict, *, seed: int, density_weighting: bool):
+    """A TrainResult holding the init model's network unchanged (the correction does the adapting): its loss is the
+    corrected model's on these flicks, in the init's normalised units; no epochs were run."""
+    from .training import TrainResult
+
+    raw = init.raw_weights()
+    nm = raw["normalisation"]
+    x = flights.inputs().astype(float)
+    pred = np.asarray(init.predict_batch(x), dtype=float)
+    xn = (x - np.asarray(correction["x_mean"])) / np.asarray(correction["x_std"])
+    pred = pred + np.column_stack([np.ones(len(xn)), xn]) @ np.asarray(correction["beta"]).T
+    loss = float((((flights.targets() - pred) / np.asarray(nm["y_std"], dtype=float)) ** 2).mean())
+    return TrainResult(
+        weights={k: np.asarray(v, dtype=float) for k, v in raw["weights"].items()},
+        normalisation={k: np.asarray(v, dtype=float) for k, v in nm.items()}, train_loss=[loss],
+        val_loss=[math.nan], best_epoch=0, n_train=len(flights), n_val=0, hidden=int(init.hidden),
+        density_weighting=density_weighting, seed=seed, epochs_run=0, stopped_early=False,
+        query_c=float(np.median(flights.c)),
+        domain={k: [float(getattr(flights, k).min()), float(getattr(flights, k).max())]
+                for k in ("mass", "height", "range", "c")})
+
+
 def measured_phi(profile, flights) -> float | None:
     """The flights' median drag area factor (their measured drag as a share of face + side area), or None."""
     from .dataset import drag_area_factors
@@ -271,8 +367,11 @@ def fit_prior(profile, flights, *, prior: str = "none", init=None, seed: int = 0
               density_weighting: bool = True, on_epoch=None):
     """Train the network with its prior: (TrainResult, the prior record or None for prior none without init).
 
-    ``init``: a loaded model (checked with :func:`check_init` by the caller) whose network, and physics parameters
-    for a physics prior, the training starts from; its forward look-up becomes the base this cell's flicks correct."""
+    ``init``: a loaded model (checked with :func:`check_init` by the caller); its forward look-up becomes the base
+    this cell's flicks correct. Prior none: its network is kept and :func:`fit_command_offset` corrects its commands
+    (no epochs; on a changed cell, blade -15°, dev seed 33000: Table I apex 0.43 / 0.17 / 0.15 cm over rows 2-7 from
+    5 / 10 / 20 flicks, against 0.12 / 0.22 / 0.26 for fine-tuning all its weights). Physics: its parameters pull the
+    refit and its network is fine-tuned."""
     from .physics import FlickGeometry, fit_physics
     from .training import train
 
@@ -300,9 +399,15 @@ def fit_prior(profile, flights, *, prior: str = "none", init=None, seed: int = 0
         if init.prior.record is not None and init.prior.record.get("base_flights") is None and \
                 init.prior.physics is not None:
             record["base_physics"] = init.prior.physics.as_dict()
+    if init is not None and prior == "none":
+        # the init model's network kept; a low-dimensional correction of its commands fitted on these flicks
+        correction = fit_command_offset(init, flights)
+        record["init"]["correction"] = correction
+        return _kept_network(init, flights, correction, seed=seed, density_weighting=density_weighting), record
     result = train(flights, epochs=epochs, density_weighting=density_weighting, seed=seed, on_epoch=on_epoch,
                    base=base_inverse, init=None if init is None else init.raw_weights())
     return result, record
+
 
 
 def model_in_memory(profile, flights, result, record):
