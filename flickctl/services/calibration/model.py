@@ -260,8 +260,9 @@ class LearnedFingerModel(FlightLookup):
         y = h @ self._W3 + self._b3
         if self.prior.physics is not None:
             y = y + self.prior.physics.inverse_batch(np.array([[mass, parabola.a, parabola.b, parabola.c]]))[0]
-        if self.prior.correction is not None:
-            y = y + self.prior.command_offset(np.array([[mass, parabola.a, parabola.b, parabola.c]]))[0]
+        off = self.prior.command_offset(np.array([[mass, parabola.a, parabola.b, parabola.c]]))
+        if off is not None:
+            y = y + off[0]
         ai, af = float(y[0]), float(y[1])
         if not (math.isfinite(ai) and math.isfinite(af)):
             raise ValueError(f"non-finite model input: mass {mass!r}, parabola {parabola!r}")
@@ -277,8 +278,9 @@ class LearnedFingerModel(FlightLookup):
         y = h @ self._W3 + self._b3
         if self.prior.physics is not None:
             y = y + self.prior.physics.inverse_batch(x)
-        if self.prior.correction is not None:
-            y = y + self.prior.command_offset(x)
+        off = self.prior.command_offset(x)
+        if off is not None:
+            y = y + off
         return y
 
     def raw_weights(self) -> dict:

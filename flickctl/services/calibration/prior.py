@@ -72,7 +72,7 @@ def loo_neighbours(rows: np.ndarray, cols=(3, 4, 5), ridge: float = RESIDUAL_RID
         err = np.sqrt(np.mean((pred - vals) ** 2, axis=0))
         for j, c in enumerate(cols):
             scores[c][k] = float(err[j])
-    best = {c: min(scores[c], key=lambda k, c=c: (scores[c][k], k)) for c in cols}
+    best = {c: min(scores[c].items(), key=lambda kv: (kv[1], kv[0]))[0] for c in cols}
     return best, scores
 
 

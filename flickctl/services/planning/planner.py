@@ -238,8 +238,8 @@ def _c_candidates(flights, profile: Profile, mass: float, cr: tuple[float, float
     if not len(cb):
         return base
     d = (cr[1] - cr[0]) / (candidates - 1)
-    below = cr[0] - d * np.arange(1, int(max(0.0, cr[0] - cb.min()) / d) + 1)
-    above = cr[1] + d * np.arange(1, int(max(0.0, cb.max() - cr[1]) / d) + 1)
+    below = cr[0] - d * np.arange(1, int(max(0.0, cr[0] - cb.min()) / d + 1e-9) + 1)
+    above = cr[1] + d * np.arange(1, int(max(0.0, cb.max() - cr[1]) / d + 1e-9) + 1)
     return np.concatenate([below[::-1], base, above])
 
 
