@@ -16,8 +16,10 @@ and the shipped lab model (calibration/lab/model.json, 440 flicks, prior none) a
 Part B, a changed cell: the lab with finger.geometry.blade_angle −15° (lab −17°), a scratch profile under
 --scratch; its own placed flicks collected in its plant (seed --seed + 1), models from the first 5, 10, 20: with
 the lab model as the prior (--init), with prior physics, with prior none; and the lab model as it is.
+Part A also trains the lab model as the prior (--init) on the lab subsets: that column leaks (the lab model saw all
+440 flicks) and is printed with the note. Row 1's reach: the box edge swept in each plant (``reach_row1``).
 
-Usage: python bench/prior.py --seed 32000 --workers 2 [--trials 5] [--scratch /tmp/prior17]
+Usage: python bench/prior.py --seed 34000 --workers 2 [--trials 5] [--scratch /tmp/prior17]
 """
 
 from __future__ import annotations
@@ -99,6 +101,9 @@ def _job(job: dict) -> dict:
     t0 = time.perf_counter()
     lp = load_profile(job["profile"])
     info: dict = {}
+    if job["kind"] == "reach":
+        return {**job, "reach": reach_row1(lp, job["throw_seed"], job["trials"]), "table1": [], "info": {},
+                "model_hash": "", "wall_s": time.perf_counter() - t0}
     if job["kind"] == "file":
         model = LearnedFingerModel.load(job["model"])
     else:
@@ -110,9 +115,42 @@ def _job(job: dict) -> dict:
         info = {"best_epoch": res.best_epoch, "epochs_run": res.epochs_run,
                 "physics_fit_rms_cm": None if rec is None or "fit" not in rec else
                 [round(100 * v, 2) for v in rec["fit"]["rms_m"]],
-                "physics_params": None if rec is None or "physics" not in rec else rec["physics"]["params"]}
+                "physics_params": None if rec is None or "physics" not in rec else rec["physics"]["params"],
+                "init_correction": None if rec is None or "init" not in rec else rec["init"].get("correction")}
     ev = evaluate(lp, model, job["throw_seed"], job["trials"], job.get("queries"))
     return {**job, **ev, "info": info, "model_hash": model.hash[:12], "wall_s": time.perf_counter() - t0}
+
+
+#: the box-edge sweep for Table I row 1 (apex = stationary range = 0.30 m): the smallest flights of the box lie at
+#: its low-α_i, high-α_f corner (the lab flicks: apex and range both grow with α_i and fall with α_f), so the sweep
+#: runs along both edges that meet there [deg]
+REACH_EDGE = ([(20.0, f) for f in (1.0, 2.0, 3.0, 3.5, 4.0, 4.5, 5.0)] +
+              [(a, 5.0) for a in (20.5, 21.0, 21.5, 22.0, 23.0, 24.0)])
+ROW1 = (0.30, 0.30)
+
+
+def reach_row1(lp, seed: int, trials: int) -> dict:
+    """Disc24 thrown as Table I throws it (scooped, open table) with the arm still, at each ``REACH_EDGE`` command:
+    the mean apex and landing (= stationary range, arm still) per command, and the one nearest ROW1."""
+    from flickctl.services.controller import ThrowParams
+    from flickctl.services.throwing import throw_once
+
+    plant = _plant(lp)
+    pts = []
+    for j, (ai, af) in enumerate(REACH_EDGE):
+        hs, rs = [], []
+        for k in range(trials):
+            o = throw_once(plant, lp, "disc24", ThrowParams(math.radians(ai), math.radians(af), 0.0),
+                           seed + 100 * j + k).outcome
+            if o.max_height_m is not None and o.landing_x_m is not None:
+                hs.append(o.max_height_m)
+                rs.append(o.landing_x_m)
+        if hs:
+            pts.append((ai, af, float(np.mean(hs)), float(np.mean(rs))))
+    best = min(pts, key=lambda p: math.hypot(p[2] - ROW1[0], p[3] - ROW1[1])) if pts else None
+    # the flight nearest the target apex along the edge: what row 1's range error is when its apex is met
+    on_apex = min(pts, key=lambda p: abs(p[2] - ROW1[0])) if pts else None
+    return {"points": pts, "best": best, "on_apex": on_apex}
 
 
 def changed_profile(scratch: Path) -> Path:
@@ -130,8 +168,8 @@ def changed_profile(scratch: Path) -> Path:
     return p
 
 
-def _agg(res: dict) -> tuple:
-    rows = [r for r in res["table1"] if r.get("h_mae") is not None]
+def _agg(res: dict, skip: tuple = ()) -> tuple:
+    rows = [r for r in res["table1"] if r.get("h_mae") is not None and r["row"] not in skip]
     refused = sum(1 for r in res["table1"] if "refused" in r)
     if not rows:
         return (math.nan, math.nan, math.nan, math.nan, refused)
@@ -186,11 +224,17 @@ def main() -> None:
         jobs.append({"part": "lab", "label": "lab model (shipped, 440, prior none)", "kind": "file", "profile": lab,
                      "model": lab_model, "n": 440, "prior": "none", "throw_seed": S + 10000, "trials": args.trials,
                      "queries": queries})
+        jobs.append({"part": "lab", "label": "row 1 reach", "kind": "reach", "profile": lab, "n": 0, "prior": "",
+                     "throw_seed": S + 25000, "trials": 2})
         for n in sizes:
             for prior in ("none", "physics"):
                 jobs.append({"part": "lab", "label": f"prior {prior}", "kind": "train", "profile": lab,
                              "data": lab_data, "idx": sorted(int(i) for i in order[:n]), "n": n, "prior": prior,
                              "train_seed": S, "throw_seed": S + 10000, "trials": args.trials, "queries": queries})
+            # the lab model as the prior of lab subsets: it saw all 440 flicks, so this column leaks (noted)
+            jobs.append({"part": "lab", "label": "--init lab model (leaks)", "kind": "train", "profile": lab,
+                         "data": lab_data, "idx": sorted(int(i) for i in order[:n]), "n": n, "prior": "none",
+                         "init": lab_model, "train_seed": S, "throw_seed": S + 10000, "trials": args.trials})
     if not args.skip_changed:
         args.scratch.mkdir(parents=True, exist_ok=True)
         cprof = changed_profile(args.scratch)
@@ -203,6 +247,8 @@ def main() -> None:
         cf = load_flights(cdata, min_flights=3)
         jobs.append({"part": "changed", "label": "lab model as it is", "kind": "file", "profile": str(cprof),
                      "model": lab_model, "n": 0, "prior": "none", "throw_seed": S + 20000, "trials": args.trials})
+        jobs.insert(0, {"part": "changed", "label": "row 1 reach", "kind": "reach", "profile": str(cprof), "n": 0,
+                        "prior": "", "throw_seed": S + 25000, "trials": 2})
         for n in csizes:
             idx = list(range(min(n, len(cf))))
             for label, prior, init in (("--init lab model", "none", lab_model), ("prior physics", "physics", None),
@@ -222,6 +268,31 @@ def main() -> None:
     _report(results, S, args, time.perf_counter() - t0)
 
 
+#: row 1 counts as out of a cell's reach when the box edge's nearest flight misses (0.30, 0.30) m by more than this
+#: [m] (hypot of apex and range error): the lab model's Table I range error in the lab is ~0.8-1.2 cm, so a cell
+#: that cannot come within 1 cm cannot meet that bar on the row whatever its model
+REACH_TOL = 0.01
+
+
+def _cell(a: tuple) -> str:
+    return f"{a[0]:.2f} ({a[1]:.2f}) / {a[2]:.2f} ({a[3]:.2f})" + (f" [{a[4]} refused]" if a[4] else "")
+
+
+def _reach_line(r: dict) -> tuple[str, bool]:
+    rc = r["reach"]
+    if rc["best"] is None:
+        return "no flight on the edge", True
+    ai, af, h, rr = rc["best"]
+    miss = math.hypot(h - ROW1[0], rr - ROW1[1])
+    oa = rc["on_apex"]
+    out = miss > REACH_TOL
+    return (f"nearest edge flight to (0.30, 0.30) m: alpha_i {ai:g}, alpha_f {af:g} deg -> apex {h:.4f}, range "
+            f"{rr:.4f} m (error {100 * (h - ROW1[0]):+.2f} / {100 * (rr - ROW1[1]):+.2f} cm, {100 * miss:.2f} cm); "
+            f"the flight nearest apex 0.30 m ({oa[0]:g}/{oa[1]:g} deg) lands at {oa[3]:.4f} m "
+            f"({100 * (oa[3] - ROW1[1]):+.2f} cm): row 1 {'OUT OF REACH' if out else 'reachable'} "
+            f"(tolerance {100 * REACH_TOL:g} cm)"), out
+
+
 def _report(results, S, args, wall) -> None:
     print(f"\n# Physics prior, base seed {S} (python bench/prior.py --seed {S} --workers {args.workers} "
           f"--trials {args.trials}); {wall / 60:.1f} min\n")
@@ -229,53 +300,112 @@ def _report(results, S, args, wall) -> None:
           f"{args.trials} throws of disc24 (throw seeds {S + 10000}+100*row+k in the lab, {S + 20000}+... in the "
           "changed cell); Fig. 6 = the three queries with disc35, arm still, placed (seeds from "
           f"{S + 15000}). H / R = apex / landing MAE [cm]: mean over rows (worst row).\n")
-    lab = [r for r in results if r["part"] == "lab"]
+    reach = {r["part"]: r for r in results if r["kind"] == "reach"}
+    unreachable: dict[str, bool] = {}
+    if reach:
+        print("## Row 1 (apex = stationary range = 0.30 m) against the command box's edge\n")
+        print(f"Disc24 scooped, arm still, 2 throws per command (seeds {S + 25000}+100*j+k), along alpha_i 20 deg "
+              "(alpha_f 1..5) and alpha_f 5 deg (alpha_i 20..24): the box's low corner, where the smallest flights "
+              "lie.\n")
+        for part in ("lab", "changed"):
+            if part in reach:
+                line, out = _reach_line(reach[part])
+                unreachable[part] = out
+                name = "lab (blade -17 deg)" if part == "lab" else f"changed cell (blade {CHANGED_BLADE_DEG:g} deg)"
+                print(f"- {name}"
+                      f": {line}")
+                print("  edge: " + ", ".join(f"{a:g}/{f:g}: {100 * h:.1f}/{100 * r:.1f}"
+                                            for a, f, h, r in reach[part]["reach"]["points"]))
+        print()
+    lab = [r for r in results if r["part"] == "lab" and r["kind"] != "reach"]
     if lab:
         print("## A. Learning curve in the lab (nested subsets of calibration/lab/flicks.csv)\n")
-        print("| flicks | prior | Table I H mean (worst) | Table I R mean (worst) | refused rows | Fig. 6 H/R low mod "
-              "high | physics fit rms H/R/c cm | model |")
+        print("Table I H mean (worst) / R mean (worst) cm. The lab-model column is trained with --init on lab "
+              "subsets: the lab model saw all 440 lab flicks, so it LEAKS the held-back ones (an upper bound of "
+              "what a prior can give, not a data-efficiency figure); the honest lab-model column is part B's.\n")
+        by = {(r["n"], r["label"]): r for r in lab}
+        sizes = sorted({r["n"] for r in lab if r["kind"] == "train"})
+        print("| flicks | prior none | prior physics | --init lab model (LEAKS: saw all 440) |")
+        print("|---|---|---|---|")
+        for n in sizes:
+            cells = [(_cell(_agg(by[(n, lb)])) if (n, lb) in by else "")
+                     for lb in ("prior none", "prior physics", "--init lab model (leaks)")]
+            print(f"| {n} | " + " | ".join(cells) + " |")
+        ref = next((r for r in lab if r["kind"] == "file"), None)
+        if ref is not None:
+            print(f"| 440, shipped lab model (prior none, seed 0) | {_cell(_agg(ref))} | | |")
+        print("\n| flicks | prior | Table I H mean (worst) | Table I R mean (worst) | refused rows | Fig. 6 H/R "
+              "low mod high | physics fit rms H/R/c cm | model |")
         print("|---|---|---|---|---|---|---|---|")
-        for r in sorted(lab, key=lambda r: (r["kind"] != "file", r["n"], r["prior"])):
-            hm, hw, rm, rw, ref = _agg(r)
+        for r in sorted(lab, key=lambda r: (r["kind"] != "file", r["n"], r["label"])):
+            hm, hw, rm, rw, ref_ = _agg(r)
             fit = r["info"].get("physics_fit_rms_cm") if r.get("info") else None
-            print(f"| {r['n']} | {r['label']} | {hm:.2f} ({hw:.2f}) | {rm:.2f} ({rw:.2f}) | {ref} | {_fig6(r)} | "
+            print(f"| {r['n']} | {r['label']} | {hm:.2f} ({hw:.2f}) | {rm:.2f} ({rw:.2f}) | {ref_} | {_fig6(r)} | "
                   f"{'' if fit is None else '/'.join(f'{v:.1f}' for v in fit)} | {r['model_hash']} |")
-        by = {(r["n"], r["prior"], r["kind"]): _agg(r) for r in lab}
-        a, b = by.get((40, "physics", "train")), by.get((440, "none", "train"))
+        byk = {(r["n"], r["prior"], r["kind"], r.get("init") is not None): _agg(r) for r in lab}
+        a, b = byk.get((40, "physics", "train", False)), byk.get((440, "none", "train", False))
         if a and b:
             ok = a[0] <= b[0] and a[2] <= b[2] and a[1] <= b[1] and a[3] <= b[3]
             print(f"\nAcceptance (prior physics from 40 flicks no worse than prior none from 440, Table I, same "
                   f"planner and seeds): H {a[0]:.2f} ({a[1]:.2f}) vs {b[0]:.2f} ({b[1]:.2f}) cm, R {a[2]:.2f} "
                   f"({a[3]:.2f}) vs {b[2]:.2f} ({b[3]:.2f}) cm: {'MET' if ok else 'NOT met'} (mean and worst row)")
-    ch = [r for r in results if r["part"] == "changed"]
+    ch = [r for r in results if r["part"] == "changed" and r["kind"] != "reach"]
     if ch:
         print(f"\n## B. Changed cell: blade angle {CHANGED_BLADE_DEG:g} deg (lab -17 deg), its own placed flicks\n")
-        print("| own flicks | model | Table I H mean (worst) | Table I R mean (worst) | refused rows | model |")
-        print("|---|---|---|---|---|---|")
-        for r in sorted(ch, key=lambda r: (r["n"], r["label"])):
-            hm, hw, rm, rw, ref = _agg(r)
-            print(f"| {r['n']} | {r['label']} | {hm:.2f} ({hw:.2f}) | {rm:.2f} ({rw:.2f}) | {ref} | "
-                  f"{r['model_hash']} |")
+        print("Table I H mean (worst) / R mean (worst) cm, all 7 rows; then rows 2-7 (row 1 judged by the reach "
+              "sweep above).\n")
+        by = {(r["n"], r["label"]): r for r in ch}
+        print("| own flicks | --init lab model | prior physics | prior none |")
+        print("|---|---|---|---|")
+        for n in sorted({r["n"] for r in ch}):
+            if n == 0:
+                print(f"| 0 (lab model as it is) | {_cell(_agg(by[(0, 'lab model as it is')]))} | | |")
+                continue
+            print(f"| {n} | " + " | ".join(_cell(_agg(by[(n, lb)])) if (n, lb) in by else ""
+                                            for lb in ("--init lab model", "prior physics", "prior none")) + " |")
+        print("\nRows 2-7 only:\n")
+        print("| own flicks | --init lab model | prior physics | prior none |")
+        print("|---|---|---|---|")
+        for n in sorted({r["n"] for r in ch}):
+            if n == 0:
+                print(f"| 0 (lab model as it is) | {_cell(_agg(by[(0, 'lab model as it is')], skip=(1,)))} | | |")
+                continue
+            print(f"| {n} | " + " | ".join(_cell(_agg(by[(n, lb)], skip=(1,))) if (n, lb) in by else ""
+                                            for lb in ("--init lab model", "prior physics", "prior none")) + " |")
+        for r in sorted(ch, key=lambda r: r["n"]):
+            c = r["info"].get("init_correction") if r.get("info") else None
+            if c:
+                print(f"- --init correction from {r['n']} flicks: intercept {c['intercept_deg'][0]:+.3f} / "
+                      f"{c['intercept_deg'][1]:+.3f} deg (sd {c['intercept_sd_deg'][0]:.3f} / "
+                      f"{c['intercept_sd_deg'][1]:.3f}), command rms on its flicks {c['rms_before_deg'][0]:.2f}/"
+                      f"{c['rms_before_deg'][1]:.2f} -> {c['rms_after_deg'][0]:.2f}/{c['rms_after_deg'][1]:.2f} deg")
         ref_lab = next((r for r in lab if r["kind"] == "file"), None)
         if ref_lab is not None:
-            g = _agg(ref_lab)
-            print(f"\nGoal: the lab model's Table I accuracy in the lab, H {g[0]:.2f} ({g[1]:.2f}) cm, R {g[2]:.2f} "
-                  f"({g[3]:.2f}) cm, from at most 20 own flicks:")
+            g, g2 = _agg(ref_lab), _agg(ref_lab, skip=(1,))
+            print(f"\nGoal: the lab model's Table I accuracy in the lab from at most 20 own flicks: all rows H "
+                  f"{g[0]:.2f}, R {g[2]:.2f} cm; rows 2-7 H {g2[0]:.2f}, R {g2[2]:.2f} cm (means).")
+            if unreachable.get("changed"):
+                print("Row 1 is out of the changed cell's reach (above): judged on rows 2-7; all rows shown too.")
             for r in sorted(ch, key=lambda r: (r["n"], r["label"])):
-                if r["kind"] != "train":
+                if r["kind"] != "train" or r["n"] > 20:
                     continue
-                a = _agg(r)
+                a, a2 = _agg(r), _agg(r, skip=(1,))
                 ok = a[0] <= g[0] and a[2] <= g[2] and a[4] == 0
-                print(f"- {r['label']}, {r['n']} flicks: H {a[0]:.2f}, R {a[2]:.2f} cm (mean): "
-                      f"{'reached' if ok else 'not reached'}")
+                ok2 = a2[0] <= g2[0] and a2[2] <= g2[2] and a2[4] == 0
+                print(f"- {r['label']}, {r['n']} flicks: all rows H {a[0]:.2f}, R {a[2]:.2f} "
+                      f"({'reached' if ok else 'not reached'}); rows 2-7 H {a2[0]:.2f}, R {a2[2]:.2f} "
+                      f"({'reached' if ok2 else 'not reached'})")
     print("\nPer-row detail (H/R MAE cm; outcomes):")
     for r in results:
+        if r["kind"] == "reach":
+            continue
         cells = []
         for t in r["table1"]:
             if "refused" in t:
                 cells.append(f"r{t['row']} refused")
             else:
-                cells.append(f"r{t['row']} {100 * (t['h_mae'] or math.nan):.1f}/{100 * (t['r_mae'] or math.nan):.1f}")
+                cells.append(f"r{t['row']} {100 * (t['h_mae'] or math.nan):.1f}/{100 * (t['r_mae'] or math.nan):.1f}"
+                             f" @{t['alpha_i_deg']:.2f}/{t['alpha_f_deg']:.2f}")
         print(f"- {r['part']} n={r['n']} {r['label']}: " + ", ".join(cells) + f" [{r['wall_s']:.0f} s]")
     sys.stdout.flush()
 
