@@ -38,7 +38,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from ...domain.ballistics import AIR_DENSITY, G
+from ...domain.ballistics import AIR_DENSITY, G, Parabola
 from ...domain.kinematics import FiveBarKinematics
 
 #: the fitted parameters, in order, with their meaning, unit and starting value (the physical guess: a rigid
@@ -387,10 +387,12 @@ class PhysicsFlick:
 
 
 def _height_range(a: float, b: float, c: float) -> tuple[float, float]:
-    """Apex and forward root of z = a·x² + b·x + c (a < 0); a parabola that never comes down gives NaN."""
+    """Apex and forward root of z = a·x² + b·x + c (``ballistics.Parabola``'s); NaN for a parabola that never comes
+    down (a ≥ 0: both; no real root: the range)."""
     if not a < 0:
         return math.nan, math.nan
-    h = c - b * b / (4 * a)
-    disc = b * b - 4 * a * c
-    r = (-b - math.sqrt(disc)) / (2 * a) if disc >= 0 else math.nan
-    return h, r
+    p = Parabola(a, b, c)
+    try:
+        return p.max_height, p.range
+    except ValueError:
+        return p.max_height, math.nan
