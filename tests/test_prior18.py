@@ -177,3 +177,16 @@ def test_step1_refines_c_between_the_best_candidates_neighbours():
     rng = fl.forward_batch(0.024, [ai], [af])[0, 1]
     # the 2 mm scan alone lands up to 0.8° (8 cm of range) off; the refinement to within 0.3 mm of c
     assert abs(rng - 0.5) < 0.015 and abs(par.c - 0.0652) < 3e-4, (rng, par.c)
+
+
+def test_an_unknown_prior_is_refused_once_by_name(tmp_path):
+    from flickctl.api import calibration_train
+    from flickctl.errors import FlickctlError
+
+    try:
+        calibration_train(LAB, _shifted_csv(tmp_path, 12, 0.0, 0.0), tmp_path / "m.json", prior="physic")
+    except FlickctlError as e:
+        assert e.field == "--prior" and "unknown prior 'physic'; use none or physics" in str(e)
+    else:
+        raise AssertionError("an unknown prior trained")
+    assert not (tmp_path / "m.json").exists()

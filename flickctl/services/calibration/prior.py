@@ -76,6 +76,12 @@ def loo_neighbours(rows: np.ndarray, cols=(3, 4, 5), ridge: float = RESIDUAL_RID
     return best, scores
 
 
+def check_prior(prior: str | None) -> None:
+    """FlickctlError (field --prior) for a prior that is not one of ``PRIORS`` (None: not given, fine)."""
+    if prior is not None and prior not in PRIORS:
+        raise FlickctlError(f"unknown prior {prior!r}; use {' or '.join(PRIORS)}", field="--prior")
+
+
 class _ResidualFit(CalibrationFlights):
     _RIDGE = RESIDUAL_RIDGE
 
@@ -375,8 +381,7 @@ def fit_prior(profile, flights, *, prior: str = "none", init=None, seed: int = 0
     from .physics import FlickGeometry, fit_physics
     from .training import train
 
-    if prior not in PRIORS:
-        raise FlickctlError(f"unknown prior {prior!r}; use {' or '.join(PRIORS)}", field="--prior")
+    check_prior(prior)
     if init is None and prior == "none":
         return train(flights, epochs=epochs, density_weighting=density_weighting, seed=seed, on_epoch=on_epoch), None
     record: dict = {"kind": prior}

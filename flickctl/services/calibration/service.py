@@ -138,10 +138,9 @@ def calibration_train(profile, data=None, out=None, *, epochs: int = 3000, densi
                             "it, or --out with a new file name", file=str(out), field="--out")
     check_output_file(out, "--out")
     from .dataset import MIN_FLIGHTS, MIN_FLIGHTS_INIT
-    from .prior import PRIORS, fit_prior
+    from .prior import check_prior, fit_prior
 
-    if prior is not None and prior not in PRIORS:
-        raise FlickctlError(f"unknown prior {prior!r}; use {' or '.join(PRIORS)}", field="--prior")
+    check_prior(prior)
     init_model = None if init is None else load_init(init, lp.profile, prior)
     kind = (prior or "none") if init_model is None else init_model.prior.kind
     flights = load_flights(data, min_flights=MIN_FLIGHTS if init_model is None else MIN_FLIGHTS_INIT)
