@@ -57,7 +57,7 @@ from .modelfile import (
     key_differences,
     mismatch_message,
 )
-from .prior import PriorParts, read_prior
+from .prior import PriorParts, nan_rows, read_prior
 
 # --------------------------------------------------------------------------------------------------------------------
 # numpy forward pass
@@ -132,8 +132,7 @@ class LearnedFingerModel(FlightLookup):
         #: the model's prior (:mod:`.prior`): kind none (absent in the file), physics, and the init it started from
         self.prior = PriorParts(read_prior(payload, file))
         try:
-            self._flights = (self.prior.flights(np.array([[math.nan if v is None else v for v in row] for row in fl],
-                                                         dtype=float)) if isinstance(fl, list) and fl else None)
+            self._flights = self.prior.flights(nan_rows(fl)) if isinstance(fl, list) and fl else None
         except (TypeError, ValueError) as e:
             raise ModelUnavailable(f"the stored calibration flights are malformed ({e}); {RETRAIN}", file=file,
                                    field="meta.flights") from None

@@ -233,7 +233,7 @@ class PriorParts:
         inner = None
         if record is not None and record.get("base_physics") is not None:
             inner = physics_base(PhysicsFlick.from_dict(record["base_physics"]))
-        self.base_forward = (flights_base(_nan_rows(bf), inner) if bf else
+        self.base_forward = (flights_base(nan_rows(bf), inner) if bf else
                              physics_base(self.physics) if self.physics is not None else None)
         corr = None if record is None or not isinstance(record.get("init"), dict) else \
             record["init"].get("correction")
@@ -259,8 +259,14 @@ class PriorParts:
         return CalibrationFlights(rows) if self.base_forward is None else CorrectedFlights(rows, self.base_forward)
 
 
-def _nan_rows(rows) -> np.ndarray:
+def nan_rows(rows) -> np.ndarray:
+    """Flick rows as a model file stores them (None for a missing value) -> a float array (NaN)."""
     return np.array([[math.nan if v is None else v for v in r] for r in rows], dtype=float)
+
+
+def none_rows(rows) -> list[list[float | None]]:
+    """A float array of flick rows -> the model file's lists (None for NaN): :func:`nan_rows` undone."""
+    return [[float(v) if math.isfinite(v) else None for v in r] for r in rows]
 
 
 #: what makes a model "of another finger" for --init: the fields that give (α_i, α_f) their meaning (the links, the
@@ -399,8 +405,7 @@ def fit_prior(profile, flights, *, prior: str = "none", init=None, seed: int = 0
     if init is not None:
         rows = init.flights.rows if init.flights is not None else None
         record["init"] = {"hash": init.hash, "file": str(init.path), "n_train": init.n_train}
-        record["base_flights"] = None if rows is None else [[None if not math.isfinite(v) else float(v) for v in r]
-                                                            for r in rows]
+        record["base_flights"] = None if rows is None else none_rows(rows)
         if init.prior.record is not None and init.prior.record.get("base_flights") is None and \
                 init.prior.physics is not None:
             record["base_physics"] = init.prior.physics.as_dict()
@@ -418,10 +423,10 @@ def fit_prior(profile, flights, *, prior: str = "none", init=None, seed: int = 0
 def model_in_memory(profile, flights, result, record):
     """A trained network with its prior as the planner uses it, without writing a file (same class, same answers
     as the file :func:`.modelfile.save_model` would write)."""
-    from .dataset import flight_table
     from .model import LearnedFingerModel
     from .modelfile import content_hash, model_payload
+    from .service import flight_rows
 
-    rows = [[float(v) if math.isfinite(v) else None for v in r] for r in flight_table(profile, flights)]
+    rows = flight_rows(profile, flights)
     payload = model_payload(result, prior=record, meta={"flights": rows})
     return LearnedFingerModel(payload, file_hash=content_hash(payload))

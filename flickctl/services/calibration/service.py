@@ -84,8 +84,9 @@ def import_tracker(profile, file, *, object_name: str, alpha_i: float, alpha_f: 
 def flight_rows(profile, flights) -> list[list[float | None]]:
     """The calibration flicks as a model file stores them: (m, α_i, α_f, apex, range, c, drag area factor or None)."""
     from .dataset import flight_table
+    from .prior import none_rows
 
-    return [[float(v) if math.isfinite(v) else None for v in row] for row in flight_table(profile, flights)]
+    return none_rows(flight_table(profile, flights))
 
 
 def load_init(path, profile, prior: str | None):
