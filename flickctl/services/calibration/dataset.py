@@ -160,7 +160,7 @@ def flight_table(profile, flights: FlightData) -> np.ndarray:
 def drag_area_factors(profile, flights: FlightData) -> np.ndarray:
     """Each flight's measured drag as a share of its object's face + side area: φ = k·m / (½·ρ·Cd·(face + side)),
     the attitude it flew in (2/π for an object tumbling evenly in the flight plane). NaN where unknown."""
-    from ...domain.ballistics import AIR_DENSITY
+    from ...domain.ballistics import tumbling_drag
 
     out = np.full(len(flights), np.nan)
     if flights.drag_k is None or flights.objects is None:
@@ -169,5 +169,6 @@ def drag_area_factors(profile, flights: FlightData) -> np.ndarray:
         o = profile.objects.get(name)
         if o is None or not math.isfinite(k) or o.drag_coefficient <= 0:
             continue
-        out[i] = k * m / (0.5 * AIR_DENSITY * o.drag_coefficient * (o.face_area + o.footprint_length * o.thickness))
+        out[i] = k / tumbling_drag(m, o.drag_coefficient, o.face_area, o.footprint_length * o.thickness,
+                                   area_factor=1.0)
     return out

@@ -38,7 +38,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from ...domain.ballistics import AIR_DENSITY, G, Parabola
+from ...domain.ballistics import G, Parabola, tumbling_drag
 from ...domain.kinematics import FiveBarKinematics
 
 #: the fitted parameters, in order, with their meaning, unit and starting value (the physical guess: a rigid
@@ -212,7 +212,7 @@ def simulate(geom: FlickGeometry, params, mass, alpha_i, alpha_f) -> np.ndarray:
 
 def _flight(geom: FlickGeometry, m, x0, z0, vx, vz) -> np.ndarray:
     """Apex, landing x at z = 0 and the height at x = 0 of flights with quadratic drag k·|v|·v (RK2)."""
-    k = 0.5 * AIR_DENSITY * geom.cd_area * geom.phi / m
+    k = tumbling_drag(m, 1.0, geom.cd_area, 0.0, area_factor=geom.phi)  # cd_area is Cd·(face + side) already
     n = len(m)
     x, z, u, v = x0.copy(), z0.copy(), vx.copy(), vz.copy()
     apex = z.copy()
