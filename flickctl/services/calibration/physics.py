@@ -352,29 +352,42 @@ class PhysicsFlick:
         """The command (α_i, α_f) in the box whose modelled flight comes nearest (apex, range, c): the best point of
         the grid, then one Newton step on (apex, range) with the grid's own differences, kept within one cell of it
         and inside the box."""
-        gi, gf, out = self._grid(mass)
-        miss = (out[..., 0] - height) ** 2 + (out[..., 1] - range_) ** 2 + (self.C_WEIGHT * (out[..., 2] - c)) ** 2
-        miss = np.where(np.isfinite(miss), miss, np.inf)
-        i, j = np.unravel_index(int(np.argmin(miss)), miss.shape)
-        x = np.array([gi[i], gf[j]])
-        i0, i1 = max(i - 1, 0), min(i + 1, len(gi) - 1)
-        j0, j1 = max(j - 1, 0), min(j + 1, len(gf) - 1)
-        J = np.column_stack([(out[i1, j, :2] - out[i0, j, :2]) / (gi[i1] - gi[i0]),
-                             (out[i, j1, :2] - out[i, j0, :2]) / (gf[j1] - gf[j0])])
-        if np.all(np.isfinite(J)) and abs(np.linalg.det(J)) > 1e-12:
-            step = np.linalg.solve(J, np.array([height, range_]) - out[i, j, :2])
-            step = np.clip(step, -self.GRID_STEP, self.GRID_STEP)
-            (lo, hi), (lo_f, hi_f) = self.geom.alpha_i_range, self.geom.alpha_f_range
-            x = np.array([min(max(x[0] + step[0], lo), hi), min(max(x[1] + step[1], lo_f), hi_f)])
+        x = self._inverse_many(mass, np.array([height]), np.array([range_]), np.array([c]))[0]
         return float(x[0]), float(x[1])
 
+    def _inverse_many(self, mass: float, height: np.ndarray, range_: np.ndarray, c: np.ndarray) -> np.ndarray:
+        """:meth:`inverse` of several targets of one mass: one scan of its grid for all of them, (N, 2)."""
+        gi, gf, out = self._grid(mass)
+        miss = ((out[None, ..., 0] - height[:, None, None]) ** 2 + (out[None, ..., 1] - range_[:, None, None]) ** 2
+                + (self.C_WEIGHT * (out[None, ..., 2] - c[:, None, None])) ** 2)
+        miss = np.where(np.isfinite(miss), miss, np.inf)
+        best = np.argmin(miss.reshape(len(height), -1), axis=1)
+        res = np.empty((len(height), 2))
+        (lo, hi), (lo_f, hi_f) = self.geom.alpha_i_range, self.geom.alpha_f_range
+        for n, flat in enumerate(best):
+            i, j = np.unravel_index(int(flat), out.shape[:2])
+            x = np.array([gi[i], gf[j]])
+            i0, i1 = max(i - 1, 0), min(i + 1, len(gi) - 1)
+            j0, j1 = max(j - 1, 0), min(j + 1, len(gf) - 1)
+            J = np.column_stack([(out[i1, j, :2] - out[i0, j, :2]) / (gi[i1] - gi[i0]),
+                                 (out[i, j1, :2] - out[i, j0, :2]) / (gf[j1] - gf[j0])])
+            if np.all(np.isfinite(J)) and abs(np.linalg.det(J)) > 1e-12:
+                step = np.linalg.solve(J, np.array([height[n], range_[n]]) - out[i, j, :2])
+                step = np.clip(step, -self.GRID_STEP, self.GRID_STEP)
+                x = np.array([min(max(x[0] + step[0], lo), hi), min(max(x[1] + step[1], lo_f), hi_f)])
+            res[n] = x
+        return res
+
     def inverse_batch(self, inputs) -> np.ndarray:
-        """(N, 4) rows of (m, a, b, c) -> (N, 2) rows of the physics inverse (α_i, α_f) [rad]."""
+        """(N, 4) rows of (m, a, b, c) -> (N, 2) rows of the physics inverse (α_i, α_f) [rad]: the rows of each mass
+        against its grid in one scan (at most 256 at a time: bounded memory)."""
         x = np.atleast_2d(np.asarray(inputs, dtype=float))
         out = np.empty((len(x), 2))
-        for i, (m, a, b, c) in enumerate(x):
-            hgt, rng = _height_range(a, b, c)
-            out[i] = self.inverse(m, hgt, rng, c)
+        hr = np.array([_height_range(a, b, c) for _, a, b, c in x]).reshape(len(x), 2)
+        for m in np.unique(x[:, 0]):
+            sel = np.flatnonzero(x[:, 0] == m)
+            for part in np.array_split(sel, max(1, len(sel) // 256)):
+                out[part] = self._inverse_many(float(m), hr[part, 0], hr[part, 1], x[part, 3])
         return out
 
     def as_dict(self) -> dict:
