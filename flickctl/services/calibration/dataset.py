@@ -160,7 +160,7 @@ def flight_table(profile, flights: FlightData) -> np.ndarray:
 def drag_area_factors(profile, flights: FlightData) -> np.ndarray:
     """Each flight's measured drag as a share of its object's face + side area: φ = k·m / (½·ρ·Cd·(face + side)),
     the attitude it flew in (2/π for an object tumbling evenly in the flight plane). NaN where unknown."""
-    from ...domain.ballistics import tumbling_drag
+    from ...domain.ballistics import AIR_DENSITY
 
     out = np.full(len(flights), np.nan)
     if flights.drag_k is None or flights.objects is None:
@@ -169,6 +169,8 @@ def drag_area_factors(profile, flights: FlightData) -> np.ndarray:
         o = profile.objects.get(name)
         if o is None or not math.isfinite(k) or o.drag_coefficient <= 0:
             continue
-        out[i] = k / tumbling_drag(m, o.drag_coefficient, o.face_area, o.footprint_length * o.thickness,
-                                   area_factor=1.0)
+        # ballistics.tumbling_drag's formula with area factor 1, written out in this order: the shipped model stores
+        # these factors, and tumbling_drag's order of operations differs in the last bit for 132 of 1,760 lab values,
+        # so the shipped model would no longer be what its dataset retrains to (tests/test_flick_key.py)
+        out[i] = k * m / (0.5 * AIR_DENSITY * o.drag_coefficient * (o.face_area + o.footprint_length * o.thickness))
     return out
