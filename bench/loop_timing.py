@@ -13,7 +13,9 @@ from the world's. Then the simulator's throw at each seed, for the outcome and t
 lockstep path: same outcome, landing within 2 cm). Goal (hardware issue): p99 jitter <= 0.5 ms and < 0.1 % missed.
 A throw the watchdog trips is reported as aborted with its reason, and each later throw as refused (the finger
 stays e-stopped on that connection, see :func:`timed_throws`); the figures cover the throws that ran.
-Usage: python bench/loop_timing.py [--throws N] [--arm-speed V]
+Usage: python bench/loop_timing.py [--throws N] [--arm-speed V] [--hardware FILE] [--[no-]realtime] [--[no-]pin]
+[--[no-]keep-awake]. The throws run with the hardware file's ``realtime:`` scheduling (policy, priority, spin, cpus,
+keep_awake: hardware/README.md); the flags override it for one run.
 
 ``--fake-ur N``: instead, N periods of the arm's loop alone through the *real* ur_rtde library against the fake UR
 controller (flickctl/hardware/emulated/fake_ur.py, its own process, 2 ms cycles), paced as on a cell by the
@@ -289,22 +291,28 @@ def fake_ur(n: int, nagle: bool = False, realtime: bool = False) -> None:
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__)
     ap.add_argument("--throws", type=int, default=3)
-    ap.add_argument("--pin", action="store_true", help="with --throws: the world's process on the last CPU, the "
-                    "rest of the cell (this process, the fake UR, the drives) on the others")
+    ap.add_argument("--hardware", default="hardware/cell.yaml", help="the hardware file (its realtime: block is the "
+                    "scheduling the throws run with; the flags below override it)")
+    ap.add_argument("--pin", action=argparse.BooleanOptionalAction, default=None, help="with --throws: override "
+                    "realtime.cpus: the world's process on the last CPU, the rest of the cell (its control threads, "
+                    "the fake UR, the drives) on the others; --no-pin: no CPU pinned")
+    ap.add_argument("--keep-awake", action=argparse.BooleanOptionalAction, default=None, help="with --throws: "
+                    "override realtime.keep_awake (a SCHED_IDLE poller on each pinned CPU)")
     ap.add_argument("--arm-speed", type=float, default=0.85, help="the throws' arm speed [m/s] (0.85: the "
                     "emulator's acceptance throw into bucket 1)")
     ap.add_argument("--fake-ur", type=int, default=0, metavar="N")
     ap.add_argument("--nagle", action="store_true", help="with --fake-ur: leave ur_rtde's sockets as it opens them "
                     "(Nagle's algorithm on, TCP_NODELAY not set: the figure before rt19)")
-    ap.add_argument("--realtime", action="store_true", help="with --fake-ur: also the bare loops and the arm's loop "
-                    "under hardware/cell.yaml's realtime scheduling, side by side in the same run; with --throws: the "
-                    "emulated cell's processes under it (the host's threads as on a cell, the fake UR above, the "
-                    "devices below)")
+    ap.add_argument("--realtime", action=argparse.BooleanOptionalAction, default=None, help="with --fake-ur: also "
+                    "the bare loops and the arm's loop under hardware/cell.yaml's realtime scheduling, side by side in "
+                    "the same run; with --throws: override realtime.policy (fifo: the host's threads as on a cell, "
+                    "the fake UR above, the devices below; --no-realtime: none)")
     args = ap.parse_args()
     if args.fake_ur:
-        fake_ur(args.fake_ur, nagle=args.nagle, realtime=args.realtime)
+        fake_ur(args.fake_ur, nagle=args.nagle, realtime=bool(args.realtime))
         return
-    emulated_throws(args.throws, args.arm_speed, fifo=args.realtime, pin=args.pin)
+    emulated_throws(args.throws, args.arm_speed, hardware=args.hardware, realtime=args.realtime, pin=args.pin,
+                    keep_awake=args.keep_awake)
 
 
 def _uptime() -> str:
@@ -339,46 +347,51 @@ def devices_line(f: dict, deadline_ms: float) -> str:
             f"host's socket refused: {f['frames_dropped']}" + drives_part)
 
 
-def _pin(cell) -> str:
-    """``--pin``: the world's process on the last CPU, everything else of the cell (this process and the threads it
-    starts from here on, the fake UR, the drives) on the others, so that the world's step, which takes a whole CPU
-    on this machine, never shares one with the host's loop. Every thread of each process (sched_setaffinity is per
-    thread)."""
+def with_overrides(hw, *, realtime: bool | None = None, pin: bool | None = None, keep_awake: bool | None = None):
+    """hardware/cell.yaml's ``realtime:`` block with the command line's overrides (None: as the file says):
+    ``realtime`` sets policy fifo / none; ``pin`` True puts the world's process on the last CPU and the host (its
+    control threads, the fake UR, the drives) on the others, False pins nothing; ``keep_awake`` the pollers."""
     import os
 
-    cpus = sorted(os.sched_getaffinity(0))
-    if len(cpus) < 2:
-        return "--pin: one CPU only, nothing pinned"
-    world, rest = {cpus[-1]}, set(cpus[:-1])
-
-    def pin(pid: int, to: set[int]) -> None:
-        for tid in os.listdir(f"/proc/{pid}/task"):
-            os.sched_setaffinity(int(tid), to)
-
-    pin(cell.devices.pid, world)
-    for child in open(f"/proc/{cell.devices.pid}/task/{cell.devices.pid}/children").read().split():
-        pin(int(child), rest)  # the drives
-    pin(cell.rtde.fake._proc.pid, rest)
-    os.sched_setaffinity(0, rest)  # this thread: the loop, and the ur_rtde and I/O threads its connect starts
-    return f"--pin: the world's process on CPU {cpus[-1]}, the host, the fake UR and the drives on {sorted(rest)}"
+    rt = hw.realtime
+    update: dict = {}
+    if realtime is not None:
+        update["policy"] = "fifo" if realtime else "none"
+    if pin is not None:
+        cpus = sorted(os.sched_getaffinity(0))
+        both = {"host": tuple(cpus[:-1]), "world": (cpus[-1],)} if pin and len(cpus) > 1 else {"host": None,
+                                                                                               "world": None}
+        update["cpus"] = rt.cpus.model_copy(update=both)
+    if keep_awake is not None:
+        update["keep_awake"] = keep_awake
+    return hw.model_copy(update={"realtime": rt.model_copy(update=update)}) if update else hw
 
 
-def emulated_throws(n: int, arm_speed: float, *, fifo: bool = False, pin: bool = False) -> None:
+def scheduling_line(hw) -> str:
+    rt = hw.realtime
+    cpus = rt.cpus
+
+    def where(c) -> str:
+        return "any CPU" if not c else f"CPU {','.join(map(str, c))}"
+    return (f"scheduling ({hw.source or 'hardware file'} realtime, with this run's overrides): policy {rt.policy}"
+            + (f" (host {rt.priority}, the fake UR and the drives {rt.priority + 5}, the world {rt.priority - 10})"
+               if rt.policy == "fifo" else "")
+            + f", spin {rt.spin * 1e3:g} ms; host, fake UR and drives on {where(cpus.host)}, the world on "
+            f"{where(cpus.world)}; keep_awake {rt.keep_awake}")
+
+
+def emulated_throws(n: int, arm_speed: float, *, hardware: str = "hardware/cell.yaml", realtime: bool | None = None,
+                    pin: bool | None = None, keep_awake: bool | None = None) -> None:
     """The default mode (see the module docstring)."""
     from flickctl.sim.plant import BulletPlant
 
     lp = load_profile("profiles/lab.yaml")
-    hw = load_hardware("hardware/cell.yaml")
+    hw = with_overrides(load_hardware(hardware), realtime=realtime, pin=pin, keep_awake=keep_awake)
     deadline_ms = hw.watchdog.deadline_factor * 2.0
     params = ThrowParams(math.radians(25), math.radians(-10), arm_speed)
     print(f"before: {_uptime()}")
-    cell = EmulatedCell(lp.profile, hw, noise=NoiseModel.default(), realtime=True, fifo=fifo)
-    if fifo:
-        print(f"hardware/cell.yaml realtime: policy {hw.realtime.policy}, priority {hw.realtime.priority}, spin "
-              f"{hw.realtime.spin * 1e3:g} ms: the host's control threads at it, the fake UR's cycle thread above, "
-              "the devices process below (flickctl/hardware/emulated/devices.py)")
-    if pin:
-        print(_pin(cell))
+    print(scheduling_line(hw))
+    cell = EmulatedCell(lp.profile, hw, noise=NoiseModel.default(), realtime=True)
     figures: list[dict] = []
     results: list = []
     details: list[str] = []
@@ -388,8 +401,9 @@ def emulated_throws(n: int, arm_speed: float, *, fifo: bool = False, pin: bool =
         a = np.asarray(backend.timing.periods) * 1e3
         where = (f"landed in {r.outcome.bucket or r.outcome.outcome} at x {r.outcome.landing_x_m:.3f} m; "
                  if r.outcome.landing_x_m is not None else "")
+        late = [f"{k} ({x:.1f})" for k, x in enumerate(a) if x > deadline_ms]
         host = (f"host loop p50 {np.percentile(a, 50):.3f} p99 {np.percentile(a, 99):.3f} max {a.max():.3f} ms"
-                if len(a) else "no host period")
+                + (f"; missed at period (ms): {', '.join(late[:12])}" if late else "") if len(a) else "no host period")
         details.append(f"  {where}{host}\n  {devices_line(figures[-1], deadline_ms)}")
 
     def out(line: str) -> None:

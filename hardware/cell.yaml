@@ -42,3 +42,8 @@ realtime:                      # the host's scheduling of the control threads (h
   policy: fifo                 # SCHED_FIFO for the loop and the arm's I/O thread, ur_rtde's receive threads one above; none: OS default
   priority: 80                 # 1-98 (ur_rtde's threads at 81)
   spin: 0.3 ms                 # the last 0.3 ms of each wait for the controller's next package busy-polled, not slept
+  cpus:                        # sched_setaffinity; omit a part (or the block) for any CPU
+    host: [0]                  # the control loop, the arm's I/O thread, ur_rtde's threads (emulated: + fake UR, drives)
+    world: [1]                 # emulated cell only: its world process (the pybullet plant); ignored on a real cell
+  keep_awake: true             # a SCHED_IDLE poller on each CPU above: a CPU never idles between periods (an idle vCPU
+                               # halts and its next 2 ms of work ran 1.5-1.8x slower: /work/notes/s8/rt20-figures.md)

@@ -197,16 +197,16 @@ def _bench():
 
 @pytest.mark.realtime
 def test_a_realtime_throw_lands_where_the_simulator_does(lp, hw):
-    """As ``bench/loop_timing.py --throws 1 --realtime --pin`` runs it (cell.yaml's FIFO scheduling, the world's
-    process on a CPU of its own): what met the goal and landed within 1 cm of the simulator at load 5.6-6.5."""
+    """As ``bench/loop_timing.py --throws 1`` runs it (cell.yaml's scheduling: FIFO, the world's process on a CPU
+    of its own, the CPUs kept awake): what met the goal and landed within 1 cm of the simulator at load 5.6-6.5."""
     from flickctl.sim.plant import BulletPlant
 
     with BulletPlant(lp.profile, noise=NoiseModel.default()) as plant:
         sim = throw_once(plant, lp, "disc24", PARAMS, 0).outcome
     affinity = os.sched_getaffinity(0)
-    cell = EmulatedCell(lp.profile, hw, noise=NoiseModel.default(), realtime=True, fifo=True)
+    cell = EmulatedCell(lp.profile, _bench().with_overrides(hw, realtime=True, pin=True, keep_awake=True),
+                        noise=NoiseModel.default(), realtime=True)
     try:
-        _bench()._pin(cell)
         backend = cell.make_backend()
         with backend:
             emu = throw_once(backend, lp, "disc24", PARAMS, 0).outcome

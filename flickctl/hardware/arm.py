@@ -63,7 +63,14 @@ from dataclasses import dataclass
 from typing import Any
 
 from flickctl.errors import BackendError
-from flickctl.hardware.realtime import SchedulingResult, restore_thread, set_thread_fifo, thread_ids
+from flickctl.hardware.realtime import (
+    KeepAwake,
+    SchedulingResult,
+    pin_thread,
+    restore_thread,
+    set_thread_fifo,
+    thread_ids,
+)
 
 __all__ = [
     "Arm",
@@ -332,6 +339,8 @@ class URArm(Arm):
         tcp_nodelay: bool = True,
         rt_priority: int | None = None,
         spin_s: float = 0.0,
+        cpus: Sequence[int] | None = None,
+        keep_awake: bool = False,
     ):
         if not (isinstance(frequency, (int, float)) and math.isfinite(frequency) and frequency > 0):
             raise BackendError(f"must be a positive number of Hz, got {frequency!r}", field="frequency")
@@ -372,8 +381,15 @@ class URArm(Arm):
         self.spin_s = float(spin_s)  # the end of each wait for the next package busy-polled (with the I/O thread)
         if not (math.isfinite(self.spin_s) and 0.0 <= self.spin_s < self.period_s):
             raise BackendError(f"must be in [0, the period {self.period_s:g} s), got {spin_s!r}", field="spin")
+        # hardware/cell.yaml realtime.cpus.host: the loop thread, the I/O thread and ur_rtde's threads on these CPUs
+        # (None: any); keep_awake: a SCHED_IDLE poller on each while connected (realtime.KeepAwake)
+        self.cpus: frozenset[int] | None = frozenset(cpus) if cpus else None
+        self.keep_awake = bool(keep_awake) and self.cpus is not None
+        self._awake: KeepAwake | None = None
+        self.affinity: dict[str, str] = {}  # what pin_thread did, per thread (hardware check)
         self.scheduling: dict[str, SchedulingResult] = {}  # what set_thread_fifo did, per thread (hardware check)
         self._loop_sched: tuple[int, SchedulingResult] | None = None  # the loop thread's id and its result
+        self._loop_affinity: set[int] | None = None  # the loop thread's CPUs before it was pinned (given back)
         self.tcp_nodelay = bool(tcp_nodelay)  # False: leave ur_rtde's sockets as it opens them (a bench's "before")
         self.nodelay: tuple[int, int] = (0, 0)  # sockets to the arm found by the last check, how many it set in all
         self._peers: set[str] = set()  # the addresses ur_rtde's sockets lead to (connect)
@@ -417,7 +433,7 @@ class URArm(Arm):
         if self.connected:
             return
         control_factory, receive_factory = self._factories()
-        threads_before = thread_ids() if self.rt_priority is not None else set()
+        threads_before = thread_ids() if self.rt_priority is not None or self.cpus else set()
         sockets_before = tcp_socket_fds() if self.tcp_nodelay else set()
         try:
             try:
@@ -434,12 +450,16 @@ class URArm(Arm):
             self._peers = _host_addresses(self.host) | (tcp_peers(tcp_socket_fds() - sockets_before)
                                                         if self.tcp_nodelay else set())
             self._nodelay()
-            if self.rt_priority is not None:
-                # the threads ur_rtde's constructors started (its receive threads) one above the loop: a loop polling
-                # for the next package never holds off the thread that delivers it (see flickctl/hardware/realtime)
-                for tid in sorted(thread_ids() - threads_before):
+            for tid in sorted(thread_ids() - threads_before):
+                if self.cpus:
+                    self.affinity[f"ur_rtde thread {tid}"] = pin_thread(self.cpus, tid)
+                if self.rt_priority is not None:
+                    # the threads ur_rtde's constructors started (its receive threads) one above the loop: a loop
+                    # polling for the next package never holds off the thread that delivers it (realtime.py)
                     self.scheduling[f"ur_rtde thread {tid}"] = set_thread_fifo(
                         min(self.rt_priority + 1, 98), f"ur_rtde thread {tid}", tid=tid)
+            if self.keep_awake and self._awake is None:
+                self._awake = KeepAwake(self.cpus)
             # no watchdog yet: it is armed per throw (prepare()), so idle time after connect cannot trip it
             if self.io_thread:
                 self._io = _ControlIO(self, self.hold_decel_mps2)
@@ -466,6 +486,9 @@ class URArm(Arm):
 
     def _release(self, *, stop_script: bool) -> list[BackendError]:
         errors: list[BackendError] = []
+        if self._awake is not None:
+            self._awake.close()
+            self._awake = None
         if self._io is not None:
             io, self._io = self._io, None
             if not io.close(timeout_s=IO_CLOSE_TIMEOUT_S):
@@ -532,6 +555,9 @@ class URArm(Arm):
         if self._loop_sched is not None and self._loop_sched[0] == threading.get_ident():
             restore_thread(self._loop_sched[1])
             self._loop_sched = None
+            previous, self._loop_affinity = self._loop_affinity, None
+            if previous is not None:
+                pin_thread(previous)
 
     @property
     def connected(self) -> bool:
@@ -753,8 +779,15 @@ class URArm(Arm):
         back its scheduling at disconnect (when that thread disconnects)."""
         import threading
 
-        if self.rt_priority is None or (self._loop_sched is not None
-                                        and self._loop_sched[0] == threading.get_ident()):
+        if (self.rt_priority is None and not self.cpus) or (self._loop_sched is not None
+                                                             and self._loop_sched[0] == threading.get_ident()):
+            return
+        if self.cpus:
+            previous = os.sched_getaffinity(0) if hasattr(os, "sched_getaffinity") else None
+            self.affinity["control loop thread"] = pin_thread(self.cpus)
+            self._loop_affinity = previous
+        if self.rt_priority is None:
+            self._loop_sched = (threading.get_ident(), SchedulingResult(False, "control loop thread", "OS default"))
             return
         result = set_thread_fifo(self.rt_priority, "control loop thread")
         self.scheduling["control loop thread"] = result
@@ -974,6 +1007,8 @@ class _ControlIO:
 
     def _run(self) -> None:
         period = self.arm.period_s
+        if self.arm.cpus:
+            self.arm.affinity["arm I/O thread"] = pin_thread(self.arm.cpus)
         if self.arm.rt_priority is not None:  # as the loop: a command posted is sent at once (realtime.py)
             result = set_thread_fifo(self.arm.rt_priority, "arm I/O thread")
             self.arm.scheduling["arm I/O thread"] = result

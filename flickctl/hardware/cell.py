@@ -77,11 +77,16 @@ def open_backend(profile: Profile, hw: HardwareConfig, *, emulate: bool = False,
             return can.Bus(interface="socketcan", channel=hw.can.channel)
         return can.Bus(interface=hw.can.interface, channel=hw.can.channel, bitrate=hw.can.bitrate)
 
+    from .realtime import check_scheduling
+
     a = hw.arm
     rt = hw.realtime
+    check_scheduling(hw)  # a CPU this host lacks, or fifo without the privilege: refused before anything connects
+    # on a cell only the host's part of the scheduling applies (the world's CPUs are the emulated cell's)
     arm = URArm(a.host, frequency=a.frequency, x_axis=a.x_axis, x_origin=a.x_origin,
                 watchdog_min_frequency=a.watchdog_frequency, hold_decel_mps2=profile.arm.max_acceleration,
-                rt_priority=rt.priority if rt.policy == "fifo" else None, spin_s=rt.spin)
+                rt_priority=rt.priority if rt.policy == "fifo" else None, spin_s=rt.spin, cpus=rt.cpus.host,
+                keep_awake=rt.keep_awake)
     sensor = IRSensor(hw.sensor.port, baudrate=hw.sensor.baudrate, stale_after_s=hw.sensor.stale_after)
     return HardwareBackend(profile, hw, bus_factory=bus_factory, arm=arm, sensor=sensor)
 

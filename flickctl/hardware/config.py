@@ -6,7 +6,7 @@ import math
 from pathlib import Path
 from typing import Annotated, Literal
 
-from pydantic import BaseModel, ConfigDict, Field, model_validator
+from pydantic import BaseModel, ConfigDict, Field, PrivateAttr, model_validator
 
 from ..domain.profile import validate_file
 from ..domain.units import Angle, AngularSpeed, Damping, Frequency, Length, Stiffness, Time, Torque, within
@@ -115,11 +115,33 @@ class Watchdog(_Model):
     max_missed_deadlines: Annotated[int, Field(ge=0)] = Field(5, description="Misses per throw before a stop.")
 
 
+_CpuSet = Annotated[tuple[Annotated[int, Field(ge=0, le=4095)], ...], Field(min_length=1)]
+
+
+class CpuAffinity(_Model):
+    host: _CpuSet | None = Field(
+        None, description="CPUs the host's control threads run on (the control loop, the arm's I/O thread, ur_rtde's "
+        "receive threads; sched_setaffinity). On a cell: CPUs kept free of other work (isolcpus). None: any CPU.")
+    world: _CpuSet | None = Field(
+        None, description="Emulated cell only: CPUs of its world process (the pybullet plant, whose step needs up to a "
+        "whole CPU); its drives process and the fake UR controller run on the host's CPUs. A real cell has no such "
+        "process: ignored there. None: any CPU.")
+
+    @model_validator(mode="after")
+    def _apart(self) -> CpuAffinity:
+        if self.host and self.world and set(self.host) & set(self.world):
+            raise ValueError(f"host {list(self.host)} and world {list(self.world)} share CPU(s) "
+                             f"{sorted(set(self.host) & set(self.world))}: the world's step would take them from the "
+                             "host's loop (the reason to pin at all)")
+        return self
+
+
 class RealtimeConfig(_Model):
     policy: Literal["fifo", "none"] = Field(
         "none", description="fifo: the control loop and the arm's I/O thread under SCHED_FIFO at `priority`, "
         "ur_rtde's receive threads one above (flickctl/hardware/realtime.py); none: the OS's default scheduling. "
-        "Where the host does not permit it, the cell runs with the default and `hardware check` warns.")
+        "A cell opened from a hardware file asking fifo on a host that does not permit it is refused (set none to "
+        "run on the OS's default).")
     priority: Annotated[int, Field(ge=1, le=98)] = Field(
         80, description="SCHED_FIFO priority of the loop and the I/O thread (1-98: ur_rtde's threads take one "
         "more; 99 is left to the kernel's own threads).")
@@ -127,6 +149,13 @@ class RealtimeConfig(_Model):
         "time", hi=0.001, unit="ms", why="half a 2 ms period: a longer spin costs a real-time thread's CPU for "
         "nothing, since the next package is due one period after the last")] = Field(
         0.0, description="The end of each wait for the controller's next package busy-polled instead of slept [s].")
+    cpus: CpuAffinity = Field(default_factory=CpuAffinity, description="Which CPUs run what (sched_setaffinity).")
+    keep_awake: bool = Field(
+        False, description="Keep the CPUs of `cpus` from going idle between two periods: a poller at the lowest "
+        "priority (SCHED_IDLE) on each, which takes only the time nothing else wants. On a virtual machine an idle "
+        "CPU halts (an exit to the hypervisor) and comes back slow: a 2 ms cycle's work took 1.5-1.8 x as long after "
+        "a halt (/work/notes/s8/rt20-figures.md). On a cell's own hardware the same as the kernel's idle=poll on "
+        "those CPUs, for their C-states.")
 
 
 class HardwareConfig(_Model):
@@ -141,6 +170,12 @@ class HardwareConfig(_Model):
     watchdog: Watchdog = Field(default_factory=Watchdog, description="Faults that stop the cell.")
     realtime: RealtimeConfig = Field(default_factory=RealtimeConfig, description="The host's scheduling of the "
                                      "control threads.")
+    _source: str | None = PrivateAttr(default=None)  # the file it was read from (load_hardware), for error messages
+
+    @property
+    def source(self) -> str | None:
+        """The hardware file this was read from (None: built in code)."""
+        return self._source
 
     @model_validator(mode="after")
     def _distinct_nodes(self) -> HardwareConfig:
@@ -156,4 +191,6 @@ def load_hardware(path: str | Path | None = None) -> HardwareConfig:
         from ..errors import ProfileError
 
         raise ProfileError("a hardware file must be a YAML mapping", file=str(p))
-    return validate_file(HardwareConfig, plain(data), str(p))
+    hw = validate_file(HardwareConfig, plain(data), str(p))
+    hw._source = str(p)
+    return hw

@@ -25,10 +25,14 @@ to ordinary threads even if a real-time thread never blocks.
 from __future__ import annotations
 
 import os
+import subprocess
+import sys
 import threading
 from dataclasses import dataclass
+from typing import Any
 
-__all__ = ["SchedulingResult", "set_thread_fifo", "restore_thread", "current_policy", "thread_ids"]
+__all__ = ["SchedulingResult", "set_thread_fifo", "restore_thread", "current_policy", "thread_ids", "available_cpus",
+           "pin_thread", "fifo_refusal", "check_scheduling", "KeepAwake"]
 
 
 def thread_ids() -> set[int]:
@@ -90,3 +94,125 @@ def restore_thread(result: SchedulingResult) -> None:
         os.sched_setscheduler(0, policy, os.sched_param(prio))
     except OSError:
         pass
+
+
+def available_cpus() -> set[int]:
+    """The CPUs this process may run on (Linux: its affinity mask; elsewhere 0 .. cpu_count - 1)."""
+    if hasattr(os, "sched_getaffinity"):
+        return set(os.sched_getaffinity(0))
+    return set(range(os.cpu_count() or 1))
+
+
+def pin_thread(cpus: Any, tid: int = 0) -> str:
+    """Run the calling thread (or thread ``tid`` of this process) on ``cpus`` only (``sched_setaffinity`` on a
+    thread id acts on that thread; threads it starts later inherit it). Returns what was done, in words; never
+    raises (an OS without affinity, or a refusal, comes back as the reason)."""
+    if not cpus:
+        return "any CPU"
+    if not hasattr(os, "sched_setaffinity"):
+        return "any CPU (this OS has no sched_setaffinity)"
+    try:
+        os.sched_setaffinity(tid, set(cpus))
+    except OSError as e:
+        return f"any CPU (sched_setaffinity refused: {e.strerror or e})"
+    return f"CPU {','.join(map(str, sorted(cpus)))}"
+
+
+def fifo_refusal(priority: int) -> str | None:
+    """Why this process may not put a thread under SCHED_FIFO at ``priority`` (None: it may). Tried for real on a
+    throwaway thread (the privilege is CAP_SYS_NICE or an RLIMIT_RTPRIO at least ``priority``, and a container's
+    seccomp policy can refuse either way)."""
+    out: list[SchedulingResult] = []
+    t = threading.Thread(target=lambda: out.append(set_thread_fifo(priority, "privilege check")),
+                         name="flickctl-fifo-check", daemon=True)
+    t.start()
+    t.join()
+    return None if out and out[0].applied else (out[0].detail if out else "the check did not run")
+
+
+def check_scheduling(hw: Any, *, emulated: bool = False, highest_priority: int | None = None) -> None:
+    """Refuse, before anything connects, a hardware file's ``realtime`` block this host cannot give: a CPU of
+    ``cpus`` this process may not run on (field ``realtime.cpus.host`` / ``.world``; ``world`` counts on an emulated
+    cell only) or ``policy: fifo`` without the privilege (field ``realtime.policy``), each one
+    :class:`~flickctl.errors.FlickctlError` naming the file (exit 2). ``highest_priority``: the highest SCHED_FIFO
+    priority the cell will ask (default ``priority`` + 1, ur_rtde's receive threads)."""
+    from ..errors import FlickctlError
+
+    rt = hw.realtime
+    file = getattr(hw, "source", None) or "the hardware file"
+    have = available_cpus()
+    for part in ("host", "world") if emulated else ("host",):
+        cpus = getattr(rt.cpus, part)
+        missing = sorted(set(cpus or ()) - have)
+        if missing:
+            raise FlickctlError(f"CPU {', '.join(map(str, missing))} does not exist on this host or is not this "
+                                f"process's to use (it may run on CPUs {', '.join(map(str, sorted(have)))})",
+                                file=file, field=f"realtime.cpus.{part}")
+    if rt.policy == "fifo":
+        prio = min(highest_priority if highest_priority is not None else rt.priority + 1, 98)
+        why = fifo_refusal(prio)
+        if why is not None:
+            raise FlickctlError(f"policy fifo asks SCHED_FIFO up to priority {prio}, which this host refuses: {why}; "
+                                "grant it, or set realtime.policy: none to run on the OS's default scheduling",
+                                file=file, field="realtime.policy")
+
+
+_POLLER = """
+import os, select, sys
+os.sched_setaffinity(0, {%d})
+os.sched_setscheduler(0, os.SCHED_IDLE, os.sched_param(0))
+print("ok", flush=True)
+while not select.select([0], [], [], 0)[0]:  # the owner's pipe: readable (EOF) once it closed it or died
+    for _ in range(20000):  # about 0.5 ms between two looks
+        pass
+"""
+
+
+class KeepAwake:
+    """A poller at the lowest priority (``SCHED_IDLE``) pinned on each of ``cpus``: the CPU always has something
+    to run, so it never idles between two periods of the threads it is there for, which preempt the poller at once
+    (any other policy outranks SCHED_IDLE). Why (hardware/cell.yaml ``realtime.keep_awake``): an idle CPU of a
+    virtual machine halts, an exit to the hypervisor, and comes back slow. A process of its own per CPU (a thread
+    would hold the GIL); each exits when the pipe from its owner closes (:meth:`close`, or the owner died).
+    Linux only (SCHED_IDLE); elsewhere :attr:`detail` says so and nothing runs."""
+
+    def __init__(self, cpus: Any):
+        self.cpus = sorted(set(cpus or ()))
+        self._procs: list[subprocess.Popen] = []
+        if not hasattr(os, "SCHED_IDLE"):
+            self.detail = "not kept awake (no SCHED_IDLE on this OS)"
+            return
+        try:
+            for cpu in self.cpus:
+                p = subprocess.Popen([sys.executable, "-c", _POLLER % cpu], stdin=subprocess.PIPE,
+                                     stdout=subprocess.PIPE, start_new_session=True)
+                self._procs.append(p)
+            for p in self._procs:
+                if p.stdout is None or p.stdout.readline().strip() != b"ok":
+                    raise RuntimeError(f"a keep-awake poller failed to start (exit code {p.wait()})")
+        except BaseException:
+            self.close()
+            raise
+        self.detail = (f"CPU {','.join(map(str, self.cpus))} kept awake (a SCHED_IDLE poller on each)" if self.cpus
+                       else "no CPU to keep awake")
+
+    @property
+    def pids(self) -> list[int]:
+        return [p.pid for p in self._procs]
+
+    def close(self) -> None:
+        """Stop the pollers (idempotent)."""
+        procs, self._procs = self._procs, []
+        for p in procs:
+            for f in (p.stdin, p.stdout):
+                try:
+                    if f is not None:
+                        f.close()
+                except OSError:
+                    pass
+        for p in procs:
+            try:
+                p.wait(timeout=2.0)
+            except subprocess.TimeoutExpired:
+                p.kill()
+                p.wait()

@@ -267,6 +267,15 @@ class DevicesProcess:
             self._proc.wait()
 
 
+def _pin_process(pid: int, cpus) -> None:
+    """Every thread of process ``pid`` on ``cpus`` (sched_setaffinity is per thread; threads it starts later
+    inherit their starter's)."""
+    from flickctl.hardware.realtime import pin_thread
+
+    for tid in os.listdir(f"/proc/{pid}/task"):
+        pin_thread(cpus, int(tid))
+
+
 class _RemotePlant:
     """What the host knows of the devices process's plant: its settings (the backend records the fidelity). The
     plant itself is in the other process: anything else (a camera) is refused with the reason."""
@@ -312,12 +321,21 @@ class RealtimeCell(EmulatedCell):
     ``can_tx_error``, ``close()``; and :meth:`cycle_figures` (the devices' own cycles), ``devices`` (the process)."""
 
     def __init__(self, profile, hw, *, noise=None, settings=None, realtime: bool = True, faults=(),
-                 fifo: bool = False):
-        """``fifo``: run with the hardware file's real-time scheduling (``realtime:``, when its policy is fifo):
-        the host's control threads as on a cell (URArm's ``rt_priority`` and ``spin``), the fake UR's cycle thread
-        :data:`FAKE_PRIORITY_ABOVE` above them and the devices process :data:`DEVICES_PRIORITY_BELOW` below (see
-        there why). Off (the default): every process on the OS's default scheduling."""
+                 fifo: bool | None = None):
+        """The hardware file's scheduling (``realtime:``) as a cell's host would run it, plus the devices' part:
+
+        * ``policy: fifo`` (``fifo`` None: as the file says; False: the OS's default for every process): the host's
+          control threads as on a cell (URArm's ``rt_priority`` and ``spin``), the fake UR's cycle thread and the
+          drives :data:`FAKE_PRIORITY_ABOVE` above them, the world :data:`DEVICES_PRIORITY_BELOW` below (see there
+          why);
+        * ``cpus``: the host's control threads, the fake UR and the drives on ``cpus.host``, the world's process on
+          ``cpus.world`` (its step needs up to a whole CPU: sharing one with the host's loop made both miss);
+        * ``keep_awake``: a SCHED_IDLE poller on each of those CPUs (:class:`~flickctl.hardware.realtime.KeepAwake`).
+
+        Refused before anything starts (exit 2, naming the file and field): a CPU this host lacks, fifo without the
+        privilege (:func:`~flickctl.hardware.realtime.check_scheduling`)."""
         from flickctl.hardware.emulated.ur_link import URLink
+        from flickctl.hardware.realtime import KeepAwake, check_scheduling
         from flickctl.sim.plant import PlantSettings
 
         if faults:
@@ -327,13 +345,22 @@ class RealtimeCell(EmulatedCell):
                                field="faults")
         if not realtime:
             raise ValueError("RealtimeCell is the real-time emulated cell: realtime must be True")
+        rt = hw.realtime
+        use_fifo = rt.policy == "fifo" and (fifo is None or bool(fifo))
+        if not use_fifo and rt.policy == "fifo":
+            hw = hw.model_copy(update={"realtime": rt.model_copy(update={"policy": "none"})})
+            rt = hw.realtime
+        check_scheduling(hw, emulated=True, highest_priority=rt.priority + FAKE_PRIORITY_ABOVE)
         self.profile = profile
         self.hw = hw
         self.realtime = True
         self.faults = ()
-        rt = hw.realtime
-        self.rt_priority: int | None = rt.priority if fifo and rt.policy == "fifo" else None
+        self.rt_priority: int | None = rt.priority if use_fifo else None
         self.spin_s = rt.spin if self.rt_priority is not None else 0.0
+        self.host_cpus = rt.cpus.host
+        self.world_cpus = rt.cpus.world
+        self.keep_awake = rt.keep_awake
+        self.world_awake: KeepAwake | None = None
         self.frozen = False
         self._wall0 = time.perf_counter()
         self.plant = _RemotePlant(settings or PlantSettings())  # type: ignore[assignment]
@@ -360,12 +387,16 @@ class RealtimeCell(EmulatedCell):
             self.rtde = URLink(axis=hw.arm.x_axis, origin=hw.arm.x_origin, external_tcp=True, lockstep=False,
                                plant_link=link_fake, rt_priority=above)
             s = profile.finger.sensor
+            if self.host_cpus:
+                _pin_process(self.rtde.fake.pid, self.host_cpus)  # its threads started later inherit it
             init = {"profile": profile, "hw": hw, "noise": noise, "settings": self.plant.settings,
                     "window": (s.window_min, s.window_max),
                     "rt_priority": None if p is None else max(p - DEVICES_PRIORITY_BELOW, 1),
-                    "drives_rt_priority": above}
+                    "drives_rt_priority": above, "cpus": self.world_cpus, "drives_cpus": self.host_cpus}
             self.devices = DevicesProcess(init, ctrl=ctrl_host,
                                           child_fds=(ctrl_child.fileno(), can_child.fileno(), link_dev.fileno()))
+            if self.keep_awake and self.world_cpus:
+                self.world_awake = KeepAwake(self.world_cpus)
         except BaseException:
             self._close_parts()
             for p in pairs:
@@ -425,6 +456,9 @@ class RealtimeCell(EmulatedCell):
             self.frozen = False
 
     def _close_parts(self) -> None:
+        if self.world_awake is not None:
+            self.world_awake.close()
+            self.world_awake = None
         if self.devices is not None:
             self.devices.close()
         if self.rtde is not None:
@@ -647,9 +681,12 @@ class _DevicesWorld:
 
         from flickctl.sim.plant import BulletPlant
 
+        from flickctl.hardware.realtime import pin_thread
+
         self.profile = init["profile"]
         self.hw = init["hw"]
         self.rt_priority = init.get("rt_priority")
+        self.affinity = pin_thread(init.get("cpus"))  # before any thread or child: the drives pin themselves
         self.scheduling = "OS default"
         self.link = link
         self.shared = _Shared.create()
@@ -665,7 +702,7 @@ class _DevicesWorld:
         self._drives_conn = Connection(mine.detach())
         try:
             self._drives_conn.send({"hw": self.hw, "window": init["window"],
-                                    "rt_priority": init.get("drives_rt_priority")})
+                                    "rt_priority": init.get("drives_rt_priority"), "cpus": init.get("drives_cpus")})
             if not self._drives_conn.poll(START_TIMEOUT_S):
                 raise RuntimeError("the drives process did not start")
             status, info = self._drives_conn.recv()
@@ -844,6 +881,7 @@ class _DevicesWorld:
             from flickctl.hardware.realtime import set_thread_fifo
 
             self.scheduling = set_thread_fifo(p, "devices process").detail
+        self.scheduling += f", {self.affinity}"
         control = threading.Thread(target=self._control_loop, args=(conn,), name="devices-control", daemon=True)
         control.start()
         try:
@@ -886,11 +924,12 @@ def _drives_main(argv: list[str]) -> int:
         init = conn.recv()
     except EOFError:
         return 0
+    from flickctl.hardware.realtime import pin_thread, set_thread_fifo
+
     scheduling = "OS default"
     if init.get("rt_priority") is not None:
-        from flickctl.hardware.realtime import set_thread_fifo
-
         scheduling = set_thread_fifo(init["rt_priority"], "drives process").detail
+    scheduling += f", {pin_thread(init.get('cpus'))}"
     drives = _Drives(init["hw"], init["window"], socket.socket(fileno=can_fd), _Shared(mem_fd))
     try:
         conn.send(("ok", {"sensor_port": drives.sensor.port, "scheduling": scheduling}))

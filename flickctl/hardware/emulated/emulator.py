@@ -501,7 +501,8 @@ def _drivers_on(cell, world):
                            kick_after_periods=math.inf if virtual else None,  # lockstep: a command every cycle
                            control_factory=cell.rtde.control_factory, receive_factory=cell.rtde.receive_factory,
                            # a real-time cell asked for the hardware file's real-time scheduling (.devices)
-                           rt_priority=getattr(cell, "rt_priority", None), spin_s=getattr(cell, "spin_s", 0.0))
+                           rt_priority=getattr(cell, "rt_priority", None), spin_s=getattr(cell, "spin_s", 0.0),
+                           cpus=getattr(cell, "host_cpus", None), keep_awake=getattr(cell, "keep_awake", False))
     arm.cell = cell
     sensor = IRSensor(cell.sensor.port, baudrate=cell.hw.sensor.baudrate, stale_after_s=cell.hw.sensor.stale_after,
                       clock=lambda: cell.now)

@@ -968,6 +968,11 @@ class FakeURProcess:
         status, self.host = json.loads(line)
         self._lock = threading.Lock()
 
+    @property
+    def pid(self) -> int:
+        """The child process's id."""
+        return int(self._proc.pid)
+
     def _request(self, op: str, name: str, *args):
         with self._lock:
             self._proc.stdin.write(self._json.dumps([op, name, list(args)]) + "\n")
