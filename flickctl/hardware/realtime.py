@@ -32,7 +32,7 @@ from dataclasses import dataclass
 from typing import Any
 
 __all__ = ["SchedulingResult", "set_thread_fifo", "restore_thread", "current_policy", "thread_ids", "available_cpus",
-           "pin_thread", "fifo_refusal", "check_scheduling", "KeepAwake"]
+           "pin_thread", "pin_process", "fifo_refusal", "check_scheduling", "KeepAwake"]
 
 
 def thread_ids() -> set[int]:
@@ -116,6 +116,20 @@ def pin_thread(cpus: Any, tid: int = 0) -> str:
     except OSError as e:
         return f"any CPU (sched_setaffinity refused: {e.strerror or e})"
     return f"CPU {','.join(map(str, sorted(cpus)))}"
+
+
+def pin_process(cpus: Any, pid: int | None = None) -> str:
+    """Every thread of process ``pid`` (default this one) on ``cpus`` (sched_setaffinity is per thread, and a
+    library may have started threads at import: a BLAS pool); threads started later inherit their starter's.
+    Returns what was done, in words, as :func:`pin_thread`."""
+    if not cpus:
+        return "any CPU"
+    try:
+        tids = [int(t) for t in os.listdir(f"/proc/{pid or os.getpid()}/task")]
+    except OSError:
+        tids = [pid or 0]
+    results = {pin_thread(cpus, tid) for tid in tids}
+    return results.pop() if len(results) == 1 else "; ".join(sorted(results))
 
 
 def fifo_refusal(priority: int) -> str | None:

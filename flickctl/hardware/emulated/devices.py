@@ -267,15 +267,6 @@ class DevicesProcess:
             self._proc.wait()
 
 
-def _pin_process(pid: int, cpus) -> None:
-    """Every thread of process ``pid`` on ``cpus`` (sched_setaffinity is per thread; threads it starts later
-    inherit their starter's)."""
-    from flickctl.hardware.realtime import pin_thread
-
-    for tid in os.listdir(f"/proc/{pid}/task"):
-        pin_thread(cpus, int(tid))
-
-
 class _RemotePlant:
     """What the host knows of the devices process's plant: its settings (the backend records the fidelity). The
     plant itself is in the other process: anything else (a camera) is refused with the reason."""
@@ -335,7 +326,7 @@ class RealtimeCell(EmulatedCell):
         Refused before anything starts (exit 2, naming the file and field): a CPU this host lacks, fifo without the
         privilege (:func:`~flickctl.hardware.realtime.check_scheduling`)."""
         from flickctl.hardware.emulated.ur_link import URLink
-        from flickctl.hardware.realtime import KeepAwake, check_scheduling
+        from flickctl.hardware.realtime import KeepAwake, check_scheduling, pin_process
         from flickctl.sim.plant import PlantSettings
 
         if faults:
@@ -388,7 +379,7 @@ class RealtimeCell(EmulatedCell):
                                plant_link=link_fake, rt_priority=above)
             s = profile.finger.sensor
             if self.host_cpus:
-                _pin_process(self.rtde.fake.pid, self.host_cpus)  # its threads started later inherit it
+                pin_process(self.host_cpus, self.rtde.fake.pid)  # its threads started later inherit it
             init = {"profile": profile, "hw": hw, "noise": noise, "settings": self.plant.settings,
                     "window": (s.window_min, s.window_max),
                     "rt_priority": None if p is None else max(p - DEVICES_PRIORITY_BELOW, 1),
@@ -681,12 +672,12 @@ class _DevicesWorld:
 
         from flickctl.sim.plant import BulletPlant
 
-        from flickctl.hardware.realtime import pin_thread
+        from flickctl.hardware.realtime import pin_process
 
         self.profile = init["profile"]
         self.hw = init["hw"]
         self.rt_priority = init.get("rt_priority")
-        self.affinity = pin_thread(init.get("cpus"))  # before any thread or child: the drives pin themselves
+        self.affinity = pin_process(init.get("cpus"))  # before its own threads and child (the drives pin themselves)
         self.scheduling = "OS default"
         self.link = link
         self.shared = _Shared.create()
@@ -924,12 +915,12 @@ def _drives_main(argv: list[str]) -> int:
         init = conn.recv()
     except EOFError:
         return 0
-    from flickctl.hardware.realtime import pin_thread, set_thread_fifo
+    from flickctl.hardware.realtime import pin_process, set_thread_fifo
 
     scheduling = "OS default"
     if init.get("rt_priority") is not None:
         scheduling = set_thread_fifo(init["rt_priority"], "drives process").detail
-    scheduling += f", {pin_thread(init.get('cpus'))}"
+    scheduling += f", {pin_process(init.get('cpus'))}"
     drives = _Drives(init["hw"], init["window"], socket.socket(fileno=can_fd), _Shared(mem_fd))
     try:
         conn.send(("ok", {"sensor_port": drives.sensor.port, "scheduling": scheduling}))
