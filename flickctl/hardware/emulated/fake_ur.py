@@ -78,6 +78,9 @@ CYCLE_S = 0.002
 PROGRAM_STOP_DECEL_MPS2 = 10.0
 """How fast the TCP brakes when the program is stopped (watchdog, stop script). Assumption: ur_rtde's own default
 stop deceleration (``speedStop(a=10.0)``); a real controller uses its stop category's ramp."""
+FREE_RUN_END_WAIT_S = 1.0
+"""How long ending a lockstep free run waits at most for the script to read ur_rtde's clear (it comes within a cycle
+or two; a loaded machine delays ur_rtde's send and this process's cycles by tens of ms at most)."""
 RTDE_PORT, DASHBOARD_PORT, SCRIPT_PORTS = 30004, 29999, (30002, 30003)
 VERSION = (5, 11, 1, 108318)
 """URControl version the fake reports (major > 3: an e-Series, so ur_rtde runs at 500 Hz)."""
@@ -207,6 +210,9 @@ class FakeURController:
         self.external_tcp = bool(external_tcp)
         self.stalled = False
         self._free = 0  # free_run(True) minus free_run(False): > 0 lets a lockstep controller cycle on its own
+        self._until_clear = False  # the free run ends by itself at ur_rtde's clear (free_run)
+        self._seen_done = False
+        self._free_ended = threading.Event()
         self._lock = threading.RLock()
         self._cycle_lock = threading.Lock()  # one cycle at a time (the cycle thread or a lockstep step)
         self._in_cycle = False
@@ -344,12 +350,55 @@ class FakeURController:
     def set_stalled(self, stalled: bool) -> None:
         self.stalled = bool(stalled)
 
-    def free_run(self, on: bool) -> None:
+    def free_run(self, on: bool, until_clear: bool = False) -> None:
         """In lockstep: let the controller cycle on its own clock (``on``) while the host waits for it, or stop
         doing so (calls nest). Returns once no free cycle is under way (a cycle runs under the cycle lock), so that
-        the controller time read after it is the last free cycle's."""
+        the controller time read after it is the last free cycle's.
+
+        ``until_clear`` (with ``on``, for a call that sends a non-realtime command: ``setWatchdog``, ``speedStop``):
+        the free run ends by itself at the first cycle whose script has been "done" with the command (output int 2)
+        and has then read ur_rtde's clear (NO_CMD, written just before the call returns: the script is ready
+        again), or has stopped; the ``free_run(False)`` after the call then waits for that. So the controller runs
+        free exactly while the host waits inside the call, in controller time, whatever the host does after it
+        returns: free cycles the host no longer feeds would run a just-armed RTDE watchdog out (8 ms at 125 Hz)
+        while the host is merely slow (a 6 ms wall-clock tail after the call, once used here, ran past 8 ms under
+        load and stopped the program before the throw's first kick)."""
         with self._cycle_lock, self._lock:
-            self._free = max(0, self._free + (1 if on else -1))
+            if on:
+                self._free += 1
+                if until_clear and self._free == 1:
+                    self._until_clear, self._seen_done = True, False
+                    self._free_ended.clear()
+                return
+            if not self._until_clear:
+                self._free = max(0, self._free - 1)
+                return
+            if self._free > 1:
+                self._free -= 1
+                return
+            if not (self._seen_done or self._out_int0 == 2) or not self.program_running or self.frozen:
+                self._until_clear = False  # the command never got done (the call failed): no clear is coming
+                self._free = 0
+                return
+        if not self._free_ended.wait(FREE_RUN_END_WAIT_S):  # the clear did not come: end it here
+            with self._cycle_lock, self._lock:
+                if self._until_clear:
+                    self._until_clear = False
+                    self._free = 0
+
+    def _end_free_run_at_clear(self) -> None:
+        """After a free cycle (under the cycle lock): end a free run ``until_clear`` once its script has been done
+        with the command and is ready again (or stopped)."""
+        if not self._until_clear:
+            return
+        with self._lock:
+            if self._out_int0 == 2:
+                self._seen_done = True
+                return
+            if self._seen_done or not self.program_running:
+                self._until_clear = False
+                self._free = 0
+                self._free_ended.set()
 
     @property
     def commanded_speed(self) -> float:
@@ -399,6 +448,8 @@ class FakeURController:
                 read = time.perf_counter()
                 self._end()
                 self._cycle_walls.append((due, began, read, time.perf_counter(), self.time_s))
+                if self.lockstep:
+                    self._end_free_run_at_clear()
 
     def step(self) -> None:
         """One controller cycle (the cycle thread's; tests on virtual time may call it themselves)."""

@@ -35,9 +35,12 @@ __all__ = ["URLink"]
 WAITS_FOR_CONTROLLER = frozenset({"setWatchdog", "reuploadScript", "stopScript", "speedStop", "stopL", "disconnect",
                                   "reconnect"})
 """ur_rtde calls that block until the control script answers (a non-realtime command waits for "done")."""
+ENDS_WITH_CLEAR = frozenset({"setWatchdog", "speedStop", "stopL"})
+"""Of those, the non-realtime commands: the script signals "done", ur_rtde writes NO_CMD (its clear) and returns.
+In lockstep the controller runs free until its script has read that clear (FakeURController.free_run)."""
 FREE_RUN_TAIL_S = 0.006
-"""After such a call, the controller runs free 3 cycles more: ur_rtde writes NO_CMD just before the call returns,
-and the script must read it before the next lockstep cycle reads the first command of the loop."""
+"""After any other such call (the constructors, ``reuploadScript``, ``stopScript``, ``disconnect``), the controller
+runs free 3 cycles more (no watchdog is armed after them)."""
 RECEIVE_WAIT_S = 1.0
 """How long a lockstep cycle waits at most for ur_rtde's receive thread to take the cycle's data package (it returns
 as soon as it has; 50 ms was exceeded three periods running under a full test run on 2 loaded cores, and the
@@ -68,7 +71,7 @@ class _Interface:
             link.calls.append((name, *args))
             link._check_refused(name)
             if name in WAITS_FOR_CONTROLLER:
-                with link._free_running():
+                with link._free_running(until_clear=name in ENDS_WITH_CLEAR):
                     return attr(*args)
             result = attr(*args)
             if name in ONE_PACKAGE and result:
@@ -172,20 +175,25 @@ class URLink:
     # -- lockstep ------------------------------------------------------------------------------------------------
 
     class _Free:
-        def __init__(self, link: URLink):
+        def __init__(self, link: URLink, until_clear: bool):
             self.link = link
+            self.until_clear = until_clear
 
         def __enter__(self) -> None:
             link = self.link
             link._free += 1
             if link.lockstep and link._free == 1 and link.link_up:
-                link.fake.free_run(True)
+                link.fake.free_run(True, self.until_clear)
 
         def __exit__(self, *exc: object) -> None:
             link = self.link
             link._free -= 1
             if link.lockstep and link._free == 0 and link.link_up:
-                time.sleep(FREE_RUN_TAIL_S)
+                # ur_rtde writes NO_CMD just before a non-realtime command's call returns, and the script must read
+                # it before the next lockstep cycle reads the first command of the loop: the fake ended (or ends)
+                # that free run itself at the first cycle that has, in controller time (free_run's until_clear)
+                if not self.until_clear:
+                    time.sleep(FREE_RUN_TAIL_S)
                 link.fake.free_run(False)
                 link._inputs = None  # the free cycles took what was sent
                 link._sent = 0
@@ -194,8 +202,8 @@ class URLink:
                 link._running = bool(link.fake.program_running)  # the free cycles may have stopped it
                 link._wait_received(float(link.fake.time_s))
 
-    def _free_running(self) -> URLink._Free:
-        return URLink._Free(self)
+    def _free_running(self, until_clear: bool = False) -> URLink._Free:
+        return URLink._Free(self, until_clear)
 
     def cycle_begin(self) -> tuple[float, float]:
         """The controller's half of a period before the plant steps: it reads the command the host sent this period
