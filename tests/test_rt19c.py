@@ -306,7 +306,8 @@ def test_ctrl_c_mid_throw_stops_the_cell_and_closing_leaves_nothing_behind(lp, h
     cell = EmulatedCell(lp.profile, hw, noise=NoiseModel.default(), realtime=True)
     ours = _children(os.getpid()) - kids_before
     grandchildren = _children(cell.devices.pid)
-    assert cell.devices.pid in ours and len(ours) == 2  # the devices process and the fake UR
+    pollers = set(cell.world_awake.pids) if cell.world_awake is not None else set()  # cell.yaml keep_awake
+    assert cell.devices.pid in ours and ours - pollers == {cell.devices.pid, cell.rtde.fake.pid}
     assert len(grandchildren) == 1  # the drives process
     backend = cell.make_backend()
     backend.owns_world = True  # as open_backend hands it out: disconnect closes the cell

@@ -188,15 +188,21 @@ def test_a_keep_awake_poller_ends_when_its_owner_dies():
 def test_a_slow_host_after_set_watchdog_does_not_run_the_lockstep_watchdog_out(lp, hw, monkeypatch):
     """The flake: `kickWatchdog failed: returned False` in URArm.prepare at load ~8. In lockstep the controller ran
     free for a 6 ms wall-clock tail after setWatchdog returned, plus however long the host then took to end the free
-    run: past the watchdog's 8 ms under load, the program stopped before prepare's kick. The host here is slow
-    (30 ms) between the call's return and ending the free run, every time: the free run must end at ur_rtde's clear
-    by itself, in controller time."""
-    exit_ = ur_link.URLink._Free.__exit__
+    run: past the watchdog's 8 ms under load, the program stopped before prepare's kick; and it cycled on while the
+    host was slow to send the command or to answer "done" with its clear. The host here is slow (30 ms) after the
+    free run began and after the call returned, every time: the controller must cycle only while its script works
+    on the command, and end the free run at ur_rtde's clear by itself, in controller time."""
+    enter, exit_ = ur_link.URLink._Free.__enter__, ur_link.URLink._Free.__exit__
+
+    def slow_enter(self):
+        enter(self)
+        time.sleep(0.03)  # the host descheduled after the free run began, before ur_rtde sent the command
 
     def slow_exit(self, *exc):
         time.sleep(0.03)  # the host descheduled just after the call returned
         return exit_(self, *exc)
 
+    monkeypatch.setattr(ur_link.URLink._Free, "__enter__", slow_enter)
     monkeypatch.setattr(ur_link.URLink._Free, "__exit__", slow_exit)
     cell = EmulatedCell(lp.profile, hw, noise=NoiseModel.default())
     try:

@@ -386,6 +386,23 @@ class FakeURController:
                     self._until_clear = False
                     self._free = 0
 
+    def _host_turn(self) -> bool:
+        """In a free run ``until_clear``: whether the controller holds its time because it waits for the host (its
+        command has not arrived yet, or the script is done and ur_rtde's clear has not arrived yet). In lockstep the
+        host's own time costs no controller time, as in every lockstep period: the controller cycles only while its
+        script works on the command. (Cycling on through the host's reaction, a loaded machine's ur_rtde took over
+        8 ms to answer "done" with its clear, and the just-armed watchdog stopped the program.)"""
+        if not self._until_clear or not self.program_running:
+            return False
+        for c in list(self._clients):
+            self._poll_inputs(c)  # what the host has sent so far (the cycle would take the same)
+        cmd = int(self._in.get("input_int_register_0", NO_CMD))
+        if self._seen_done or self._out_int0 == 2:
+            return cmd != NO_CMD  # done: the next cycle is the one that reads the clear
+        if not self._executing and cmd == NO_CMD:
+            return True  # the command is not here yet
+        return False
+
     def _end_free_run_at_clear(self) -> None:
         """After a free cycle (under the cycle lock): end a free run ``until_clear`` once its script has been done
         with the command and is ready again (or stopped)."""
@@ -440,7 +457,7 @@ class FakeURController:
             with self._cycle_lock:
                 if self._in_cycle:  # between a lockstep cycle's two halves
                     continue
-                if self.lockstep and self._free == 0:
+                if self.lockstep and (self._free == 0 or self._host_turn()):
                     self._publish()  # controller time stands still, the link stays alive (ur_rtde reconnects
                     continue  # after a while without data)
                 began = time.perf_counter()
