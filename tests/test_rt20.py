@@ -210,6 +210,7 @@ def test_a_slow_host_after_set_watchdog_does_not_run_the_lockstep_watchdog_out(l
         with backend:
             setup, _ = throw_setup(lp.profile, "disc24", math.radians(25))
             for _ in range(3):
+                time.sleep(0.3)  # the I/O thread holds the arm (speedL(0), after 0.2 s): the last command
                 t0 = cell.rtde.fake.time_s
                 backend.reset(setup)  # prepare: setWatchdog, then the kick
                 assert not cell.rtde.fake.watchdog_tripped

@@ -399,8 +399,8 @@ class FakeURController:
         cmd = int(self._in.get("input_int_register_0", NO_CMD))
         if self._seen_done or self._out_int0 == 2:
             return cmd != NO_CMD  # done: the next cycle is the one that reads the clear
-        if not self._executing and cmd == NO_CMD:
-            return True  # the command is not here yet
+        if not self._executing and (cmd == NO_CMD or cmd in REALTIME_CMDS):
+            return True  # the command is not here yet (the register holds the last kick or speedL before it)
         return False
 
     def _end_free_run_at_clear(self) -> None:
