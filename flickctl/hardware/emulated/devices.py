@@ -670,9 +670,8 @@ class _DevicesWorld:
     def __init__(self, init: dict, can_sock: socket.socket, link: socket.socket):
         from multiprocessing.connection import Connection
 
-        from flickctl.sim.plant import BulletPlant
-
         from flickctl.hardware.realtime import pin_process
+        from flickctl.sim.plant import BulletPlant
 
         self.profile = init["profile"]
         self.hw = init["hw"]
