@@ -476,7 +476,7 @@ class _Shared:
     sequence lock (odd while it is written: the reader reads again), so neither side ever reads half a write."""
 
     STATE = struct.Struct("<Q8d")  # seq; has_state, pos x2, vel x2, torque x2, proximity (NaN: none)
-    AXES = struct.Struct("<Q8d")  # seq; per axis: closed loop, setpoint angle, kp, kd
+    AXES = struct.Struct("<Q6d")  # seq; closed loop and setpoint angle of axis 1, of axis 2; kp, kd (motor 1's)
     COUNTERS = struct.Struct("<QQQ")  # ticks logged (ring index), telemetry frames dropped, reset generation
     RING = 8192  # the drives' last 16 s of cycles
     SIZE = STATE.size + AXES.size + COUNTERS.size + RING * 8
@@ -562,13 +562,11 @@ class _Drives:
     world's process waited up to 6 ms for it, measured)."""
 
     def __init__(self, hw, window, can_sock: socket.socket, shared: _Shared):
-        from flickctl.hardware.emulated.emulator import EmulatedAxis
+        from flickctl.hardware.emulated.emulator import make_axes
         from flickctl.hardware.emulated.ir_sensor import EmulatedIRSensor
 
         self.hw = hw
-        self.axes = {m.node_id: EmulatedAxis(m) for m in hw.motors}
-        for ax in self.axes.values():
-            ax.watchdog_timeout_s = hw.watchdog.odrive_timeout
+        self.axes = make_axes(hw)
         self.sensor = EmulatedIRSensor(window=window)
         self.can = can_sock
         self.can.setblocking(False)
@@ -583,7 +581,7 @@ class _Drives:
         self.shared.close()
 
     def _drain(self) -> None:
-        from flickctl.hardware import odrive_can as oc
+        from flickctl.hardware.emulated.emulator import deliver_frame
 
         while True:
             try:
@@ -593,12 +591,7 @@ class _Drives:
             if not packet:
                 raise EOFError("the host closed the CAN socket")
             arb, flags, _, data = _unpack(packet)
-            if flags & 1:
-                continue  # cyclic telemetry is sent every cycle anyway
-            node, _ = oc.split_arbitration_id(arb)
-            axis = self.axes.get(node)
-            if axis is not None:
-                axis.handle(arb, data)
+            deliver_frame(self.axes, arb, data, remote=bool(flags & 1))
 
     def cycle(self) -> None:
         self._drain()
@@ -610,12 +603,10 @@ class _Drives:
         self._state = state
         for ax in self.axes.values():
             ax.tick(CYCLE_S)
-        values: list[float] = []
-        for m in self.hw.motors:
-            ax = self.axes[m.node_id]
-            kp, kd = ax.gains()
-            values += [1.0 if ax.closed_loop else 0.0, ax.setpoint_angle(), kp, kd]
-        self.shared.write_axes(tuple(values))
+        a1, a2 = (self.axes[m.node_id] for m in self.hw.motors)
+        kp, kd = a1.gains()  # the port sends both axes the same gains: the plant takes motor 1's (finger_command)
+        self.shared.write_axes((float(a1.closed_loop), a1.setpoint_angle(), float(a2.closed_loop),
+                                a2.setpoint_angle(), kp, kd))
         pos, vel, tau, prox = state
         for i, m in enumerate(self.hw.motors):
             for arb, data in self.axes[m.node_id].telemetry(pos[i], vel[i], tau[i]):
@@ -718,7 +709,7 @@ class _DevicesWorld:
         self._ticks_from = 0
         self._frames_from = 0
         self.step_s = self.link_s = 0.0  # the last cycle's plant step and round trip to the fake UR [s]
-        self._axes: tuple = (0.0,) * 8  # the drives' last commands (idle until they publish)
+        self._axes: tuple = (0.0,) * 6  # the drives' last commands (idle until they publish)
         self.cycles: collections.deque[tuple[float, ...]] = collections.deque(maxlen=CYCLE_LOG)
         self.failed: BaseException | None = None  # what stopped the control thread (the process then exits)
         self._stop = threading.Event()
@@ -833,16 +824,13 @@ class _DevicesWorld:
 
     def _step(self) -> None:
         from flickctl.domain.port import Command
+        from flickctl.hardware.emulated.emulator import finger_command
 
         axes = self.shared.read_axes()
         if axes is not None:  # None: the drives are mid-write; the last commands hold
             self._axes = axes
-        on1, sp1, kp, kd, on2, sp2, _, _ = self._axes
-        if on1 and on2:
-            setpoint = (sp1, sp2)
-        else:  # an idle axis gives no torque
-            kp, kd = 0.0, 0.0
-            setpoint = self.state.motor_pos
+        on1, sp1, on2, sp2, kp, kd = self._axes
+        setpoint, kp, kd = finger_command((bool(on1), bool(on2)), (sp1, sp2), (kp, kd), self.state.motor_pos)
         self.plant.send(Command(self.arm_speed, setpoint, kp, kd))
         t0 = time.perf_counter()
         state = self.plant.step()

@@ -167,6 +167,36 @@ class EmulatedAxis:
         ]
 
 
+def make_axes(hw: HardwareConfig) -> dict[int, EmulatedAxis]:
+    """The cell's two ODrive axes by node id, each drive's watchdog set as the hardware file says (enable_watchdog,
+    axis.config.watchdog_timeout = ``watchdog.odrive_timeout``)."""
+    axes = {m.node_id: EmulatedAxis(m) for m in hw.motors}
+    for ax in axes.values():
+        ax.watchdog_timeout_s = hw.watchdog.odrive_timeout
+    return axes
+
+
+def deliver_frame(axes: dict[int, EmulatedAxis], arb: int, data: bytes, *, remote: bool) -> None:
+    """A frame from the host to the axis it addresses (a remote request is ignored: the cyclic telemetry it asks
+    for goes out every period anyway; a node no axis has is not on the bus)."""
+    if remote:
+        return
+    node, _ = oc.split_arbitration_id(arb)
+    axis = axes.get(node)
+    if axis is not None:
+        axis.handle(arb, data)
+
+
+def finger_command(closed_loop: tuple[bool, bool], setpoints: tuple[float, float], gains: tuple[float, float],
+                   hold: tuple[float, float]) -> tuple[tuple[float, float], float, float]:
+    """What the finger's two axes make the plant's motors do: both in closed loop, their setpoints at motor 1's
+    gains (the port sends both axes the same); otherwise no torque (an idle axis gives none): zero gains at
+    ``hold`` (the motors' pose). Returns (setpoint, kp, kd)."""
+    if closed_loop[0] and closed_loop[1]:
+        return setpoints, gains[0], gains[1]
+    return hold, 0.0, 0.0
+
+
 class EmulatedCell(_TxSwitch):
     """The devices of a cell around one pybullet plant. ``make_backend()`` gives the real hardware backend on it.
     ``realtime=True`` gives a :class:`~flickctl.hardware.emulated.devices.RealtimeCell` (a subclass): the devices in
@@ -193,9 +223,7 @@ class EmulatedCell(_TxSwitch):
         self.channel = f"flickctl-emulator-{next(_channels)}"
         self._can = can
         self.device_bus = can.Bus(interface="virtual", channel=self.channel, receive_own_messages=False)
-        self.axes = {m.node_id: EmulatedAxis(m) for m in hw.motors}
-        for ax in self.axes.values():
-            ax.watchdog_timeout_s = hw.watchdog.odrive_timeout
+        self.axes = make_axes(hw)
         s = profile.finger.sensor
         self.sensor = EmulatedIRSensor(window=(s.window_min, s.window_max))
         try:
@@ -264,12 +292,7 @@ class EmulatedCell(_TxSwitch):
             msg = self.device_bus.recv(timeout=0.0)
             if msg is None:
                 return
-            if msg.is_remote_frame:
-                continue  # cyclic telemetry is sent every period anyway
-            node, _ = oc.split_arbitration_id(msg.arbitration_id)
-            axis = self.axes.get(node)
-            if axis is not None:
-                axis.handle(msg.arbitration_id, bytes(msg.data))
+            deliver_frame(self.axes, msg.arbitration_id, bytes(msg.data), remote=msg.is_remote_frame)
 
     def period(self) -> float:
         """One control period of the devices, after the host's period: the arm controller reads the host's command,
@@ -302,12 +325,8 @@ class EmulatedCell(_TxSwitch):
         for ax in self.axes.values():
             ax.tick(dt)
         m1, m2 = (self.axes[m.node_id] for m in self.hw.motors)
-        if m1.closed_loop and m2.closed_loop:
-            kp, kd = m1.gains()
-            setpoint = (m1.setpoint_angle(), m2.setpoint_angle())
-        else:  # an idle axis gives no torque
-            kp, kd = 0.0, 0.0
-            setpoint = self._state.motor_pos
+        setpoint, kp, kd = finger_command((m1.closed_loop, m2.closed_loop), (m1.setpoint_angle(), m2.setpoint_angle()),
+                                          m1.gains(), self._state.motor_pos)
         self.plant.send(Command(arm_speed, setpoint, kp, kd))
         self._state = self.plant.step()
         self._period += 1
