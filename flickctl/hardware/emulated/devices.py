@@ -477,7 +477,7 @@ class _Shared:
 
     STATE = struct.Struct("<Q8d")  # seq; has_state, pos x2, vel x2, torque x2, proximity (NaN: none)
     AXES = struct.Struct("<Q6d")  # seq; closed loop and setpoint angle of axis 1, of axis 2; kp, kd (motor 1's)
-    COUNTERS = struct.Struct("<QQQ")  # ticks logged (ring index), telemetry frames dropped, reset generation
+    COUNTERS = struct.Struct("<QQ")  # ticks logged (ring index), telemetry frames dropped
     RING = 8192  # the drives' last 16 s of cycles
     SIZE = STATE.size + AXES.size + COUNTERS.size + RING * 8
 
@@ -536,17 +536,17 @@ class _Shared:
     def read_axes(self) -> tuple | None:
         return self._read(self.AXES, self._axes_at)
 
-    def counters(self) -> tuple[int, int, int]:
+    def counters(self) -> tuple[int, int]:
         return self.COUNTERS.unpack_from(self.mem, self._counters_at)
 
-    def set_counters(self, ticks: int, dropped: int, generation: int) -> None:
-        self.COUNTERS.pack_into(self.mem, self._counters_at, ticks, dropped, generation)
+    def set_counters(self, ticks: int, dropped: int) -> None:
+        self.COUNTERS.pack_into(self.mem, self._counters_at, ticks, dropped)
 
     def log_tick(self, k: int, t: float) -> None:
         struct.pack_into("<d", self.mem, self._ring_at + 8 * (k % self.RING), t)
 
     def ticks(self, since: int) -> list[float]:
-        n, _, _ = self.counters()
+        n, _ = self.counters()
         first = max(since, n - self.RING)
         return [struct.unpack_from("<d", self.mem, self._ring_at + 8 * (k % self.RING))[0] for k in range(first, n)]
 
@@ -632,10 +632,9 @@ class _Drives:
             if time.perf_counter() - next_t > MAX_BEHIND_S:
                 next_t = time.perf_counter()
             self.cycle()
-            _, _, generation = self.shared.counters()
             self.shared.log_tick(self.ticks, time.perf_counter())
             self.ticks += 1
-            self.shared.set_counters(self.ticks, self.dropped, generation)
+            self.shared.set_counters(self.ticks, self.dropped)
 
 
 DRIVES_ENDED = 3
@@ -783,7 +782,7 @@ class _DevicesWorld:
 
     def op_figures(self) -> dict:
         c = list(self.cycles)
-        _, frames, _ = self.shared.counters()
+        _, frames = self.shared.counters()
         return {"due": [x[0] for x in c], "began": [x[1] for x in c], "ended": [x[2] for x in c],
                 "step": [x[3] for x in c], "link": [x[4] for x in c], "dropped": self.dropped_cycles,
                 "frames_dropped": frames - self._frames_from, "drives_at": self.shared.ticks(self._ticks_from),
@@ -802,7 +801,7 @@ class _DevicesWorld:
         self._link(state.tcp_x, state.tcp_v)
         self.state = state
         self.shared.write_state(state)
-        self._ticks_from, self._frames_from, _ = self.shared.counters()
+        self._ticks_from, self._frames_from = self.shared.counters()
         return {"tcp_x": float(state.tcp_x), "tcp_v": float(state.tcp_v)}
 
     def op_flight(self):
