@@ -280,8 +280,14 @@ class _RemotePlant:
                            field="--realtime")
 
 
-_FLIGHT_FIELDS = frozenset({"release_t", "landing_t", "landing_body", "landing_pos", "samples", "max_z",
-                            "last_finger_contact_t"})
+@functools.cache
+def _flight_fields() -> frozenset[str]:
+    """The fields of the plant's FlightRecord (what the host may read of the remote one)."""
+    import dataclasses
+
+    from flickctl.sim.plant import FlightRecord
+
+    return frozenset(f.name for f in dataclasses.fields(FlightRecord))
 
 
 class _RemoteFlight:
@@ -293,7 +299,7 @@ class _RemoteFlight:
         self._cell = cell
 
     def __getattr__(self, name: str):
-        if name in _FLIGHT_FIELDS:
+        if name in _flight_fields():
             return getattr(self._cell._flight_snapshot(), name)
         raise AttributeError(name)
 
@@ -440,11 +446,6 @@ class RealtimeCell(EmulatedCell):
         clock in every process), ``due`` (when each was due on the 2 ms clock), ``dropped`` (cycles skipped after
         falling behind), ``frames_dropped`` (telemetry frames the host's full socket refused)."""
         return self.devices.request("figures")
-
-    def unfreeze(self) -> None:
-        if self.frozen:
-            self.rtde.fake.unfreeze()
-            self.frozen = False
 
     def _close_parts(self) -> None:
         if self.world_awake is not None:
