@@ -35,7 +35,7 @@ from ..errors import BackendError
 from . import odrive_can as oc
 from .arm import ArmState
 from .config import HardwareConfig
-from .odrive import FingerMotors
+from .odrive import AxisTelemetry, FingerMotors
 
 logger = logging.getLogger(__name__)
 
@@ -271,9 +271,9 @@ class HardwareBackend(Backend):
         self.motors.reset_telemetry()
         try:
             self.arm.prepare()  # the arm's watchdog is armed for this throw only (idle time before it cannot trip it)
+            self._hold = None
+            self._clear_lapsed_watchdog()  # first: a clear forgets the readings, the pose is measured after it
             pose = self._measured_pose()
-            if self._clear_lapsed_watchdog():
-                pose = self._measured_pose()
             self._ramp_finger(pose, setup.start_motor_pos)
             if self.world is None:
                 self._move_to_start(setup)
@@ -321,21 +321,29 @@ class HardwareBackend(Backend):
         self._period += 1
         return state
 
-    def _measured_pose(self) -> tuple[float, float]:
-        """The motors' angles from their encoder frames (waiting up to the watchdog's encoder timeout)."""
+    def _await_telemetry(self, have: Callable[[AxisTelemetry], bool]) -> bool:
+        """Read the motors, one pre-throw period at a time, until ``have(telemetry)`` holds for both axes, at most
+        the watchdog's encoder timeout; True if it did."""
         assert self.motors is not None
-        self._hold = None
         wait = self.hw.watchdog.encoder_timeout_periods
         for k in range(wait + 1):
             self.motors.period = self._period
             self.motors.poll()
-            tel = [self.motors.telemetry[m.node_id] for m in self.hw.motors]
-            if tel[0].pos_rad is not None and tel[1].pos_rad is not None:
-                return (tel[0].pos_rad, tel[1].pos_rad)
+            if all(have(self.motors.telemetry[m.node_id]) for m in self.hw.motors):
+                return True
             if k < wait:
                 self._prethrow_period()
+        return False
+
+    def _measured_pose(self) -> tuple[float, float]:
+        """The motors' angles from their encoder frames (waiting up to the watchdog's encoder timeout)."""
+        assert self.motors is not None
+        if self._await_telemetry(lambda t: t.pos_rad is not None):
+            tel = [self.motors.telemetry[m.node_id] for m in self.hw.motors]
+            return (tel[0].pos_rad, tel[1].pos_rad)
         silent = ", ".join(f"node {m.node_id} ({m.name})" for m in self.hw.motors
                            if self.motors.telemetry[m.node_id].pos_rad is None)
+        wait = self.hw.watchdog.encoder_timeout_periods
         raise BackendError(f"no encoder frame from {silent} within {wait} periods: the finger's pose is unknown, so "
                            "it cannot be ramped to the throw's start", field="motors")
 
@@ -350,11 +358,7 @@ class HardwareBackend(Backend):
         Waits for a heartbeat of each axis (the encoder timeout's periods at most). True if it cleared one."""
         assert self.motors is not None
         tel = self.motors.telemetry
-        for k in range(self.hw.watchdog.encoder_timeout_periods + 1):
-            if all(tel[m.node_id].heartbeat_period is not None for m in self.hw.motors):
-                break
-            if k < self.hw.watchdog.encoder_timeout_periods:
-                self._prethrow_period()
+        self._await_telemetry(lambda t: t.heartbeat_period is not None)
         expired = int(oc.ODriveError.WATCHDOG_TIMER_EXPIRED)
         lapsed = [m for m in self.hw.motors if tel[m.node_id].axis_error == expired]
         for m in lapsed:
