@@ -339,8 +339,9 @@ class HardwareBackend(Backend):
         """The motors' angles from their encoder frames (waiting up to the watchdog's encoder timeout)."""
         assert self.motors is not None
         if self._await_telemetry(lambda t: t.pos_rad is not None):
-            tel = [self.motors.telemetry[m.node_id] for m in self.hw.motors]
-            return (tel[0].pos_rad, tel[1].pos_rad)
+            p1, p2 = (self.motors.telemetry[m.node_id].pos_rad for m in self.hw.motors)
+            assert p1 is not None and p2 is not None  # what was waited for
+            return (p1, p2)
         silent = ", ".join(f"node {m.node_id} ({m.name})" for m in self.hw.motors
                            if self.motors.telemetry[m.node_id].pos_rad is None)
         wait = self.hw.watchdog.encoder_timeout_periods
