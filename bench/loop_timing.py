@@ -411,8 +411,15 @@ def emulated_throws(n: int, arm_speed: float, *, hardware: str = "hardware/cell.
         if "refused" not in line and details:
             print(details.pop())
 
+    import time
+
+    t_begin = time.perf_counter()
     try:
         periods, missed, refused = timed_throws(cell, lp, n, params=params, results=results, out=out, after=after)
+        t_end = time.perf_counter()
+        # the fake UR's own cycles over the run (read after the backend disconnected: a 20,000-record parse holds
+        # the GIL ~30 ms, and an armed RTDE watchdog would trip meanwhile)
+        walls = [w for w in cell.rtde.fake.cycle_walls if t_begin <= w[1] <= t_end]
     finally:
         cell.close()
     print(f"after: {_uptime()}")
@@ -432,6 +439,14 @@ def emulated_throws(n: int, arm_speed: float, *, hardware: str = "hardware/cell.
         merged.update(scheduling=figures[-1]["scheduling"], dropped=sum(f["dropped"] for f in figures),
                       frames_dropped=sum(f["frames_dropped"] for f in figures))
         print("all throws' " + devices_line(merged, deadline_ms))
+        if len(walls) > 2:
+            w = np.asarray(walls)  # due, began, read, sent, time_s (FakeURController.cycle_walls)
+            sent = np.diff(w[:, 3])
+            print("the fake UR's own cycle over the run (packages sent to sent, between throws too): "
+                  + _line("", sent, deadline_ms).strip() + f"; its cycles woke past due p99 "
+                  f"{1e3 * np.percentile(w[:, 1] - w[:, 0], 99):.3f} ms; gaps > {deadline_ms:g} ms: "
+                  f"{int((sent * 1e3 > deadline_ms).sum())} (a host period waits for a package: each such gap in "
+                  "a throw is a missed period that is the fake's, not the host's)")
     else:
         print(f"\nno period measured: {refused} of {n} throws refused")
     print("\nthe simulator at the same seeds (the lockstep path's acceptance: same outcome, landing within 2 cm):")
