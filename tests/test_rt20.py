@@ -107,6 +107,14 @@ def test_fifo_without_the_privilege_is_refused_naming_the_policy(hw):
                           env={**os.environ, "PYTHONPATH": str(ROOT)}).returncode == 0
 
 
+def test_hardware_check_names_the_host_cpus_and_keep_awake():
+    from flickctl.api import hardware_check
+
+    rows = hardware_check(None, None, emulate=True)
+    row = next(r for r in rows if r["check"] == "real-time scheduling")
+    assert row["ok"] and "cpus.host [0]; those CPUs kept awake" in row["detail"], row
+
+
 def test_the_bench_flags_override_the_file(hw):
     bench = load_bench("loop_timing")
     off = bench.with_overrides(hw, realtime=False, pin=False, keep_awake=False)

@@ -108,20 +108,26 @@ def scheduling_row(hw: HardwareConfig, arm, *, emulated: bool = False) -> dict:
     default scheduling, and misses more periods: rt19-figures.md)."""
     rt = hw.realtime
     done = getattr(arm, "scheduling", {}) or {}
+    where = ""
+    if rt.cpus.host:  # realtime.cpus.host and keep_awake (on a real cell only the host's part applies)
+        pinned = getattr(arm, "affinity", {}) or {}
+        where = (f"; cpus.host {list(rt.cpus.host)}"
+                 + (f" ({', '.join(f'{k}: {v}' for k, v in pinned.items())})" if pinned and not emulated else "")
+                 + ("; those CPUs kept awake" if rt.keep_awake else ""))
     if rt.policy == "none":
         return {"check": "real-time scheduling", "ok": True, "detail": "the OS's default (hardware file realtime."
-                f"policy none); spin {rt.spin * 1e3:g} ms"}
+                f"policy none); spin {rt.spin * 1e3:g} ms{where}"}
     if emulated or not done:
         return {"check": "real-time scheduling", "ok": True, "detail": f"SCHED_FIFO {rt.priority} asked; "
-                + ("the emulated cell runs on the OS's default scheduling" if emulated
-                   else "not applied yet (the first throw's prepare applies it)")}
+                + ("the emulated cell runs on the OS's default scheduling (with --realtime, the file's)"
+                   if emulated else "not applied yet (the first throw's prepare applies it)") + where}
     refused = {k: v.detail for k, v in done.items() if not v.applied}
     parts = "; ".join(f"{k}: {v.detail}" for k, v in done.items())
     if refused:
         return {"check": "real-time scheduling", "ok": True, "warning": True,
                 "detail": f"WARNING: running with the OS's default scheduling for {', '.join(refused)}: "
-                f"{next(iter(refused.values()))}; spin {rt.spin * 1e3:g} ms"}
-    return {"check": "real-time scheduling", "ok": True, "detail": f"{parts}; spin {rt.spin * 1e3:g} ms"}
+                f"{next(iter(refused.values()))}; spin {rt.spin * 1e3:g} ms{where}"}
+    return {"check": "real-time scheduling", "ok": True, "detail": f"{parts}; spin {rt.spin * 1e3:g} ms{where}"}
 
 
 def preflight(backend, profile: Profile, periods: int = 50) -> list[dict]:
