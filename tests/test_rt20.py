@@ -178,6 +178,7 @@ def test_a_keep_awake_poller_ends_when_its_owner_dies():
             "from flickctl.hardware.realtime import KeepAwake\n"
             "k = KeepAwake([%d]); print(k.pids[0], flush=True); time.sleep(60)\n") % (str(ROOT), CPUS[0])
     owner = subprocess.Popen([sys.executable, "-c", code], stdout=subprocess.PIPE, text=True)
+    poller = None
     try:
         poller = int(owner.stdout.readline())
         assert _sched(poller) == os.SCHED_IDLE
@@ -189,6 +190,8 @@ def test_a_keep_awake_poller_ends_when_its_owner_dies():
         assert not os.path.exists(f"/proc/{poller}") or _zombie(poller)
     finally:
         owner.kill()
+        if poller is not None and os.path.exists(f"/proc/{poller}") and not _zombie(poller):
+            os.kill(poller, 9)  # the guard failed: leave no spinning poller behind
 
 
 # -- the lockstep free run after a non-realtime command ------------------------------------------------------------------
