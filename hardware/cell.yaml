@@ -45,5 +45,6 @@ realtime:                      # the host's scheduling of the control threads (h
   cpus:                        # sched_setaffinity; omit a part (or the block) for any CPU
     host: [0]                  # the control loop, the arm's I/O thread, ur_rtde's threads (emulated: + fake UR, drives)
     world: [1]                 # emulated cell only: its world process (the pybullet plant); ignored on a real cell
-  keep_awake: true             # a SCHED_IDLE poller on each CPU above: a CPU never idles between periods (an idle vCPU
-                               # halts and its next 2 ms of work ran 1.5-1.8x slower: /work/notes/s8/rt20-figures.md)
+  keep_awake: false            # true: a SCHED_IDLE poller on each CPU above, so a CPU never idles between periods. Off:
+                               # on this VM it helped one process alone but slowed the emulated world 2-5x with both
+                               # vCPUs polled (5 of 5 quiet runs aborted; off: 0.07-0.11 % missed; hardware/README.md)

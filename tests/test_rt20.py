@@ -50,9 +50,9 @@ def _hardware_file(tmp_path, **realtime_fields) -> Path:
 
 # -- the settings ---------------------------------------------------------------------------------------------------
 
-def test_the_shipped_file_pins_the_host_and_the_world_apart_and_keeps_them_awake(hw):
+def test_the_shipped_file_pins_the_host_and_the_world_apart_without_pollers(hw):
     rt = hw.realtime
-    assert rt.policy == "fifo" and rt.cpus.host == (0,) and rt.cpus.world == (1,) and rt.keep_awake
+    assert rt.policy == "fifo" and rt.cpus.host == (0,) and rt.cpus.world == (1,) and not rt.keep_awake
     assert hw.source.endswith("cell.yaml")
 
 
@@ -107,12 +107,18 @@ def test_fifo_without_the_privilege_is_refused_naming_the_policy(hw):
                           env={**os.environ, "PYTHONPATH": str(ROOT)}).returncode == 0
 
 
-def test_hardware_check_names_the_host_cpus_and_keep_awake():
+def test_hardware_check_names_the_host_cpus_and_keep_awake(tmp_path):
     from flickctl.api import hardware_check
 
-    rows = hardware_check(None, None, emulate=True)
-    row = next(r for r in rows if r["check"] == "real-time scheduling")
-    assert row["ok"] and "cpus.host [0]; those CPUs kept awake" in row["detail"], row
+    def detail(hardware):
+        rows = hardware_check(None, hardware, emulate=True)
+        row = next(r for r in rows if r["check"] == "real-time scheduling")
+        assert row["ok"], row
+        return row["detail"]
+
+    shipped = detail(None)  # hardware/cell.yaml: keep_awake off
+    assert "cpus.host [0]" in shipped and "kept awake" not in shipped, shipped
+    assert "cpus.host [0]; those CPUs kept awake" in detail(_hardware_file(tmp_path, keep_awake=True))
 
 
 def test_the_bench_flags_override_the_file(hw):
