@@ -355,23 +355,17 @@ def _report(results, S, args, wall) -> None:
         print("Table I H mean (worst) / R mean (worst) cm, all 7 rows; then rows 2-7 (row 1 judged by the reach "
               "sweep above).\n")
         by = {(r["n"], r["label"]): r for r in ch}
-        print("| own flicks | --init lab model | prior physics | prior none |")
-        print("|---|---|---|---|")
-        for n in sorted({r["n"] for r in ch}):
-            if n == 0:
-                print(f"| 0 (lab model as it is) | {_cell(_agg(by[(0, 'lab model as it is')]))} | | |")
-                continue
-            print(f"| {n} | " + " | ".join(_cell(_agg(by[(n, lb)])) if (n, lb) in by else ""
-                                            for lb in ("--init lab model", "prior physics", "prior none")) + " |")
-        print("\nRows 2-7 only:\n")
-        print("| own flicks | --init lab model | prior physics | prior none |")
-        print("|---|---|---|---|")
-        for n in sorted({r["n"] for r in ch}):
-            if n == 0:
-                print(f"| 0 (lab model as it is) | {_cell(_agg(by[(0, 'lab model as it is')], skip=(1,)))} | | |")
-                continue
-            print(f"| {n} | " + " | ".join(_cell(_agg(by[(n, lb)], skip=(1,))) if (n, lb) in by else ""
-                                            for lb in ("--init lab model", "prior physics", "prior none")) + " |")
+        for skip in ((), (1,)):  # all rows, then rows 2-7
+            if skip:
+                print("\nRows 2-7 only:\n")
+            print("| own flicks | --init lab model | prior physics | prior none |")
+            print("|---|---|---|---|")
+            for n in sorted({r["n"] for r in ch}):
+                if n == 0:
+                    print(f"| 0 (lab model as it is) | {_cell(_agg(by[(0, 'lab model as it is')], skip=skip))} | | |")
+                    continue
+                print(f"| {n} | " + " | ".join(_cell(_agg(by[(n, lb)], skip=skip)) if (n, lb) in by else ""
+                                                for lb in ("--init lab model", "prior physics", "prior none")) + " |")
         for r in sorted(ch, key=lambda r: r["n"]):
             c = r["info"].get("init_correction") if r.get("info") else None
             if c:
