@@ -179,12 +179,17 @@ def test_a_realtime_throw_runs_through_the_devices_process_and_ends(lp, hw):
         with backend:
             r = throw_once(backend, lp, "disc24", PARAMS, 0)
             figures = cell.cycle_figures()
+            fake_watchdog_stopped = cell.rtde.watchdog_tripped  # the fake's own record: no input for 1/f
     finally:
         cell.close()
     periods = len(backend.timing.periods)
     assert periods > 0 and len(figures["began"]) > 0 and len(figures["drives_at"]) > 0
     if r.outcome.outcome == "aborted":  # a loaded machine: only a timing trip, never a crash or a device error
-        assert any(w in r.outcome.abort_reason for w in TIMING_TRIPS), r.outcome.abort_reason
+        # the fake's RTDE watchdog stopping the program (the host's I/O thread silent for 8 ms of controller time)
+        # reaches the host as a failed speedL or, when the health check sees it first, as the script not running
+        # (CI, 18 Dec 06:45); the latter counts as a timing trip only with the fake's record of the watchdog stop
+        watchdog = fake_watchdog_stopped and "the control script is not running" in r.outcome.abort_reason
+        assert watchdog or any(w in r.outcome.abort_reason for w in TIMING_TRIPS), r.outcome.abort_reason
     else:  # the throw ran to its end: a measured outcome (where it lands depends on how the world kept up)
         assert r.outcome.outcome in ("in_bucket", "short", "long", "hit_bar", "no_launch", "scoop_failed",
                                      "dropped"), r.outcome
