@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import sys
 import time
+from pathlib import Path
 
 import pytest
 
@@ -27,3 +28,19 @@ def _no_arm_left_connected():
         if not alive or time.perf_counter() > deadline:
             break
         time.sleep(0.05)
+
+
+@pytest.fixture(scope="module")
+def lp():
+    """The lab's profile (profiles/lab.yaml), loaded once per module."""
+    from flickctl.domain.profile import load_profile
+
+    return load_profile(Path(__file__).resolve().parents[1] / "profiles" / "lab.yaml")
+
+
+@pytest.fixture(scope="module")
+def hw():
+    """The shipped hardware file (hardware/cell.yaml), loaded once per module."""
+    from flickctl.hardware.config import load_hardware
+
+    return load_hardware(Path(__file__).resolve().parents[1] / "hardware" / "cell.yaml")

@@ -10,9 +10,7 @@ import pytest
 import serial  # noqa: F401 - pyserial, a test dependency (the emulated IR sensor): missing, this module errors
 
 from flickctl.domain.port import CONTROL_PERIOD
-from flickctl.domain.profile import load_profile
 from flickctl.hardware import odrive_can as oc
-from flickctl.hardware.config import load_hardware
 from flickctl.hardware.emulated.emulator import EmulatedCell, Fault
 from flickctl.services.controller import ThrowParams
 from flickctl.services.throwing import throw_once
@@ -20,16 +18,6 @@ from flickctl.sim.noise import NoiseModel
 from flickctl.sim.plant import BulletPlant
 
 PARAMS = ThrowParams(math.radians(25), math.radians(-10), 0.85)
-
-
-@pytest.fixture(scope="module")
-def lp():
-    return load_profile("profiles/lab.yaml")
-
-
-@pytest.fixture(scope="module")
-def hw():
-    return load_hardware("hardware/cell.yaml")
 
 
 def settle_arm(backend, cell) -> None:

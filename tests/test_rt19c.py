@@ -23,11 +23,9 @@ import pytest
 import serial  # noqa: F401
 from benches import load_bench
 
-from flickctl.domain.profile import load_profile
 from flickctl.domain.setup import throw_setup
 from flickctl.errors import BackendError
 from flickctl.hardware import odrive_can as oc
-from flickctl.hardware.config import load_hardware
 from flickctl.hardware.emulated.emulator import EmulatedCell, Fault
 from flickctl.services.controller import ThrowParams
 from flickctl.services.throwing import throw_once
@@ -41,16 +39,6 @@ TIMING_TRIPS = ("missed control deadlines", "no encoder frame", "timestamp staye
 host's deadlines, a drive or the sensor or the fake UR descheduled, the fake's RTDE watchdog (8 ms) stopping the
 program while the host's I/O thread did not run, the drives descheduled for two periods after closed loop was
 switched on (their heartbeat still from before it)."""
-
-
-@pytest.fixture(scope="module")
-def lp():
-    return load_profile(ROOT / "profiles" / "lab.yaml")
-
-
-@pytest.fixture(scope="module")
-def hw():
-    return load_hardware(ROOT / "hardware" / "cell.yaml")
 
 
 def _alive(pid: int) -> bool:

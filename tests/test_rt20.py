@@ -17,7 +17,6 @@ import serial  # noqa: F401
 import yaml
 from benches import load_bench
 
-from flickctl.domain.profile import load_profile
 from flickctl.domain.setup import throw_setup
 from flickctl.errors import FlickctlError
 from flickctl.hardware import realtime
@@ -28,16 +27,6 @@ from flickctl.sim.noise import NoiseModel
 
 ROOT = Path(__file__).resolve().parents[1]
 CPUS = sorted(os.sched_getaffinity(0))
-
-
-@pytest.fixture(scope="module")
-def lp():
-    return load_profile(ROOT / "profiles" / "lab.yaml")
-
-
-@pytest.fixture(scope="module")
-def hw():
-    return load_hardware(ROOT / "hardware" / "cell.yaml")
 
 
 def _hardware_file(tmp_path, **realtime_fields) -> Path:
