@@ -7,6 +7,7 @@ that no control call reaches ur_rtde afterwards, only ``disconnect``."""
 
 from __future__ import annotations
 
+import os
 import socket
 
 import pytest
@@ -35,11 +36,13 @@ def test_no_control_call_goes_over_a_closed_link_and_the_reason_says_why(lp, hw)
         arm.command_speed_x(0.05, 1.0)
         assert arm._io.wait_idle(1.0)
         err = arm._io.error
-        assert err is not None and "closed the control interface's RTDE connection (TCP CLOSE_WAIT)" in err.reason
-        assert not arm.healthy() and "RTDE connection" in arm.health
+        assert err is not None and "the controller closed the RTDE control connection (TCP CLOSE_WAIT)" in err.reason
+        assert not arm.healthy() and "RTDE control connection" in arm.health
         backend.disconnect()
-        after = [c[0] for c in list(cell.rtde.calls)[n:]]
-        assert after == ["disconnect", "disconnect"], after  # no speedL, no stopScript: only the two disconnects
+        # the receive interface's getters read what its thread received (never a write): only they, and the two
+        # disconnects; no speedL, no stopScript
+        after = [c[0] for c in list(cell.rtde.calls)[n:] if not c[0].startswith("get")]
+        assert after == ["disconnect", "disconnect"], after
     finally:
         try:
             backend.disconnect()
@@ -53,11 +56,11 @@ def test_the_probe_follows_its_connection_and_lets_go_of_it(lp, hw):
     try:
         backend.connect()
         probe = backend.arm._probe
-        assert probe.lost("control") is None and probe.lost("receive") is None
-        assert len(_rtde_sockets()) == 2  # one per interface; the probe's duplicates are not listed again
+        assert probe._conn is not None and probe.lost() is None
+        assert len(_rtde_sockets()) == 2  # one per interface: the probe holds no descriptor of its own
+        assert probe._conn[0] in _rtde_sockets()
         backend.disconnect()
-        assert probe._socks == {}  # the duplicates are closed: ur_rtde's close ends the connections
-        assert not _rtde_sockets()
+        assert not _rtde_sockets()  # ur_rtde's close ended both connections
     finally:
         try:
             backend.disconnect()
@@ -75,4 +78,50 @@ def _rtde_sockets() -> set[int]:
 
 
 def test_a_probe_without_a_connection_stands_aside():
-    assert _LinkProbe({}).lost("control") is None
+    assert _LinkProbe().lost() is None
+
+
+def test_a_connection_closed_or_replaced_since_counts_as_lost():
+    with socket.create_server(("127.0.0.1", 0)) as srv, socket.create_connection(srv.getsockname()) as c:
+        peer, _ = srv.accept()
+        probe = _LinkProbe((c.fileno(), os.fstat(c.fileno()).st_ino))
+        assert probe.lost() is None
+        peer.close()  # the other end closes: the state leaves ESTABLISHED
+        for _ in range(100):
+            if probe.lost() is not None:
+                break
+        assert "TCP CLOSE_WAIT" in probe.lost()
+    # the descriptor's number now another connection (ur_rtde tore its own down and reconnected): not this one
+    with socket.create_server(("127.0.0.1", 0)) as srv, socket.create_connection(srv.getsockname()) as other:
+        peer, _ = srv.accept()
+        with peer:
+            stale = _LinkProbe((other.fileno(), os.fstat(other.fileno()).st_ino + 1))
+            assert "ur_rtde closed its control connection" in stale.lost()
+
+
+def test_the_next_throw_connects_again_over_a_link_restored_since(lp, hw):
+    cell = EmulatedCell(lp.profile, hw, noise=NoiseModel.default())
+    backend = cell.make_backend()
+    try:
+        backend.connect()
+        arm = backend.arm
+        arm.prepare()  # a throw's watchdog armed
+        cell.rtde.drop_link()  # in the middle of that throw
+        arm.command_speed_x(0.05, 1.0)
+        assert arm._io.wait_idle(1.0) and arm._io.error is not None  # the closed link refused the command
+        fake = cell.rtde.fake
+        for _ in range(5):  # the controller's own clock: its RTDE watchdog stops the script
+            fake.cycle_begin()
+            fake.cycle_end()
+        assert fake.watchdog_tripped and not fake.program_running
+        fake.restore_link()
+        cell.rtde.link_up = True
+        old_probe = arm._probe
+        arm.prepare()  # the next throw: a new session with the controller, the script uploaded, its watchdog armed
+        assert arm._probe is not old_probe and arm._probe.lost() is None and arm.healthy(), arm.health
+        assert fake.program_running and arm.watchdog_armed_hz == hw.arm.watchdog_frequency
+    finally:
+        try:
+            backend.disconnect()
+        finally:
+            cell.close()

@@ -33,17 +33,13 @@ def fake():
 
 
 def sockets_to(host: str) -> dict[int, int]:
-    """This process's TCP sockets connected to ``host``: descriptor -> its TCP_NODELAY, one descriptor per socket
-    (the arm's link probe holds a second descriptor of each RTDE connection)."""
+    """This process's TCP sockets connected to ``host``: descriptor -> its TCP_NODELAY."""
     out = {}
-    inodes = set()
     for name in os.listdir("/proc/self/fd"):
         fd = int(name)
         try:
-            st = os.fstat(fd)
-            if not stat.S_ISSOCK(st.st_mode) or st.st_ino in inodes:
+            if not stat.S_ISSOCK(os.fstat(fd).st_mode):
                 continue  # a duplicate of a pipe or a file would leak: socket() refuses it after the dup
-            inodes.add(st.st_ino)
             dup = os.dup(fd)
         except OSError:
             continue  # closed since the listing

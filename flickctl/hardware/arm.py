@@ -234,8 +234,7 @@ def _tcp_sockets() -> dict[int, socket.socket]:
     if fd_dir is None:
         return out
     dups: set[int] = set()  # this scan's own duplicates (the listing's own descriptor may come back as one)
-    inodes: set[int] = set()  # one entry per socket: another descriptor of one already listed is skipped (the
-    # link probe's duplicates of ur_rtde's connections, _LinkProbe)
+    inodes: set[int] = set()  # one entry per socket: another descriptor of one already listed is skipped
     for name in sorted(os.listdir(fd_dir), key=lambda n: int(n) if n.isdigit() else -1):
         try:
             fd = int(name)
@@ -313,64 +312,64 @@ _TCP_STATES = {1: "ESTABLISHED", 2: "SYN_SENT", 3: "SYN_RECV", 4: "FIN_WAIT1", 5
 
 
 class _LinkProbe:
-    """The TCP state of ur_rtde's two RTDE connections, read without calling ur_rtde.
+    """The TCP state of ur_rtde's control connection (the control interface's RTDE socket), read without ur_rtde.
 
     Why: when the controller closes the link (FIN or RST: a controller restart, a dropped RTDE server), ur_rtde
     1.6.5 notices it only when a call writes to the socket: that call's ``sendCommand`` fails, then runs
     ``RTDE::disconnect()`` (which resets the socket object) and ``reconnect()`` inside the call, while the
     interface's own receive thread (``receiveCallback``) polls that same socket every 100 us and runs its own
     disconnect and reconnect: two threads tearing down one socket, unsynchronised (ur_rtde's
-    src/rtde_control_interface.cpp and src/rtde.cpp, public copies e.g. github.com/medra-ai/ur_rtde). Measured: a
-    segmentation fault in one CI run of the emulated dropped link (the crash in a thread of ur_rtde's own, the
-    host's I/O thread inside ``speedL``), and the in-call reconnect stalls the loop for the dashboard's timeout.
+    src/rtde_control_interface.cpp and src/rtde.cpp, public copies e.g. github.com/medra-ai/ur_rtde). Seen: a
+    segmentation fault in one CI run of the emulated dropped link (in a thread of ur_rtde's own, with the host's I/O
+    thread inside ``speedL``); and the reconnect inside the call stalls it for the dashboard's timeout.
     The kernel knows at once (the state leaves ESTABLISHED 0.02-0.04 ms after the fake closes the link, measured:
     CLOSE_WAIT); ``isConnected()`` says so only after ur_rtde's own teardown, or never (True 100 ms after the drop
-    in 2 of 3 runs). So the driver asks the kernel first (``getsockopt(TCP_INFO)``, one system call, about a
-    microsecond) and makes no ur_rtde call over a connection that is no longer established, except ``disconnect``.
+    in 2 of 3 runs). So the driver asks the kernel before every control call (``getsockopt(TCP_INFO)`` on a
+    momentary duplicate of the descriptor, a few microseconds) and makes none over a connection that is no longer
+    established, or that ur_rtde has closed itself (the descriptor gone or now another socket: ur_rtde tore it down
+    and may have reconnected on its own), except ``disconnect``. The receive interface's getters only read what
+    its thread received and never write: they are not probed.
 
-    The probe holds a duplicate of each connection's descriptor (a descriptor number alone could be reused by
-    another socket once ur_rtde closes its own); :meth:`close` drops them before ur_rtde disconnects, so that its
-    close is the one that ends the connection. A cable pulled without FIN or RST leaves the state ESTABLISHED: the
-    controller's timestamp stops, which the backend's timestamp watch trips on."""
+    The probe keeps the descriptor's number and the socket's inode, never a descriptor of its own: a kept duplicate
+    would keep the connection open after ur_rtde closes it. A cable pulled without FIN or RST leaves the state
+    ESTABLISHED: the controller's timestamp stops, which the backend's timestamp watch trips on."""
 
-    def __init__(self, socks: dict[str, socket.socket]):
-        self._socks = dict(socks)
+    def __init__(self, conn: tuple[int, int] | None = None):
+        self._conn = conn  # (descriptor, inode) of the control interface's RTDE connection
 
     @staticmethod
-    def find(fds: set[int]) -> socket.socket | None:
-        """A duplicate of the RTDE connection among the descriptors ``fds`` (None: none, or no TCP_INFO here)."""
+    def find(fds: set[int]) -> _LinkProbe:
+        """A probe of the RTDE connection among the descriptors ``fds`` (one that probes nothing where there is none,
+        or no TCP_INFO)."""
         if not hasattr(socket, "TCP_INFO"):
-            return None
+            return _LinkProbe()
         found = None
         for fd, sock in _tcp_sockets().items():
-            try:
-                mine = fd in fds and found is None and sock.getpeername()[1] == UR_RTDE_PORT
-            except OSError:
-                mine = False
-            if mine:
-                found = sock
-            else:
-                sock.close()
-        return found
+            with sock:
+                try:
+                    if found is None and fd in fds and sock.getpeername()[1] == UR_RTDE_PORT:
+                        found = (fd, os.fstat(fd).st_ino)
+                except OSError:
+                    continue
+        return _LinkProbe(found)
 
-    def lost(self, which: str) -> str | None:
-        """Why the ``which`` ("control" or "receive") interface's RTDE connection is not usable, or None."""
-        sock = self._socks.get(which)
-        if sock is None:
+    def lost(self) -> str | None:
+        """Why the control connection is not usable, or None (also None when there is nothing to probe)."""
+        if self._conn is None:
             return None
+        fd, inode = self._conn
         try:
-            state = sock.getsockopt(socket.IPPROTO_TCP, socket.TCP_INFO, 1)[0]
-        except OSError as exc:
-            return f"its RTDE connection cannot be read ({exc})"
+            if os.fstat(fd).st_ino != inode:
+                raise OSError("another file now")
+            with socket.socket(fileno=os.dup(fd)) as sock:
+                state = sock.getsockopt(socket.IPPROTO_TCP, socket.TCP_INFO, 1)[0]
+        except OSError:
+            return ("ur_rtde closed its control connection to the controller (it tears a failed link down, and may "
+                    "reconnect by itself): no control call goes over it until the arm is connected again")
         if state == 1:
             return None
-        return (f"the controller closed the {which} interface's RTDE connection (TCP {_TCP_STATES.get(state, state)});"
-                " no ur_rtde call goes over it (ur_rtde would reconnect inside the call)")
-
-    def close(self) -> None:
-        socks, self._socks = self._socks, {}
-        for s in socks.values():
-            s.close()
+        return (f"the controller closed the RTDE control connection (TCP {_TCP_STATES.get(state, state)}): no "
+                "control call goes over it (ur_rtde would reconnect inside the call)")
 
 
 # --------------------------------------------------------------------------------------------------------------------
@@ -466,7 +465,7 @@ class URArm(Arm):
         self.tcp_nodelay = bool(tcp_nodelay)  # False: leave ur_rtde's sockets as it opens them (a bench's "before")
         self.nodelay: tuple[int, int] = (0, 0)  # sockets to the arm found by the last check, how many it set in all
         self._peers: set[str] = set()  # the addresses ur_rtde's sockets lead to (connect)
-        self._probe = _LinkProbe({})  # the TCP state of ur_rtde's RTDE connections (connect)
+        self._probe = _LinkProbe()  # the TCP state of ur_rtde's control connection (connect)
 
     # -- errors -----------------------------------------------------------------------------------------------------
 
@@ -479,8 +478,8 @@ class URArm(Arm):
         """Call a ur_rtde method; an exception or a ``False`` result becomes a BackendError naming the method."""
         if iface is None:
             raise self._error(method, "not connected (call connect() first)")
-        if method != "disconnect" and (iface is self._c or iface is self._r):
-            lost = self._probe.lost("control" if iface is self._c else "receive")
+        if iface is self._c and method != "disconnect":
+            lost = self._probe.lost()
             if lost is not None:
                 raise self._error(method, lost)
         try:
@@ -519,15 +518,13 @@ class URArm(Arm):
             except UR_RTDE_ERRORS as exc:
                 raise self._error("RTDEControlInterface", f"{type(exc).__name__}: {exc}") from exc
             sockets_control = tcp_socket_fds()
+            # the control interface's RTDE connection, watched by the kernel's TCP state (see _LinkProbe)
+            self._probe = _LinkProbe.find(sockets_control - sockets_before)
             try:
                 self._r = receive_factory(self.host, self.frequency)
             except UR_RTDE_ERRORS as exc:
                 raise self._error("RTDEReceiveInterface", f"{type(exc).__name__}: {exc}") from exc
             sockets_after = tcp_socket_fds()
-            # each interface's RTDE connection, watched by the kernel's TCP state (see _LinkProbe)
-            found = {"control": _LinkProbe.find(sockets_control - sockets_before),
-                     "receive": _LinkProbe.find(sockets_after - sockets_control)}
-            self._probe = _LinkProbe({k: v for k, v in found.items() if v is not None})
             self.nodelay = (0, 0)
             # the sockets ur_rtde's constructors opened, and where they lead (the host, or the address an emulated
             # cell's factories connect to instead): prepare() checks the sockets to those addresses again
@@ -579,14 +576,13 @@ class URArm(Arm):
                 errors.append(self._error("disconnect", f"a control call did not return within "
                                           f"{IO_CLOSE_TIMEOUT_S:g} s"))
                 self._c = self._r = None
-                self._probe.close()
+                self._probe = _LinkProbe()
                 return errors  # the stuck call still uses the interfaces: do not close them under it
             if io.error is not None:
                 logger.warning("%s", io.error.reason)  # the reason names the arm already
         c, r = self._c, self._r
         self._c = self._r = None
-        control_lost = self._probe.lost("control")
-        self._probe.close()  # before ur_rtde's disconnect: its close is the one that ends the connections
+        control_lost, self._probe = self._probe.lost(), _LinkProbe()
         steps: list[tuple[Any, str]] = []
         if c is not None:
             if stop_script and control_lost is None and self._link_up(c):
@@ -665,7 +661,7 @@ class URArm(Arm):
                 return f"a control call failed: {io.error.reason}"
             if io.stalled_s() > self.stall_s:
                 return f"{io._current} still running after {io.stalled_s() * 1e3:.0f} ms"
-        lost = self._probe.lost("control") or self._probe.lost("receive")
+        lost = self._probe.lost()
         if lost is not None:
             return lost
         try:
@@ -707,8 +703,6 @@ class URArm(Arm):
     def _timestamp(self, now: float) -> float | None:
         """The controller's timestamp of the latest package ur_rtde's receive thread has (None if it cannot say),
         noting when a new one was first seen."""
-        if self._probe.lost("receive") is not None:
-            return None
         try:
             ts = float(self._r.getTimestamp())
         except UR_RTDE_ERRORS:
@@ -818,7 +812,15 @@ class URArm(Arm):
 
     def prepare(self) -> None:
         """Before a throw: a control script stopped since (by its watchdog, ``stopScript`` or the pendant) is
-        uploaded again and waited for, then the RTDE watchdog is armed for this throw's loop."""
+        uploaded again and waited for, then the RTDE watchdog is armed for this throw's loop. A control connection
+        the controller closed since (see :class:`_LinkProbe`) is replaced first: both interfaces are connected
+        again, as at :meth:`connect` (a failure raises, and the throw does not start)."""
+        lost = self._probe.lost()
+        if lost is not None and self.connected:
+            logger.warning("UR arm at %s: %s; connecting again", self.host, lost)
+            for err in self._release(stop_script=False):
+                logger.warning("UR arm at %s: releasing the closed connection: %s", self.host, err.reason)
+            self.connect()
         if self._io is not None:
             self._io.pause()  # no idle hold or kick from here until the watchdog is armed again (below)
             self._io.wait_idle(PREPARE_TIMEOUT_S)
@@ -1136,8 +1138,6 @@ class _ControlIO:
                 self._started = time.perf_counter()
             try:
                 try:
-                    if self.arm._probe.lost("receive") is not None:
-                        raise OSError("the receive interface's RTDE connection is closed")
                     self.ts_before_last = float(self.arm._r.getTimestamp())
                     self.sent_at = time.perf_counter()
                     if posted_in is not None and self.ts_before_last > posted_in:
