@@ -83,8 +83,10 @@ def test_the_arm_sets_tcp_nodelay_on_every_socket_to_the_controller(fake):
 
 
 def test_prepare_sets_it_again_on_a_socket_opened_since(fake):
-    # a socket ur_rtde opened after connect (its reconnect) comes without the option: the next prepare() sets it
-    with URArm(fake.host, F, watchdog_min_frequency=HW.arm.watchdog_frequency) as arm:
+    # a socket ur_rtde opened after connect (its reconnect) comes without the option: the next prepare() sets it.
+    # The RTDE watchdog at 10 Hz (tests/conftest.py STRUCTURE_WATCHDOG_HZ): prepare arms it and kicks, and at 125 Hz
+    # a loaded machine's 8 ms between the two stops the free-running fake's program (the kick then fails)
+    with URArm(fake.host, F, watchdog_min_frequency=10.0) as arm:
         fd = next(iter(sockets_to(fake.host)))
         set_at_connect = arm.nodelay[1]
         set_nodelay(fd, False)

@@ -160,8 +160,9 @@ def test_a_sent_frame_to_a_full_socket_is_a_transmit_error_and_can_tx_error_stil
         cell.close()
 
 
-def test_a_realtime_throw_runs_through_the_devices_process_and_ends(lp, hw):
-    cell = EmulatedCell(lp.profile, hw, noise=NoiseModel.default(), realtime=True)
+def test_a_realtime_throw_runs_through_the_devices_process_and_ends(lp, hw_slow_watchdog):
+    # the RTDE watchdog at 10 Hz (tests/conftest.py STRUCTURE_WATCHDOG_HZ): what is checked is the path, not timing
+    cell = EmulatedCell(lp.profile, hw_slow_watchdog, noise=NoiseModel.default(), realtime=True)
     backend = cell.make_backend()
     try:
         with backend:
@@ -191,13 +192,13 @@ def _bench():
 @pytest.mark.realtime
 def test_a_realtime_throw_lands_where_the_simulator_does(lp, hw):
     """As ``bench/loop_timing.py --throws 1`` runs it (cell.yaml's scheduling: FIFO, the world's process on a CPU
-    of its own, the CPUs kept awake): what met the goal and landed within 1 cm of the simulator at load 5.6-6.5."""
+    of its own, no keep-awake pollers, the 125 Hz RTDE watchdog): a timing test, for a quiet machine."""
     from flickctl.sim.plant import BulletPlant
 
     with BulletPlant(lp.profile, noise=NoiseModel.default()) as plant:
         sim = throw_once(plant, lp, "disc24", PARAMS, 0).outcome
     affinity = os.sched_getaffinity(0)
-    cell = EmulatedCell(lp.profile, _bench().with_overrides(hw, realtime=True, pin=True, keep_awake=True),
+    cell = EmulatedCell(lp.profile, _bench().with_overrides(hw, realtime=True, pin=True),
                         noise=NoiseModel.default(), realtime=True)
     try:
         backend = cell.make_backend()
@@ -257,15 +258,15 @@ the world's end) is torn down, which on a loaded machine takes more than the 3 p
 (measured: 3 of 6 kills were met by it first)."""
 
 
-def test_a_killed_devices_process_stops_the_throw_and_is_named(lp, hw):
-    reason, after, pids = _killed_mid_throw(lp, hw, "devices")
+def test_a_killed_devices_process_stops_the_throw_and_is_named(lp, hw_slow_watchdog):
+    reason, after, pids = _killed_mid_throw(lp, hw_slow_watchdog, "devices")  # 10 Hz RTDE watchdog: conftest.py
     words = rf"the emulated cell's devices process \(pid {pids['devices']}\) was killed by SIGKILL"
     assert re.match(CAN_FAILURE + words, reason) or any(w in reason for w in SILENT_DRIVES + TIMING_TRIPS), reason
     assert after is not None and re.search(words, after), after  # the world's next request names it either way
 
 
-def test_a_killed_drives_process_stops_the_throw_and_is_named(lp, hw):
-    reason, after, pids = _killed_mid_throw(lp, hw, "drives")
+def test_a_killed_drives_process_stops_the_throw_and_is_named(lp, hw_slow_watchdog):
+    reason, after, pids = _killed_mid_throw(lp, hw_slow_watchdog, "drives")  # 10 Hz RTDE watchdog: conftest.py
     words = (rf"the emulated cell's drives process \(pid {pids['drives']}\) ended, and its devices process "
              rf"\(pid {pids['devices']}\) with it")
     assert re.match(CAN_FAILURE + words, reason) or any(w in reason for w in SILENT_DRIVES + TIMING_TRIPS), reason
@@ -292,11 +293,12 @@ def test_an_interrupted_request_breaks_the_link_with_the_reason(lp, hw, monkeypa
     assert not cell.devices.alive
 
 
-def test_ctrl_c_mid_throw_stops_the_cell_and_closing_leaves_nothing_behind(lp, hw):
+def test_ctrl_c_mid_throw_stops_the_cell_and_closing_leaves_nothing_behind(lp, hw_slow_watchdog):
     fds_before = _our_fds()
     threads_before = threading.active_count()
     kids_before = _children(os.getpid())
-    cell = EmulatedCell(lp.profile, hw, noise=NoiseModel.default(), realtime=True)
+    # the RTDE watchdog at 10 Hz (conftest.py): prepare's setWatchdog and kick, then the Ctrl-C, whatever the load
+    cell = EmulatedCell(lp.profile, hw_slow_watchdog, noise=NoiseModel.default(), realtime=True)
     ours = _children(os.getpid()) - kids_before
     grandchildren = _children(cell.devices.pid)
     pollers = set(cell.world_awake.pids) if cell.world_awake is not None else set()  # cell.yaml keep_awake

@@ -130,7 +130,10 @@ def _sched(pid: int) -> int:
 
 
 @pytest.mark.skipif(len(CPUS) < 2, reason="pinning the host and the world apart needs two CPUs")
-def test_the_realtime_cell_runs_where_the_file_says(lp, hw):
+def test_the_realtime_cell_runs_where_the_file_says(lp, hw_slow_watchdog):
+    # placement, not timing: with policy none and the pollers on, the host's I/O thread can go unscheduled for more
+    # than the shipped watchdog's 8 ms between prepare's setWatchdog and its kick (CI, 18 Dec): 10 Hz (conftest.py)
+    hw = hw_slow_watchdog
     host, world = {CPUS[0]}, {CPUS[1]}
     hw2 = hw.model_copy(update={"realtime": hw.realtime.model_copy(update={
         "cpus": hw.realtime.cpus.model_copy(update={"host": (CPUS[0],), "world": (CPUS[1],)}),
