@@ -39,8 +39,8 @@ watchdog:
   deadline_factor: 1.5         # a period longer than 1.5 x 2 ms is a missed deadline
   max_missed_deadlines: 5      # more missed deadlines than this in one throw -> safe stop
 realtime:                      # the host's scheduling of the control threads (hardware/README.md, flickctl/hardware/realtime.py)
-  policy: fifo                 # SCHED_FIFO for the loop and the arm's I/O thread, ur_rtde's receive threads one above; none: OS default
-  priority: 80                 # 1-98 (ur_rtde's threads at 81)
+  policy: fifo                 # SCHED_FIFO for the loop, the arm's I/O thread one above, ur_rtde's receive threads two above; none: OS default
+  priority: 80                 # 1-98 (the I/O thread at 81, ur_rtde's threads at 82)
   spin: 0.3 ms                 # the last 0.3 ms of each wait for the controller's next package busy-polled, not slept
   cpus:                        # sched_setaffinity; omit a part (or the block) for any CPU
     host: [0]                  # the control loop, the arm's I/O thread, ur_rtde's threads (emulated: + fake UR, drives)

@@ -153,7 +153,7 @@ def test_each_command_is_read_by_the_next_controller_cycle(fake):
     assert nxt >= 450, f"{nxt} of 500 read in the next cycle: {sorted(set(cycles), key=str)}"
 
 
-def test_the_threads_ur_rtde_starts_run_one_above_the_loop(fake):
+def test_the_threads_ur_rtde_starts_run_above_the_loop_and_the_io_thread(fake):
     from flickctl.hardware import realtime
 
     probe = realtime.set_thread_fifo(1, "probe")  # this thread: given back its scheduling at once
@@ -165,7 +165,7 @@ def test_the_threads_ur_rtde_starts_run_one_above_the_loop(fake):
         assert len(started) >= 2, arm.scheduling  # the receive threads of the control and the receive interface
         for name in started:
             tid = int(name.rsplit(" ", 1)[1])
-            assert realtime.current_policy(tid) == (os.SCHED_FIFO, 81), name
+            assert realtime.current_policy(tid) == (os.SCHED_FIFO, 82), name  # loop 80, I/O thread 81
         assert realtime.current_policy() == (os.SCHED_OTHER, 0)  # connect leaves the calling thread alone
 
 

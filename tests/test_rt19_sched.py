@@ -112,7 +112,7 @@ def test_the_loop_and_io_threads_run_fifo_and_the_loop_thread_gets_its_schedulin
 
     before, during, io, after = in_thread(scenario)
     assert during == (os.SCHED_FIFO, 80)
-    assert io.applied and io.detail == "SCHED_FIFO priority 80"
+    assert io.applied and io.detail == "SCHED_FIFO priority 81"  # one above the loop (tests/test_rt21.py)
     assert after == before
 
 

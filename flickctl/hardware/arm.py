@@ -56,6 +56,8 @@ import math
 import os
 import socket
 import stat
+import sys
+import threading
 import time
 import weakref
 from collections.abc import Callable, Sequence
@@ -448,7 +450,8 @@ class URArm(Arm):
         self._ts_arrival: tuple[float, float] = (-1.0, 0.0)  # a controller timestamp and when it was first seen
         self.sync_timeouts = 0  # periods whose wait for the controller's next package ran out (see wait_period)
         # real-time scheduling (hardware/cell.yaml realtime, flickctl/hardware/realtime.py): the loop thread and the
-        # I/O thread under SCHED_FIFO at rt_priority, ur_rtde's receive threads one above; None: the OS's default
+        # I/O thread under SCHED_FIFO at rt_priority and one above, ur_rtde's receive threads two above; None: the
+        # OS's default
         self.rt_priority = None if rt_priority is None else int(rt_priority)
         self.spin_s = float(spin_s)  # the end of each wait for the next package busy-polled (with the I/O thread)
         if not (math.isfinite(self.spin_s) and 0.0 <= self.spin_s < self.period_s):
@@ -535,15 +538,19 @@ class URArm(Arm):
                 if self.cpus:
                     self.affinity[f"ur_rtde thread {tid}"] = pin_thread(self.cpus, tid)
                 if self.rt_priority is not None:
-                    # the threads ur_rtde's constructors started (its receive threads) one above the loop: a loop
-                    # polling for the next package never holds off the thread that delivers it (realtime.py)
+                    # the threads ur_rtde's constructors started (its receive threads) above the loop and the I/O
+                    # thread: a loop polling for the next package never holds off the thread that delivers it, nor
+                    # does the I/O thread waiting inside a control call for the script's state, which ur_rtde polls
+                    # without sleeping (at the I/O thread's priority every kickWatchdog after setWatchdog ran out its
+                    # 4 s waiting for "ready": rt21-figures.md) (realtime.py)
                     self.scheduling[f"ur_rtde thread {tid}"] = set_thread_fifo(
-                        min(self.rt_priority + 1, 98), f"ur_rtde thread {tid}", tid=tid)
+                        min(self.rt_priority + 2, 98), f"ur_rtde thread {tid}", tid=tid)
             if self.keep_awake and self._awake is None:
                 self._awake = KeepAwake(self.cpus)
             # no watchdog yet: it is armed per throw (prepare()), so idle time after connect cannot trip it
             if self.io_thread:
                 self._io = _ControlIO(self, self.hold_decel_mps2)
+                _shorten_gil_switch()  # given back in _release (GIL_SWITCH_S)
         except BackendError:
             for err in self._release(stop_script=True):  # the first failure is the one worth reporting
                 logger.warning("UR arm at %s: releasing after a failed connect: %s", self.host, err.reason)
@@ -572,6 +579,7 @@ class URArm(Arm):
             self._awake = None
         if self._io is not None:
             io, self._io = self._io, None
+            _restore_gil_switch()
             if not io.close(timeout_s=IO_CLOSE_TIMEOUT_S):
                 errors.append(self._error("disconnect", f"a control call did not return within "
                                           f"{IO_CLOSE_TIMEOUT_S:g} s"))
@@ -955,6 +963,38 @@ NO_CMD, so the last ``speedL`` must have been read by a controller cycle (2 ms) 
 network). A kick changes no motion (the script's speed thread keeps its target)."""
 
 
+GIL_SWITCH_S = 0.0005
+"""CPython's GIL switch interval while an arm with an I/O thread is connected (``sys.setswitchinterval``; given
+back when the last such arm disconnects). A thread that wants the GIL waits this long before it asks the holder to
+drop it: at CPython's default, 5 ms, the I/O thread waited that long for each send whenever the loop's thread
+computed (the idle hold's speedL(0) once per 6 ms instead of per period; a kick due after 3 ms of silence out after
+8 ms, the watchdog's whole 1/f at 125 Hz). Measured, a thread waking every 1 ms beside one that computes pure
+Python, both on one CPU, the waker one SCHED_FIFO priority above: longest gap 6.0 ms at 5 ms, 2.0 ms at 1 ms,
+1.5 ms at 0.5 ms (rt21-figures.md). The cost: a thread that holds the GIL hands it over sooner when another waits
+for it; nobody waits for it most of the time (ur_rtde's threads run C++ without it)."""
+_gil_users = 0  # arms connected with an I/O thread
+_gil_before: float | None = None  # the interval before the first of them
+_GIL_LOCK = threading.Lock()
+
+
+def _shorten_gil_switch() -> None:
+    global _gil_users, _gil_before
+    with _GIL_LOCK:
+        if _gil_users == 0:
+            _gil_before = sys.getswitchinterval()
+            sys.setswitchinterval(min(GIL_SWITCH_S, _gil_before))
+        _gil_users += 1
+
+
+def _restore_gil_switch() -> None:
+    global _gil_users, _gil_before
+    with _GIL_LOCK:
+        _gil_users = max(0, _gil_users - 1)
+        if _gil_users == 0 and _gil_before is not None:
+            sys.setswitchinterval(_gil_before)
+            _gil_before = None
+
+
 EXIT_JOIN_S = 10.0
 """How long the process, at exit, waits for threads still inside an ur_rtde call. A daemon thread that returns from
 a C++ call while the interpreter finalizes is ended by CPython 3.11 with ``pthread_exit``, whose forced unwind through
@@ -1103,8 +1143,12 @@ class _ControlIO:
         period = self.arm.period_s
         if self.arm.cpus:
             self.arm.affinity["arm I/O thread"] = pin_thread(self.arm.cpus)
-        if self.arm.rt_priority is not None:  # as the loop: a command posted is sent at once (realtime.py)
-            result = set_thread_fifo(self.arm.rt_priority, "arm I/O thread")
+        if self.arm.rt_priority is not None:
+            # one above the loop's thread: SCHED_FIFO never preempts among equals, and at the loop's priority on the
+            # loop's CPU this thread did not run while the loop's thread computed (between a throw's last period
+            # and the next prepare: the outcome, the store, the next plan), so neither the idle hold nor a kick went
+            # out and the controller's watchdog stopped the program (tests/test_rt21.py; rt21-figures.md)
+            result = set_thread_fifo(min(self.arm.rt_priority + 1, 98), "arm I/O thread")
             self.arm.scheduling["arm I/O thread"] = result
             if not result.applied:
                 logger.warning("UR arm at %s: the arm's I/O thread runs with the OS's default scheduling: %s",

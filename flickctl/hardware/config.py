@@ -138,13 +138,13 @@ class CpuAffinity(_Model):
 
 class RealtimeConfig(_Model):
     policy: Literal["fifo", "none"] = Field(
-        "none", description="fifo: the control loop and the arm's I/O thread under SCHED_FIFO at `priority`, "
-        "ur_rtde's receive threads one above (flickctl/hardware/realtime.py); none: the OS's default scheduling. "
-        "A cell opened from a hardware file asking fifo on a host that does not permit it is refused (set none to "
-        "run on the OS's default).")
+        "none", description="fifo: the control loop under SCHED_FIFO at `priority`, the arm's I/O thread one "
+        "above, ur_rtde's receive threads two above (flickctl/hardware/realtime.py); none: the OS's default "
+        "scheduling. A cell opened from a hardware file asking fifo on a host that does not permit it is refused "
+        "(set none to run on the OS's default).")
     priority: Annotated[int, Field(ge=1, le=98)] = Field(
-        80, description="SCHED_FIFO priority of the loop and the I/O thread (1-98: ur_rtde's threads take one "
-        "more; 99 is left to the kernel's own threads).")
+        80, description="SCHED_FIFO priority of the loop (1-98: the I/O thread takes one more, ur_rtde's threads "
+        "two more; 99 is left to the kernel's own threads).")
     spin: Annotated[Time, Field(ge=0), within(
         "time", hi=0.001, unit="ms", why="half a 2 ms period: a longer spin costs a real-time thread's CPU for "
         "nothing, since the next package is due one period after the last")] = Field(

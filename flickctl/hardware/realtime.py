@@ -5,9 +5,13 @@ interface's receive thread under ``SCHED_FIFO``): a PREEMPT_RT kernel and the co
 priority, so that no ordinary process on the host can delay them. Here, with ``policy: fifo``:
 
 * the control loop's thread (the one that calls :meth:`flickctl.hardware.arm.URArm.prepare`, i.e. runs the throws)
-  and the arm's I/O thread run under ``SCHED_FIFO`` at ``priority``;
-* ur_rtde's receive threads (control and receive interface) one above it, so that a loop thread polling for the
-  controller's next package never holds off the thread that delivers it. Set from here, by thread id (the threads
+  runs under ``SCHED_FIFO`` at ``priority``, the arm's I/O thread one above it (SCHED_FIFO never preempts among
+  equals: at the loop's own priority on the loop's CPU the I/O thread did not run while the loop's thread computed
+  between throws, and the controller's watchdog stopped the program), with CPython's GIL switch interval shortened
+  while the arm is connected (:data:`flickctl.hardware.arm.GIL_SWITCH_S`);
+* ur_rtde's receive threads (control and receive interface) two above it, so that neither a loop thread polling for
+  the controller's next package nor the I/O thread inside a control call (ur_rtde polls the script's state there
+  without sleeping) holds off the thread that delivers it. Set from here, by thread id (the threads
   the constructors started): ur_rtde 1.6.5's own ``rt_priority`` applies only where it finds a real-time kernel,
   and silently does nothing elsewhere (measured: its threads stayed SCHED_OTHER on this 6.18 PREEMPT_DYNAMIC
   kernel with ``rt_priority=81``);
@@ -149,7 +153,7 @@ def check_scheduling(hw: Any, *, emulated: bool = False, highest_priority: int |
     ``cpus`` this process may not run on (field ``realtime.cpus.host`` / ``.world``; ``world`` counts on an emulated
     cell only) or ``policy: fifo`` without the privilege (field ``realtime.policy``), each one
     :class:`~flickctl.errors.FlickctlError` naming the file (exit 2). ``highest_priority``: the highest SCHED_FIFO
-    priority the cell will ask (default ``priority`` + 1, ur_rtde's receive threads)."""
+    priority the cell will ask (default ``priority`` + 2, ur_rtde's receive threads)."""
     from ..errors import FlickctlError
 
     rt = hw.realtime
@@ -163,7 +167,7 @@ def check_scheduling(hw: Any, *, emulated: bool = False, highest_priority: int |
                                 f"process's to use (it may run on CPUs {', '.join(map(str, sorted(have)))})",
                                 file=file, field=f"realtime.cpus.{part}")
     if rt.policy == "fifo":
-        prio = min(highest_priority if highest_priority is not None else rt.priority + 1, 98)
+        prio = min(highest_priority if highest_priority is not None else rt.priority + 2, 98)
         why = fifo_refusal(prio)
         if why is not None:
             raise FlickctlError(f"policy fifo asks SCHED_FIFO up to priority {prio}, which this host refuses: {why}; "

@@ -307,6 +307,11 @@ def drive(backend: Backend, setup: ThrowSetup, ctl, finished, *, t_max: float, o
     paused_gc = backend.realtime and gc.isenabled()
     if paused_gc:
         gc.collect()
+        # and what survives into the permanent generation: a full collection of this process's heap held the GIL
+        # 27-46 ms (the emulated cell's host, 52,000 objects), between two throws, while a real-time arm's I/O
+        # thread had to feed the controller's 8 ms watchdog (it stopped the program); once frozen, the next
+        # throw's collect and any automatic one between throws traverse only what was allocated since (0.06 ms)
+        gc.freeze()
         gc.disable()
     try:
         s = backend.reset(setup)

@@ -222,6 +222,11 @@ class FakeURController:
         # the last free-running cycles' wall times (perf_counter: CLOCK_MONOTONIC, the same clock in every
         # process), to measure the fake's own jitter: see cycle_walls
         self._cycle_walls: collections.deque[tuple[float, ...]] = collections.deque(maxlen=20000)
+        # the host's packages that wrote the command register, as the cycles took them: (wall time taken,
+        # controller time of the cycle before, the command), and the RTDE watchdog's stops: (wall time, controller
+        # time, controller time and wall time of the last input): see inputs_log, watchdog_stops
+        self._inputs_log: collections.deque[tuple[float, float, int]] = collections.deque(maxlen=20000)
+        self._watchdog_stops: list[tuple[float, float, float, float]] = []
         # registers written by the host (last write wins) and the script's outputs
         self._in: dict[str, Any] = {}  # register name -> value (a tuple for a vector)
         self._out_int0 = 0
@@ -529,6 +534,19 @@ class FakeURController:
         return list(self._cycle_walls)
 
     @property
+    def inputs_log(self) -> list[tuple[float, float, int]]:
+        """The last host packages (up to 20,000) that wrote the command register, each ``(taken, time_s, command)``:
+        the wall time (``time.perf_counter``) the controller took it from its socket (at the start of a cycle, or
+        while a lockstep free run waits for it), the controller time of the cycle before, the command written."""
+        return list(self._inputs_log)
+
+    @property
+    def watchdog_stops(self) -> list[tuple[float, float, float, float]]:
+        """Every stop of the program by the RTDE watchdog, ``(wall, time_s, last_input_time_s, last_input_wall)``:
+        when (wall time, controller time) and the last input before it (controller time, wall time)."""
+        return list(self._watchdog_stops)
+
+    @property
     def inputs_received(self) -> int:
         """How many data packages writing the command register the host has sent (every ur_rtde command sends one)."""
         return self._in_reg0_updates
@@ -563,6 +581,7 @@ class FakeURController:
             logger.info("fake UR %s: RTDE watchdog: no input for %.1f ms, program stopped", self.host,
                         (self.time_s - self._wd_last) * 1e3)
             self.watchdog_tripped = True
+            self._watchdog_stops.append((time.perf_counter(), self.time_s, self._wd_last, self._wd_last_wall))
             self._stop_program()
 
     def _stop_program(self) -> None:
@@ -839,6 +858,7 @@ class FakeURController:
                     self._in[name] = vals[0] if len(vals) == 1 else vals
                     if name == "input_int_register_0":
                         self._in_reg0_updates += 1
+                        self._inputs_log.append((time.perf_counter(), self.time_s, int(vals[0])))
             return None
         logger.warning("fake UR %s: RTDE package type %r not handled", self.host, t)
         return None
@@ -916,7 +936,7 @@ class FakeURController:
 
 _QUERIES = ("host", "time_s", "cycles", "program_running", "watchdog_tripped", "watchdog_frequency", "speed_targets",
             "commands_seen", "scripts_received", "tcp", "frozen", "link_up", "commanded_speed", "commanded_accel",
-            "stalled", "inputs_received", "cycle_walls", "scheduling")
+            "stalled", "inputs_received", "cycle_walls", "scheduling", "inputs_log", "watchdog_stops")
 _ACTIONS = ("freeze", "unfreeze", "drop_link", "restore_link", "set_tcp", "text_message", "cycle_begin", "cycle_end",
             "free_run", "set_stalled")
 
