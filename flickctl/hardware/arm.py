@@ -829,6 +829,10 @@ class URArm(Arm):
             for err in self._release(stop_script=False):
                 logger.warning("UR arm at %s: releasing the closed connection: %s", self.host, err.reason)
             self.connect()
+        # first what needs no control call: from the pause below until setWatchdog the host sends nothing, while the
+        # last throw's watchdog may still be armed (the I/O thread's idle hold fed it until here)
+        self._nodelay()  # again: a socket ur_rtde opened since connect (a reconnect) has Nagle on
+        self._raise_loop_thread()
         if self._io is not None:
             self._io.pause()  # no idle hold or kick from here until the watchdog is armed again (below)
             self._io.wait_idle(PREPARE_TIMEOUT_S)
@@ -849,10 +853,6 @@ class URArm(Arm):
                     raise self._error("reuploadScript", f"the control script is not running {PREPARE_TIMEOUT_S:g} s "
                                       "after the upload")
                 time.sleep(0.01)
-        # before the watchdog is armed: from setWatchdog on, nothing may keep the host silent until the I/O thread
-        # is armed below (its kicks feed the watchdog)
-        self._nodelay()  # again: a socket ur_rtde opened since connect (a reconnect) has Nagle on
-        self._raise_loop_thread()
         call("setWatchdog", self.watchdog_min_frequency)
         # and a kick, waited for: after a non-realtime command (setWatchdog: "done", then ur_rtde's clear) ur_rtde's
         # next command waits inside the call until the script shows "ready" on the control connection's next
