@@ -414,12 +414,15 @@ def emulated_throws(n: int, arm_speed: float, *, hardware: str = "hardware/cell.
     import time
 
     t_begin = time.perf_counter()
+    spans: list[tuple[int, float, float]] = []  # each throw's (seed, start, end) in wall time
     try:
-        periods, missed, refused = timed_throws(cell, lp, n, params=params, results=results, out=out, after=after)
+        periods, missed, refused = timed_throws(cell, lp, n, params=params, results=results, out=out, after=after,
+                                                spans=spans)
         t_end = time.perf_counter()
         # the fake UR's own cycles over the run (read after the backend disconnected: a 20,000-record parse holds
         # the GIL ~30 ms, and an armed RTDE watchdog would trip meanwhile)
         walls = [w for w in cell.rtde.fake.cycle_walls if t_begin <= w[1] <= t_end]
+        stops = cell.rtde.fake.watchdog_stops
     finally:
         cell.close()
     print(f"after: {_uptime()}")
@@ -449,6 +452,7 @@ def emulated_throws(n: int, arm_speed: float, *, hardware: str = "hardware/cell.
                   "a throw is a missed period that is the fake's, not the host's)")
     else:
         print(f"\nno period measured: {refused} of {n} throws refused")
+    print(watchdog_stops_line(stops, spans, t_end))
     print("\nthe simulator at the same seeds (the lockstep path's acceptance: same outcome, landing within 2 cm):")
     for seed, r in results:
         with BulletPlant(lp.profile, noise=NoiseModel.default()) as plant:
@@ -461,8 +465,25 @@ def emulated_throws(n: int, arm_speed: float, *, hardware: str = "hardware/cell.
               f"real time {emu.outcome} {emu.bucket or ''} at x {emu.landing_x_m or nan:.3f} m (landing {dx})")
 
 
+def watchdog_stops_line(stops, spans, t_end: float) -> str:
+    """The fake UR's RTDE watchdog stops (FakeURController.watchdog_stops), each placed in a throw (its seed) or
+    between throws, with how long the host had sent nothing (controller time, wall time)."""
+    if not stops:
+        return "the fake UR's RTDE watchdog stopped the program: never"
+    where = []
+    for wall, ts, last_ts, last_wall in stops:
+        inside = next((f"in throw {seed} (set-up to outcome)" for seed, a, b in spans if a <= wall <= b), None)
+        if inside is None:
+            before = [seed for seed, a, b in spans if b < wall]
+            inside = ("after the last throw (disconnect)" if wall > t_end else
+                      f"after throw {before[-1]}" if before else "before the first throw")
+        where.append(f"{inside} (silent {1e3 * (ts - last_ts):.0f} ms of controller time, "
+                     f"{1e3 * (wall - last_wall):.1f} ms wall)")
+    return f"the fake UR's RTDE watchdog stopped the program {len(stops)} times: " + "; ".join(where)
+
+
 def timed_throws(cell, lp, n: int, out=print, *, params: ThrowParams | None = None, after=None,
-                 results: list | None = None) -> tuple[list[float], int, int]:
+                 results: list | None = None, spans: list | None = None) -> tuple[list[float], int, int]:
     """``n`` throws of disc24 on one connection of ``cell``'s backend, one line each through ``out``; returns the
     periods of every throw that ran, their missed deadlines and how many throws the backend refused; ``results``
     (a list) gets the (seed, ThrowResult) of those that ran. ``after(backend, result)`` runs after each throw that
@@ -470,7 +491,9 @@ def timed_throws(cell, lp, n: int, out=print, *, params: ThrowParams | None = No
     trips the watchdog is reported as aborted with its reason; the backend's policy then keeps the finger e-stopped
     on that connection (HardwareBackend._trip: reset refuses, naming the trip, until the cell is connected again),
     so each later throw is reported as refused with that reason: the bench does not reconnect, as ``flickctl throw``
-    does not (it stops the run there)."""
+    does not (it stops the run there). ``spans`` (a list) gets each throw's (seed, start, end) wall times."""
+    import time
+
     from flickctl.errors import BackendError
 
     params = params or ThrowParams(math.radians(25), math.radians(-10), 0.6)
@@ -480,12 +503,17 @@ def timed_throws(cell, lp, n: int, out=print, *, params: ThrowParams | None = No
     backend = cell.make_backend()
     with backend:
         for seed in range(n):
+            t0 = time.perf_counter()
             try:
                 r = throw_once(backend, lp, "disc24", params, seed)
             except BackendError as e:
                 refused += 1
+                if spans is not None:
+                    spans.append((seed, t0, time.perf_counter()))
                 out(f"throw {seed}: refused    ({e.message})")
                 continue
+            if spans is not None:
+                spans.append((seed, t0, time.perf_counter()))
             if after is not None:
                 after(backend, r)
             results.append((seed, r))
