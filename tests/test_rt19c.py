@@ -252,6 +252,11 @@ CAN_FAILURE = r"CAN failure: CAN (receive|send to node \d \(command 0x[0-9A-F]{2
 """The backend's stop when the host's next CAN read (the socket's end of file) or send (a broken pipe) meets it."""
 
 
+SENSOR_HANGUP = r"IR sensor failure: IR sensor port \S+ read failed: device reports readiness to read but returned no data"
+"""The host's sensor read meeting the kill first (pyserial's words for a pty whose other end, the devices process's,
+closed): the killed process's descriptors close in the kernel's order, the CAN socket's not always first (CI,
+18 Dec 08:10: 1 of 5 runs)."""
+
 SILENT_DRIVES = ("no encoder frame from node", "left closed-loop control")
 """The watchdog's trips on drives gone quiet: the CAN socket closes only once the killed process (or the drives, after
 the world's end) is torn down, which on a loaded machine takes more than the 3 periods the encoder watchdog allows
@@ -261,7 +266,8 @@ the world's end) is torn down, which on a loaded machine takes more than the 3 p
 def test_a_killed_devices_process_stops_the_throw_and_is_named(lp, hw_slow_watchdog):
     reason, after, pids = _killed_mid_throw(lp, hw_slow_watchdog, "devices")  # 10 Hz RTDE watchdog: conftest.py
     words = rf"the emulated cell's devices process \(pid {pids['devices']}\) was killed by SIGKILL"
-    assert re.match(CAN_FAILURE + words, reason) or any(w in reason for w in SILENT_DRIVES + TIMING_TRIPS), reason
+    assert re.match(CAN_FAILURE + words, reason) or re.match(SENSOR_HANGUP, reason) \
+        or any(w in reason for w in SILENT_DRIVES + TIMING_TRIPS), reason
     assert after is not None and re.search(words, after), after  # the world's next request names it either way
 
 
@@ -269,7 +275,8 @@ def test_a_killed_drives_process_stops_the_throw_and_is_named(lp, hw_slow_watchd
     reason, after, pids = _killed_mid_throw(lp, hw_slow_watchdog, "drives")  # 10 Hz RTDE watchdog: conftest.py
     words = (rf"the emulated cell's drives process \(pid {pids['drives']}\) ended, and its devices process "
              rf"\(pid {pids['devices']}\) with it")
-    assert re.match(CAN_FAILURE + words, reason) or any(w in reason for w in SILENT_DRIVES + TIMING_TRIPS), reason
+    assert re.match(CAN_FAILURE + words, reason) or re.match(SENSOR_HANGUP, reason) \
+        or any(w in reason for w in SILENT_DRIVES + TIMING_TRIPS), reason
     assert after is not None and re.search(words, after), after
 
 
