@@ -395,9 +395,14 @@ def emulated_throws(n: int, arm_speed: float, *, hardware: str = "hardware/cell.
     figures: list[dict] = []
     results: list = []
     details: list[str] = []
+    misses: list[tuple[int, int, float, float, float]] = []  # (seed, period, began, length, host's work) [s]
 
     def after(backend, r) -> None:
         figures.append(cell.cycle_figures())
+        tm = backend.timing
+        misses.extend((len(figures) - 1, k, b, p, w) for k, (b, p, w) in enumerate(zip(tm.began, tm.periods, tm.work,
+                                                                                     strict=False))
+                      if p * 1e3 > deadline_ms)
         a = np.asarray(backend.timing.periods) * 1e3
         where = (f"landed in {r.outcome.bucket or r.outcome.outcome} at x {r.outcome.landing_x_m:.3f} m; "
                  if r.outcome.landing_x_m is not None else "")
@@ -453,6 +458,8 @@ def emulated_throws(n: int, arm_speed: float, *, hardware: str = "hardware/cell.
     else:
         print(f"\nno period measured: {refused} of {n} throws refused")
     print(watchdog_stops_line(stops, spans, t_end))
+    if misses:
+        print(misses_lines(misses, walls))
     print("\nthe simulator at the same seeds (the lockstep path's acceptance: same outcome, landing within 2 cm):")
     for seed, r in results:
         with BulletPlant(lp.profile, noise=NoiseModel.default()) as plant:
@@ -463,6 +470,24 @@ def emulated_throws(n: int, arm_speed: float, *, hardware: str = "hardware/cell.
         nan = float("nan")
         print(f"  seed {seed}: simulator {sim.outcome} {sim.bucket or ''} at x {sim.landing_x_m or nan:.3f} m; "
               f"real time {emu.outcome} {emu.bucket or ''} at x {emu.landing_x_m or nan:.3f} m (landing {dx})")
+
+
+def misses_lines(misses, walls) -> str:
+    """Each missed period of the host: its length, of it the host's own work (reading the devices, the
+    controller's update, the commands) and the wait for the controller's next package, and when the fake UR sent
+    its packages in it (ms after the period began): a package sent in time that did not end the wait is the host's
+    (its thread not running), no package in time is the fake's."""
+    sent = np.asarray([w[3] for w in walls]) if walls else np.zeros(0)
+    out = ["the host's missed periods (length = own work + wait for the package; the fake's packages sent at):"]
+    for k, (n, period, began, length, work) in enumerate(misses):
+        if k == 20:
+            out.append(f"  ... {len(misses) - 20} more")
+            break
+        inside = sent[(sent >= began - 0.0005) & (sent <= began + length)] if len(sent) else sent
+        at = ", ".join(f"{1e3 * (x - began):+.2f}" for x in inside) or "none"
+        out.append(f"  throw {n} period {period}: {1e3 * length:.2f} ms = work {1e3 * work:.2f} + wait "
+                   f"{1e3 * (length - work):.2f}; packages at {at} ms")
+    return "\n".join(out)
 
 
 def watchdog_stops_line(stops, spans, t_end: float) -> str:

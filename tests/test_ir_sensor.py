@@ -469,8 +469,8 @@ def test_stale_after_must_be_positive():
 
 
 def test_module_imports_stdlib_and_flickctl_errors_only():
-    allowed = {"__future__", "binascii", "errno", "logging", "os", "struct", "time", "dataclasses", "typing",
-               "collections",
+    allowed = {"__future__", "binascii", "errno", "logging", "os", "struct", "threading", "time", "dataclasses",
+               "typing", "collections",
                "flickctl", "tty",
                "serial"}
     lazy = {"tty", "serial"}

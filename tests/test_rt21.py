@@ -214,3 +214,84 @@ def test_a_realtime_throw_freezes_what_survived_its_collection(realtime):
         assert frozen >= len(keep), frozen
     else:
         assert b.gc_enabled_in_loop is True and frozen == 0
+
+
+# -- the IR sensor's port read off the loop's thread --------------------------------------------------------------------
+
+def _wait_reading(sensor, seq: int, timeout: float = 2.0):
+    deadline = time.monotonic() + timeout
+    while True:
+        r = sensor.poll()
+        if r is not None and r.seq == seq and not r.stale:
+            return r
+        assert time.monotonic() < deadline, f"no reading with seq {seq}; last {r!r}"
+        time.sleep(0.0005)
+
+
+def test_with_a_reader_thread_the_loop_s_poll_makes_no_call_on_the_port():
+    """IRSensor(reader_thread=True): the port's reads happen in the reader thread only (a tty read can sleep in the
+    kernel until a worker of the ordinary scheduling class has run: 1-10 ms measured, in the loop's own thread), and
+    readings, counters and a dead port reach poll() as without it."""
+    from flickctl.errors import BackendError
+    from flickctl.hardware.emulated.ir_sensor import EmulatedIRSensor
+    from flickctl.hardware.ir_sensor import IRSensor
+
+    emu = EmulatedIRSensor()
+    setup_ran = []
+    sensor = IRSensor(emu.port, reader_thread=True, thread_setup=lambda: setup_ran.append(threading.get_ident())
+                      or "set up by the test")
+    try:
+        sensor.open()
+        readers: set[int] = set()
+        ser = sensor._serial
+        real_read = ser.read
+
+        def read(n=1):
+            readers.add(threading.get_ident())
+            return real_read(n)
+
+        ser.read = read
+        emu.emit(0.0065)
+        r = _wait_reading(sensor, 0)
+        assert r.distance_m == pytest.approx(0.0065) and r.in_window
+        for d in (0.005, 0.02, None):
+            emu.emit(d)
+        r = _wait_reading(sensor, 3)
+        assert r.distance_m is None and sensor.frames == 4 and sensor.missed == 0
+        assert readers and threading.get_ident() not in readers  # never this (the loop's) thread
+        assert setup_ran and setup_ran[0] in readers and sensor.reader_scheduling == "set up by the test"
+        emu.close()  # the device's end goes away: the reader's error reaches the next poll, in the port's words
+        deadline = time.monotonic() + 2.0
+        with pytest.raises(BackendError, match=rf"IR sensor port {emu.port} read failed: "):
+            while time.monotonic() < deadline:
+                sensor.poll()
+                time.sleep(0.001)
+    finally:
+        sensor.close()
+        emu.close()
+    assert sensor._reader is None and not any(t.name.startswith("ir-reader") for t in threading.enumerate())
+
+
+def test_the_cell_s_sensor_has_its_reader_below_the_loop(lp, hw):
+    """The real cell's drivers (hardware/cell.py) and the real-time emulated cell's read the sensor with a reader
+    thread, one SCHED_FIFO priority below the loop, on the host's CPUs; the lockstep emulated cell's loop reads its
+    port itself (a period's frames are read in that period whatever the scheduling)."""
+    from flickctl.hardware.cell import open_backend
+    from flickctl.hardware.emulated.emulator import EmulatedCell
+
+    if not _fifo_permitted():
+        pytest.skip("this host does not permit SCHED_FIFO (no CAP_SYS_NICE, no rtprio limit)")
+    real = open_backend(lp.profile, hw).sensor  # built, not connected
+    assert real.reader_thread
+    assert _in_thread(real._thread_setup) == "CPU 0; SCHED_FIFO priority 79"  # what the reader thread will get
+    lockstep = EmulatedCell(lp.profile, hw)
+    try:
+        assert not lockstep.make_backend().sensor.reader_thread
+    finally:
+        lockstep.close()
+    rt = EmulatedCell(lp.profile, hw, realtime=True)
+    try:
+        s = rt.make_backend().sensor
+        assert s.reader_thread and _in_thread(s._thread_setup) == "CPU 0; SCHED_FIFO priority 79"
+    finally:
+        rt.close()

@@ -23,6 +23,7 @@ from __future__ import annotations
 
 import logging
 import math
+import time
 from collections.abc import Callable
 from dataclasses import dataclass, field
 
@@ -108,6 +109,10 @@ def _run_guarded(context: str, steps: list[tuple[str, Callable[[], object]]]) ->
 class LoopTiming:
     periods: list[float] = field(default_factory=list)
     missed: int = 0
+    # per period, for a reader of a missed one: when it began (perf_counter, the clock of the emulated cell's
+    # records) and how much of it was the host's own work before the wait for the controller's next package
+    began: list[float] = field(default_factory=list)
+    work: list[float] = field(default_factory=list)
 
     def summary(self) -> dict:
         if not self.periods:
@@ -144,6 +149,7 @@ class HardwareBackend(Backend):
         self.realtime = world is None or bool(getattr(world, "realtime", False))
         self._hold: tuple[float, float] | None = None  # the finger's setpoint before a throw (None: not closed loop)
         self._period = 0
+        self._began = 0.0  # when the current period began (perf_counter; LoopTiming.began)
         self._t = 0.0  # a safe stop before the first reset has a time too
 
     # -- connection ------------------------------------------------------------------------------------------------
@@ -290,6 +296,7 @@ class HardwareBackend(Backend):
             self._arm_ts = (self._arm_ts[0], self._arm_ts[1] - self._period)
         self._period = 0
         self._token = self.arm.start_period()
+        self._began = time.perf_counter()
         self.motors.period = 0
         self._sensor_last_ok = 0
         try:
@@ -483,11 +490,15 @@ class HardwareBackend(Backend):
         return self.send(Command(0.0, c.setpoint, c.kp, c.kd))
 
     def step(self) -> CellState:
+        waits = time.perf_counter()
         try:
             dt = self.arm.wait_period(self._token)
             self._token = self.arm.start_period()
         except BackendError as e:
             self._trip(f"arm failure: {e.reason}")
+        self.timing.began.append(self._began)
+        self.timing.work.append(waits - self._began)
+        self._began = time.perf_counter()
         self._t += CONTROL_PERIOD
         self._period += 1
         self.timing.periods.append(dt)

@@ -35,6 +35,7 @@ from __future__ import annotations
 import binascii
 import logging
 import struct
+import threading
 import time
 from collections.abc import Callable
 from dataclasses import dataclass, replace
@@ -88,6 +89,11 @@ DEFAULT_WINDOW_M = (0.004, 0.011)  # the defaults of profile.Sensor.window_min /
 
 _READ_CHUNK = 4096
 _MAX_READS_PER_POLL = 64  # 256 KiB: a poll returns even if a device floods the port
+READER_WAIT_S = 0.05
+"""With a reader thread: how long one blocking read waits for a first byte before it looks again whether the sensor
+is being closed (a close also cancels the read at once where pyserial can)."""
+READER_JOIN_S = 1.0
+"""How long close() waits for the reader thread."""
 
 
 # --------------------------------------------------------------------------------------------------------------------
@@ -286,6 +292,16 @@ class IRSensor:
 
     Counters: ``frames`` (good frames), ``missed`` (sequence numbers lost), ``out_of_sequence_count``,
     ``crc_errors``, ``resyncs``, ``faults`` (frames with the fault flag). Not thread-safe: poll from one thread.
+
+    ``reader_thread``: the port's system calls in a thread of their own, which blocks on the port and keeps what
+    arrived; :meth:`poll` then takes those bytes without a system call. Why (a real-time control loop): Linux's tty
+    layer (a pty, or a USB CDC / USB-serial port: ``n_tty``) hands received bytes to the reader through a work item
+    run by a kernel worker at the ordinary scheduling class, and a read or poll that finds nothing waits for that
+    work item to finish (``tty_buffer_flush_work``): measured in the real-time emulated cell, the loop's thread
+    (SCHED_FIFO) slept in ``__flush_work`` in 52 of 56 samples of the sensor reads that took over 1 ms, 1-10 ms each,
+    the cause of most missed periods (/work/notes/s9/rt21-figures.md). ``thread_setup``: called first in that
+    thread (the cell's scheduling for it: :func:`flickctl.hardware.realtime.thread_setup`, SCHED_FIFO below the
+    loop's priority, so that it never delays the loop), returns what it did in words (:attr:`reader_scheduling`).
     """
 
     def __init__(
@@ -294,9 +310,20 @@ class IRSensor:
         baudrate: int = DEFAULT_BAUDRATE,
         stale_after_s: float = DEFAULT_STALE_AFTER_S,
         clock: Callable[[], float] = time.monotonic,
+        *,
+        reader_thread: bool = False,
+        thread_setup: Callable[[], str] | None = None,
     ):
         if stale_after_s <= 0:
             raise ValueError("stale_after_s must be positive")
+        self.reader_thread = bool(reader_thread)
+        self._thread_setup = thread_setup
+        self.reader_scheduling: str | None = None  # what the reader thread got (set once it runs)
+        self._reader: threading.Thread | None = None
+        self._reader_stop = threading.Event()
+        self._pending_lock = threading.Lock()
+        self._pending: list[bytes] = []
+        self._reader_error: BaseException | None = None
         self.port = port_or_url
         self.baudrate = baudrate
         self.stale_after_s = stale_after_s
@@ -335,11 +362,56 @@ class IRSensor:
         self._resyncs_before += self._parser.resyncs
         self._parser = FrameParser()
         self._last = None  # a new connection starts a new sequence
+        if self.reader_thread:
+            self._start_reader(self._serial)
         return self
+
+    def _start_reader(self, ser) -> None:
+        ser.timeout = READER_WAIT_S
+        self._reader_stop.clear()
+        self._reader_error = None
+        with self._pending_lock:
+            self._pending = []
+        self._reader = threading.Thread(target=self._read_loop, args=(ser,), name=f"ir-reader-{self.port}",
+                                        daemon=True)
+        self._reader.start()
+
+    def _read_loop(self, ser) -> None:
+        """The reader thread: block on the port for a first byte, then take what else is waiting (``in_waiting``,
+        then a read that returns at once), and keep it for :meth:`poll`; an error is kept for it too."""
+        self.reader_scheduling = self._thread_setup() if self._thread_setup is not None else "OS default"
+        try:
+            while not self._reader_stop.is_set():
+                first = ser.read(1)
+                if not first:
+                    continue
+                n = ser.in_waiting
+                chunk = first + (ser.read(n) if n else b"")
+                with self._pending_lock:
+                    self._pending.append(chunk)
+        except Exception as exc:  # noqa: BLE001 - handed to the loop's next poll (pyserial raises OSError kinds)
+            if not self._reader_stop.is_set():
+                self._reader_error = exc
+
+    def _stop_reader(self, ser) -> None:
+        t, self._reader = self._reader, None
+        if t is None:
+            return
+        self._reader_stop.set()
+        cancel = getattr(ser, "cancel_read", None)
+        if cancel is not None:
+            try:
+                cancel()
+            except OSError:
+                pass
+        t.join(READER_JOIN_S)
+        if t.is_alive():
+            logger.warning("IR sensor port %s: the reader thread did not end within %g s", self.port, READER_JOIN_S)
 
     def close(self) -> None:
         ser, self._serial = self._serial, None
         if ser is not None:
+            self._stop_reader(ser)
             try:
                 ser.close()
             except OSError as exc:  # serial.SerialException is an OSError: a dead port; its failure is only logged
@@ -370,6 +442,13 @@ class IRSensor:
         ser = self._serial
         if ser is None:
             raise BackendError(f"IR sensor port {self.port} is not open", field="sensor.port")
+        if self._reader is not None:  # what the reader thread has received (no system call here)
+            with self._pending_lock:
+                chunks, self._pending = self._pending, []
+            err = self._reader_error
+            if err is not None and not chunks:
+                raise BackendError(f"IR sensor port {self.port} read failed: {_reason(err)}", field="sensor.port")
+            return b"".join(chunks)
         chunks = []
         try:
             for _ in range(_MAX_READS_PER_POLL):

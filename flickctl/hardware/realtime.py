@@ -32,11 +32,12 @@ import os
 import subprocess
 import sys
 import threading
+from collections.abc import Callable
 from dataclasses import dataclass
 from typing import Any
 
-__all__ = ["SchedulingResult", "set_thread_fifo", "restore_thread", "current_policy", "thread_ids", "available_cpus",
-           "pin_thread", "pin_process", "fifo_refusal", "check_scheduling", "KeepAwake"]
+__all__ = ["SchedulingResult", "set_thread_fifo", "thread_setup", "restore_thread", "current_policy", "thread_ids",
+           "available_cpus", "pin_thread", "pin_process", "fifo_refusal", "check_scheduling", "KeepAwake"]
 
 
 def thread_ids() -> set[int]:
@@ -105,6 +106,19 @@ def available_cpus() -> set[int]:
     if hasattr(os, "sched_getaffinity"):
         return set(os.sched_getaffinity(0))
     return set(range(os.cpu_count() or 1))
+
+
+def thread_setup(priority: int | None, cpus: Any, what: str) -> Callable[[], str]:
+    """A function for a thread to call first: it pins the calling thread to ``cpus`` (None: any) and puts it under
+    SCHED_FIFO at ``priority`` (None: the OS's default); it returns what was done, in words, and never raises."""
+
+    def setup() -> str:
+        done = [pin_thread(cpus)] if cpus else []
+        if priority is not None:
+            done.append(set_thread_fifo(priority, what).detail)
+        return "; ".join(done) or "OS default"
+
+    return setup
 
 
 def pin_thread(cpus: Any, tid: int = 0) -> str:

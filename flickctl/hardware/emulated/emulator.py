@@ -523,6 +523,13 @@ def _drivers_on(cell, world):
                            rt_priority=getattr(cell, "rt_priority", None), spin_s=getattr(cell, "spin_s", 0.0),
                            cpus=getattr(cell, "host_cpus", None), keep_awake=getattr(cell, "keep_awake", False))
     arm.cell = cell
+    # in real time as on a cell, the port read in a thread of its own (IRSensor's reader_thread); on the virtual
+    # clock the loop reads it itself, so that a period's frames are read in that period whatever the scheduling
+    from flickctl.hardware.realtime import thread_setup
+
+    rt_prio = getattr(cell, "rt_priority", None)
     sensor = IRSensor(cell.sensor.port, baudrate=cell.hw.sensor.baudrate, stale_after_s=cell.hw.sensor.stale_after,
-                      clock=lambda: cell.now)
+                      clock=lambda: cell.now, reader_thread=not virtual,
+                      thread_setup=thread_setup(None if rt_prio is None else max(rt_prio - 1, 1),
+                                                getattr(cell, "host_cpus", None), "IR sensor reader"))
     return HardwareBackend(cell.profile, cell.hw, bus_factory=cell.host_bus, arm=arm, sensor=sensor, world=world)
