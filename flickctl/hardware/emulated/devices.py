@@ -58,6 +58,14 @@ __all__ = ["RealtimeCell", "DevicesProcess", "CYCLE_S"]
 CYCLE_S = 0.002
 """The devices' cycle: the plant's control period (500 Hz, what the ODrives' cyclic messages and the UR's RTDE
 packages run at on the lab cell)."""
+WORLD_IDLE_S = 0.0001
+"""The least time the world's CPU is left idle between two of its steps (it sleeps that long before a step that
+is already due). Why: the world runs under SCHED_FIFO on a CPU of its own and, behind in the scoop, back to back;
+the kernel's ordinary-class workers stranded on that CPU then wait until it yields. One of them moves the IR sensor's
+bytes from the pty's master to its slave (the tty flip buffer's work): its frames reached the host 144 ms late (p50;
+a pty written every 2 ms from CPU 0, a FIFO spinner on CPU 1; /tmp/rt21/pty_lat.py, rt21-figures.md), and the
+host's sensor watchdog stopped the throw. An idle 0.1 ms every 2 ms: p50 0.034 ms, max 2.3 ms (0.05 ms was not
+enough: p50 4.2 ms). A cell's devices are microcontrollers of their own; this is the emulator's world only."""
 MAX_BEHIND_S = 0.02
 """A devices process more than this far behind its clock (descheduled) drops the backlog instead of stepping it in a
 burst (10 cycles: a burst that long would feed the host 10 periods' telemetry at once)."""
@@ -862,6 +870,7 @@ class _DevicesWorld:
         self.scheduling += f", {self.affinity}"
         control = threading.Thread(target=self._control_loop, args=(conn,), name="devices-control", daemon=True)
         control.start()
+        last_end = 0.0  # when the last step ended
         try:
             while not self._stop.is_set():
                 if self._drives.poll() is not None:
@@ -882,10 +891,14 @@ class _DevicesWorld:
                     self.dropped_cycles += skipped
                     self.go_at += skipped * CYCLE_S
                     due += skipped * CYCLE_S
+                idle = WORLD_IDLE_S - (time.perf_counter() - last_end)
+                if idle > 0:  # back to back (behind): leave the CPU to ordinary-class work a moment first
+                    time.sleep(idle)
                 began = time.perf_counter()
                 self._step()
                 self.steps += 1
-                self.cycles.append((due, began, time.perf_counter(), self.step_s, self.link_s))
+                last_end = time.perf_counter()
+                self.cycles.append((due, began, last_end, self.step_s, self.link_s))
         finally:
             self._stop.set()
             control.join(timeout=2.0)
