@@ -19,6 +19,7 @@ import os
 import sys
 import threading
 import time
+from pathlib import Path
 
 import pytest
 
@@ -165,17 +166,18 @@ def test_prepare_under_fifo_on_one_cpu_through_the_real_ur_rtde():
 
 # -- the collection before a real-time throw ---------------------------------------------------------------------------
 
-class _Backend:
-    """The part of a backend drive() uses: one period, then the throw is over."""
+_DRIVE = """
+import gc, json, sys
+sys.path.insert(0, %r)
+from flickctl.domain.port import CellState
+from flickctl.services.controller import drive
 
-    def __init__(self, realtime: bool):
-        self.realtime = realtime
-        self.gc_enabled_in_loop: bool | None = None
+class Backend:
+    realtime = %r
+    gc_in_loop = None
 
     def reset(self, setup):
-        from flickctl.domain.port import CellState
-
-        self.gc_enabled_in_loop = __import__("gc").isenabled()
+        Backend.gc_in_loop = gc.isenabled()
         return CellState(0.0, 0.0, 0.0, (0.0, 0.0), (0.0, 0.0), (0.0, 0.0), None)
 
     def send(self, cmd):
@@ -184,10 +186,16 @@ class _Backend:
     def step(self):
         raise AssertionError("finished() said the throw is over")
 
-
-class _Controller:
+class Controller:
     def update(self, s):
         return None
+
+keep = [[] for _ in range(1000)]  # survivors
+before = gc.get_freeze_count()
+drive(Backend(), None, Controller(), lambda: True, t_max=1.0)
+print(json.dumps({"frozen": gc.get_freeze_count() - before, "gc_in_loop": Backend.gc_in_loop,
+                  "gc_after": gc.isenabled()}))
+"""
 
 
 @pytest.mark.parametrize("realtime", [True, False])
@@ -195,25 +203,20 @@ def test_a_realtime_throw_freezes_what_survived_its_collection(realtime):
     """drive()'s collection before a real-time throw moves what survives into the permanent generation, so the next
     throw's collection, and any automatic one between throws, does not walk the whole heap: a full collection of
     the emulated cell's host held the GIL 27-46 ms, and the arm's I/O thread could not feed the controller's 8 ms
-    watchdog meanwhile (it stopped the program between throws in 5 of 6 throws; rt21-figures.md)."""
-    import gc
+    watchdog meanwhile (it stopped the program between throws in 5 of 6 throws; rt21-figures.md). In a process of
+    its own: a freeze (or an unfreeze) here would change what the test process's collector may free."""
+    import json
+    import subprocess
 
-    from flickctl.services.controller import drive
-
-    keep = [[] for _ in range(1000)]  # survivors
-    frozen_before = gc.get_freeze_count()
-    b = _Backend(realtime)
-    try:
-        drive(b, None, _Controller(), lambda: True, t_max=1.0)
-        frozen = gc.get_freeze_count() - frozen_before
-    finally:
-        gc.unfreeze()  # the test process's own heap back to the collector
-    assert gc.isenabled()
+    root = str(Path(__file__).resolve().parents[1])
+    r = subprocess.run([sys.executable, "-c", _DRIVE % (root, realtime)], capture_output=True, text=True, timeout=120)
+    assert r.returncode == 0, r.stderr
+    out = json.loads(r.stdout.strip().splitlines()[-1])
+    assert out["gc_after"] is True
     if realtime:
-        assert b.gc_enabled_in_loop is False
-        assert frozen >= len(keep), frozen
+        assert out["gc_in_loop"] is False and out["frozen"] >= 1000, out
     else:
-        assert b.gc_enabled_in_loop is True and frozen == 0
+        assert out["gc_in_loop"] is True and out["frozen"] == 0, out
 
 
 # -- the IR sensor's port read off the loop's thread --------------------------------------------------------------------
