@@ -2,7 +2,8 @@
 
 Step 1: the finger parameters (α_i, α_f) come from the learned map f: (m, a, b, c) -> (α_i, α_f) of Eq. (2), for a
 target parabola whose apex clears the bar. Step 2: the flight time T of that parabola gives the arm speed that puts
-the landing point on the target, v_arm = (target range − R) / T.
+the landing point on the target, v_arm = (target range − R) / T in the paper (``drag=False``); by default the
+moving-arm launch's extra drag and the arm's carry during the flick (``ARM_CARRY_S``) are included.
 
 Step 1 is the ``FingerModel`` protocol (:mod:`flickctl.domain.finger_model`); the planner never invents finger
 parameters: without a model it reports them as not available.
@@ -44,6 +45,7 @@ class Plan:
     launch_c_m: float = 0.0  # height of the planned flight at the flick point (x = 0), where it is drawn from
     target_range_m: float | None = None  # the requested stationary range (stationary_range_m is the flight's)
     target_landing_m: float | None = None  # where the requested flight would land at this arm speed (R + v·T, drag)
+    arm_carry_s: float = 0.0  # step 2's carry: the planned path starts v·arm_carry_s further (ARM_CARRY_S; 0: paper)
     approach_speed_mps: float | None = None  # the fingertip's speed into the object (the scoop): arm.approach_speed
     planner: str = "model"  # which planner made it: flickctl (the odds), paper (the baseline), model (the cascade)
     p_success: float | None = None  # planner flickctl: P(scoop)·P(clears the bar)·P(lands inside the opening)
@@ -107,16 +109,40 @@ def _drag_for(model: FingerModel, obj, profile: Profile, ai: float | None, af: f
     return object_drag(obj, phi)
 
 
-def _arm_speed_for(target: float, h: float, r: float, c: float, t: float, k: float, iterations: int = 8) -> float:
+#: step 2's arm carry [s]: with the arm moving at v the object lands v·(T + ARM_CARRY_S) further than with the arm
+#: still (plus the faster launch's extra drag), not the paper's v·T. Measured in the lab's plant (disc24, scooped,
+#: the open table; dev seed 62000, 12 throws per point on common seeds, the arm at 0, 0.2, 0.5, 1.0 m/s at each of
+#: Table I's three commands; /work/notes/s9/prior19-figures.md): the landing's excess over the planned v·T with drag
+#: is 0.4-0.6 / 0.9-1.2 / 1.4-1.8 cm at 0.2 / 0.5 / 1.0 m/s, a least-squares carry of 14.8-19.2 ms per command,
+#: 17.1 ms pooled (residuals <= 0.25 cm). Its physics, each term measured in the plant: the flick is triggered at the
+#: flick point and the object leaves the blade 27-34 ms later (the PD swing; the release point moves v·t_r forward,
+#: +2.8-3.5 cm at 1 m/s, and the arm's speed reaches the object whole: its launch vx grows by 0.995·v), while the
+#: flight ends at the body's first touch-down, with its centre of mass 1-3 cm up, 3-10 ms before the vacuum T the
+#: planner counts. The changed cell (blade −15°) shows the same carry where its apex is on target (16.5-24 ms per
+#: command): the blade angle changes neither the swing's duration (33.6 against 33.7 ms) nor the speed transfer.
+ARM_CARRY_S = 0.017
+
+
+def _landing(h: float, r: float, c: float, v: float, k: float, carry: float, samples: int = 160) -> np.ndarray:
+    """Step 2's planned path (``ballistics.planned_flight``: the stationary flight, v·t and the drag change), started
+    v·``carry`` further along: the arm carries the object that far during the flick (``ARM_CARRY_S``)."""
+    path = ballistics.planned_flight(h, r, c, v, k, samples=samples)
+    if carry and v:
+        path[:, 1] += v * carry
+    return path
+
+
+def _arm_speed_for(target: float, h: float, r: float, c: float, t: float, k: float, carry: float = 0.0,
+                   iterations: int = 8) -> float:
     """Step 2: the arm speed whose planned flight lands on ``target``. In vacuum v = (target − R) / T, the paper's
-    rule; with drag, the faster launch also loses more range, so v is corrected until the planned landing (first-
-    order drag, ``ballistics.planned_flight``) is on the target."""
-    v = (target - r) / t
+    rule (``carry`` 0), or (target − R) / (T + carry); with drag, the faster launch also loses more range, so v is
+    corrected until the planned landing (first-order drag, :func:`_landing`) is on the target."""
+    v = (target - r) / (t + carry)
     if k <= 0.0:
         return v
     v_prev, miss_prev = None, None
     for _ in range(iterations):  # secant on the landing point, which is nearly linear in v
-        miss = target - float(ballistics.planned_flight(h, r, c, v, k, samples=80)[-1, 1])
+        miss = target - float(_landing(h, r, c, v, k, carry, samples=80)[-1, 1])
         if abs(miss) < 1e-4:
             break
         slope = t if v_prev is None or miss_prev is None or miss_prev == miss else (miss_prev - miss) / (v - v_prev)
@@ -349,8 +375,8 @@ def plan_throw(
 ) -> Plan:
     """Plan a throw of ``object_name`` into ``bucket``, or to an explicit (height, range[, arm_speed]) target.
 
-    With ``drag`` (the default) step 2 accounts for the extra air drag of the faster launch a moving arm gives;
-    without it, the paper's drag-free v·T. For a bucket whose target comes from the profile (no --height/--range)
+    With ``drag`` (the default) step 2 accounts for the extra air drag of the faster launch a moving arm gives and
+    for the arm's carry during the flick (``ARM_CARRY_S``); without it, the paper's drag-free v·T. For a bucket whose target comes from the profile (no --height/--range)
     and whose flight would not carry the object's whole body over the bar, the target apex is raised and the
     stationary range lengthened (within the calibrated flicks) until it does; the plan's notes say so. An object
     the finger cannot carry (:func:`finger_envelope_error`) is refused first; a planned α_i that the paper's Eq. (1)
@@ -451,7 +477,7 @@ def _plan_once(
         parabola = ballistics.parabola_from_height_range(h, r, c0)
         notes.append("finger parameters not available: no learned finger model (planner step 1) is loaded")
         plan = _step2(profile, object_name, obj, b, arm_speed, h, r, (h, r, 0.0), object_drag(obj) if drag else 0.0,
-                      notes, strict=True)
+                      notes, strict=True, carry=ARM_CARRY_S if drag else 0.0)
         plan.parabola = parabola.as_dict()
         return plan
     parabola, ai, af = _consistent_step1(profile, model, obj.mass, h, r, c0)
@@ -489,7 +515,8 @@ def _plan_once(
         try:
             # a flight the model answers for must clear the bar; a target outside the calibrated flicks gets
             # its nearest flick planned, and a bar it cannot clear is reported, not refused
-            plan = _step2(profile, object_name, obj, b, arm_speed, h, r, flight, k, notes, strict=inside or not last)
+            plan = _step2(profile, object_name, obj, b, arm_speed, h, r, flight, k, notes, strict=inside or not last,
+                          carry=ARM_CARRY_S if drag else 0.0)
         except PlanningError:
             if last:
                 raise
@@ -520,15 +547,16 @@ def warn_outside_box(plan: Plan, model: FingerModel | None, alpha_i: float | Non
 
 
 def _step2(profile: Profile, name: str, obj, b, arm_speed: float | None, h: float, r: float,
-           flight: tuple[float, float, float], k: float, notes: list[str], *, strict: bool) -> Plan:
+           flight: tuple[float, float, float], k: float, notes: list[str], *, strict: bool, carry: float = 0.0) -> Plan:
     """Step 2 on the flight (apex, stationary range, c) the command makes: arm speed (for a bucket), the planned
     path, bar clearance and bucket entry. ``strict``: a bucket flight that hits the bar is a PlanningError (else a
-    note). (h, r) is the target, for the messages and the target landing."""
+    note). (h, r) is the target, for the messages and the target landing. ``carry``: the arm's carry during the
+    flick [s] (:data:`ARM_CARRY_S`; 0 for the paper's v·T)."""
     arm = profile.arm
     h_e, r_e, c = flight
     t = ballistics.flight_time(h_e, c=c)
     if b is not None:
-        v = _arm_speed_for(b.range, h_e, r_e, c, t, k)
+        v = _arm_speed_for(b.range, h_e, r_e, c, t, k, carry)
         if v < 0:
             raise PlanningError(
                 f"bucket {b.name!r} at {b.range:.3f} m is nearer than the stationary range {r_e:.3f} m; "
@@ -545,7 +573,7 @@ def _step2(profile: Profile, name: str, obj, b, arm_speed: float | None, h: floa
         if abs(v) > arm.max_speed:
             raise PlanningError(
                 f"arm speed {v:.3f} m/s exceeds the arm's limit {arm.max_speed:.3f} m/s (arm.max_speed)")
-    path = ballistics.planned_flight(h_e, r_e, c, v, k)
+    path = _landing(h_e, r_e, c, v, k, carry)
     bar = profile.cell.bar
     # the whole body must pass above the bar, whatever its attitude there: the flights tumble and their attitude at
     # the bar is not known, so the planner keeps the centre one bounding radius (ObjectSpec.half_size: half the
@@ -564,7 +592,7 @@ def _step2(profile: Profile, name: str, obj, b, arm_speed: float | None, h: floa
                      f"{radius:.3f} m): this object cannot clear it")
     elif b is None and clearance < 0 and not math.isinf(clearance):
         notes.append(f"this flight passes {-clearance:.3f} m too low over the bar at x = {bar.x:.3f} m")
-    target_path = path if (h_e, r_e) == (h, r) else ballistics.planned_flight(h, r, c, v, k)
+    target_path = path if (h_e, r_e) == (h, r) else _landing(h, r, c, v, k, carry)
     return Plan(
         object=name,
         mass_kg=obj.mass,
@@ -585,5 +613,6 @@ def _step2(profile: Profile, name: str, obj, b, arm_speed: float | None, h: floa
         launch_c_m=c,
         target_range_m=r,
         target_landing_m=float(target_path[-1, 1]),
+        arm_carry_s=carry,
         approach_speed_mps=arm.approach_speed,
     )
