@@ -73,7 +73,10 @@ def evaluate(lp, model, seed: int, trials: int, queries: dict | None) -> dict:
             continue
         ai, af = math.radians(plan["alpha_i_deg"]), math.radians(plan["alpha_f_deg"])
         target_land = plan.get("target_landing_m", plan["predicted_range_m"])
-        he, re_, outc = [], [], []
+        # the same throws judged against step 2 without the arm's carry (the paper's v·T with drag): Table I gives
+        # the arm speed, so the carry changes the predicted landing, not the throw
+        carry_m = plan["arm_speed_mps"] * plan.get("arm_carry_s", 0.0)
+        he, re_, re0, signed, outc = [], [], [], [], []
         for k in range(trials):
             o = throw_once(plant, lp, "disc24", ThrowParams(ai, af, plan["arm_speed_mps"]),
                            seed + 100 * i + k).outcome
@@ -82,8 +85,12 @@ def evaluate(lp, model, seed: int, trials: int, queries: dict | None) -> dict:
                 he.append(abs(o.max_height_m - h))
             if o.landing_x_m is not None:
                 re_.append(abs(o.landing_x_m - target_land))
+                re0.append(abs(o.landing_x_m - target_land + carry_m))
+                signed.append(o.landing_x_m - target_land)
         rows.append({"row": i + 1, "alpha_i_deg": plan["alpha_i_deg"], "alpha_f_deg": plan["alpha_f_deg"],
                      "h_mae": float(np.mean(he)) if he else None, "r_mae": float(np.mean(re_)) if re_ else None,
+                     "r_mae_nocarry": float(np.mean(re0)) if re0 else None,
+                     "r_bias": float(np.mean(signed)) if signed else None, "carry_m": carry_m,
                      "flights": len(he), "outcomes": outc})
     out = {"table1": rows}
     if queries is not None:
@@ -168,13 +175,15 @@ def changed_profile(scratch: Path) -> Path:
     return p
 
 
-def _agg(res: dict, skip: tuple = ()) -> tuple:
+def _agg(res: dict, skip: tuple = (), rkey: str = "r_mae") -> tuple:
+    """(H mean, H worst, R mean, R worst, refused rows) [cm] of a model's Table I rows (without ``skip``); ``rkey``
+    the landing error's column (``r_mae_nocarry``: the same throws against step 2 without the arm's carry)."""
     rows = [r for r in res["table1"] if r.get("h_mae") is not None and r["row"] not in skip]
     refused = sum(1 for r in res["table1"] if "refused" in r)
     if not rows:
         return (math.nan, math.nan, math.nan, math.nan, refused)
     h = [r["h_mae"] for r in rows]
-    rr = [r["r_mae"] for r in rows if r["r_mae"] is not None]
+    rr = [r[rkey] for r in rows if r.get(rkey) is not None]
     return (100 * float(np.mean(h)), 100 * max(h), 100 * float(np.mean(rr)), 100 * max(rr), refused)
 
 
@@ -293,6 +302,24 @@ def _reach_line(r: dict) -> tuple[str, bool]:
             f"(tolerance {100 * REACH_TOL:g} cm)"), out
 
 
+def _step2_table(results) -> None:
+    """Table I's landing error with step 2's arm carry (the planner's) and without it (the paper's v·T with drag),
+    on the same throws: per model, rows 2-7 mean (worst), and rows 6-7 (the arm at 0.5 and 1.0 m/s)."""
+    rows = [r for r in results if r["kind"] != "reach" and any("r_mae_nocarry" in t for t in r["table1"])]
+    if not rows:
+        return
+    print("\n## Step 2: the arm's carry (planner.ARM_CARRY_S), same throws\n")
+    print("Table I R MAE [cm], rows 2-7 mean (worst) and rows 6-7 mean: with the carry (the planner's step 2) | "
+          "without it (v*T with drag).\n")
+    print("| cell | flicks | model | rows 2-7 with | rows 2-7 without | rows 6-7 with | rows 6-7 without |")
+    print("|---|---|---|---|---|---|---|")
+    for r in sorted(rows, key=lambda r: (r["part"] != "lab", r["n"], r["label"])):
+        a, b = _agg(r, skip=(1,)), _agg(r, skip=(1,), rkey="r_mae_nocarry")
+        c, d = _agg(r, skip=(1, 2, 3, 4, 5)), _agg(r, skip=(1, 2, 3, 4, 5), rkey="r_mae_nocarry")
+        print(f"| {r['part']} | {r['n']} | {r['label']} | {a[2]:.2f} ({a[3]:.2f}) | {b[2]:.2f} ({b[3]:.2f}) | "
+              f"{c[2]:.2f} | {d[2]:.2f} |")
+
+
 def _report(results, S, args, wall) -> None:
     print(f"\n# Physics prior, base seed {S} (python bench/prior.py --seed {S} --workers {args.workers} "
           f"--trials {args.trials}); {wall / 60:.1f} min\n")
@@ -389,7 +416,8 @@ def _report(results, S, args, wall) -> None:
                 print(f"- {r['label']}, {r['n']} flicks: all rows H {a[0]:.2f}, R {a[2]:.2f} "
                       f"({'reached' if ok else 'not reached'}); rows 2-7 H {a2[0]:.2f}, R {a2[2]:.2f} "
                       f"({'reached' if ok2 else 'not reached'})")
-    print("\nPer-row detail (H/R MAE cm; outcomes):")
+    _step2_table(results)
+    print("\nPer-row detail (H/R MAE cm, signed mean landing error cm, @ command):")
     for r in results:
         if r["kind"] == "reach":
             continue
@@ -398,8 +426,10 @@ def _report(results, S, args, wall) -> None:
             if "refused" in t:
                 cells.append(f"r{t['row']} refused")
             else:
+                b = t.get("r_bias")
                 cells.append(f"r{t['row']} {100 * (t['h_mae'] or math.nan):.1f}/{100 * (t['r_mae'] or math.nan):.1f}"
-                             f" @{t['alpha_i_deg']:.2f}/{t['alpha_f_deg']:.2f}")
+                             + ("" if b is None else f" ({100 * b:+.1f})")
+                             + f" @{t['alpha_i_deg']:.2f}/{t['alpha_f_deg']:.2f}")
         print(f"- {r['part']} n={r['n']} {r['label']}: " + ", ".join(cells) + f" [{r['wall_s']:.0f} s]")
     sys.stdout.flush()
 

@@ -162,7 +162,7 @@ def body_margin(lp, plan: dict) -> float:
     r = lp.profile.object(plan["object"]).half_size
     path = planned_flight(plan["predicted_height_m"], plan["stationary_range_m"], plan["launch_c_m"],
                           plan["arm_speed_mps"], plan["drag_k_per_m"], samples=4000)
-    x, z = path[:, 1], path[:, 2]
+    x, z = path[:, 1] + plan["arm_speed_mps"] * plan.get("arm_carry_s", 0.0), path[:, 2]  # step 2's carry
     span = np.abs(x - bar.x) <= bar.thickness / 2 + r
     return float(z[span].min() - r - bar.height)
 

@@ -55,7 +55,8 @@ def planned_path(plan: dict | None) -> list[tuple[float, float]] | None:
     c = float(plan.get("launch_c_m", (plan.get("parabola") or {}).get("c", 0.0)))
     path = planned_flight(plan["predicted_height_m"], plan["stationary_range_m"], c, plan["arm_speed_mps"],
                           plan.get("drag_k_per_m", 0.0))
-    return [(float(x), float(z)) for x, z in zip(path[:, 1], path[:, 2], strict=True)]
+    dx = plan["arm_speed_mps"] * plan.get("arm_carry_s", 0.0)  # step 2's carry (planner.ARM_CARRY_S)
+    return [(float(x) + dx, float(z)) for x, z in zip(path[:, 1], path[:, 2], strict=True)]
 
 
 def _draw_cell(ax, profile: Profile, obstacles: bool, scale: float = 1.0) -> None:

@@ -277,7 +277,8 @@ def _predicted_path(plan: dict) -> list[tuple[float, float]]:
     c = float(plan["parabola"]["c"] if c is None else c)
     path = planned_flight(plan["predicted_height_m"], plan["stationary_range_m"], c, plan["arm_speed_mps"],
                           plan.get("drag_k_per_m", 0.0))
-    return [(float(x), float(z)) for x, z in zip(path[:, 1], path[:, 2], strict=True)]
+    dx = plan["arm_speed_mps"] * plan.get("arm_carry_s", 0.0)  # step 2's carry (planner.ARM_CARRY_S)
+    return [(float(x) + dx, float(z)) for x, z in zip(path[:, 1], path[:, 2], strict=True)]
 
 
 def plant_settings(fidelity: str, **kw):

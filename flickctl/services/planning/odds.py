@@ -1401,6 +1401,7 @@ def _plan_explicit(profile, object_name: str, *, bucket, height, range_, arm_spe
     plan.target_range_m = range_
     plan.target_landing_m = float(target[j])
     plan.predicted_range_m = float(pred[j])
+    plan.arm_carry_s = 0.0  # the cascade's carry (planner.ARM_CARRY_S) is not this path's: its release delay is tau
     carried = v * float(tau[j])
     plan.notes.insert(0, f"the forward model's command (alpha_i {ai:.2f} deg, alpha_f {af:.2f} deg: calibrated apex "
                          f"{H_e[j]:.3f} m, stationary range {R_e[j]:.3f} m) lands at {pred[j]:.3f} m; the target "

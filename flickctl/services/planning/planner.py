@@ -376,9 +376,10 @@ def plan_throw(
     """Plan a throw of ``object_name`` into ``bucket``, or to an explicit (height, range[, arm_speed]) target.
 
     With ``drag`` (the default) step 2 accounts for the extra air drag of the faster launch a moving arm gives and
-    for the arm's carry during the flick (``ARM_CARRY_S``); without it, the paper's drag-free v·T. For a bucket whose target comes from the profile (no --height/--range)
-    and whose flight would not carry the object's whole body over the bar, the target apex is raised and the
-    stationary range lengthened (within the calibrated flicks) until it does; the plan's notes say so. An object
+    for the arm's carry during the flick (``ARM_CARRY_S``); without it, the paper's drag-free v·T. For a bucket
+    whose target comes from the profile (no --height/--range) and whose flight would not carry the object's whole
+    body over the bar, the target apex is raised and the stationary range lengthened (within the calibrated flicks)
+    until it does; the plan's notes say so. An object
     the finger cannot carry (:func:`finger_envelope_error`) is refused first; a planned α_i that the paper's Eq. (1)
     pre-check calls a failed scoop for the object (:func:`flickctl.domain.scoop.scoop_precheck`) gets a warning in the
     plan's notes."""
