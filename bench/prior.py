@@ -73,9 +73,9 @@ def evaluate(lp, model, seed: int, trials: int, queries: dict | None) -> dict:
             continue
         ai, af = math.radians(plan["alpha_i_deg"]), math.radians(plan["alpha_f_deg"])
         target_land = plan.get("target_landing_m", plan["predicted_range_m"])
-        # the same throws judged against step 2 without the arm's carry (the paper's v·T with drag): Table I gives
-        # the arm speed, so the carry changes the predicted landing, not the throw
-        carry_m = plan["arm_speed_mps"] * plan.get("arm_carry_s", 0.0)
+        # the same throws judged against step 2 without the arm's carry and drag gain (the step 2 before prior19:
+        # v·T with the first-order drag): Table I gives the arm speed, so step 2 changes the predicted landing only
+        carry_m = target_land - _landing_before(plan, h, r)
         he, re_, re0, signed, outc = [], [], [], [], []
         for k in range(trials):
             o = throw_once(plant, lp, "disc24", ThrowParams(ai, af, plan["arm_speed_mps"]),
@@ -97,6 +97,19 @@ def evaluate(lp, model, seed: int, trials: int, queries: dict | None) -> dict:
         out["fig6"] = query_errors(lp, plant, model, queries, object_name="disc35", trials=trials,
                                    seed_base=seed + 5000)
     return out
+
+
+def _landing_before(plan: dict, h: float, r: float) -> float:
+    """Where step 2 before prior19 (v·T with the first-order drag at the unscaled k, no carry) put the requested
+    flight (apex h, stationary range r) of a plan that has the carry and drag gain; the plan's own otherwise."""
+    from flickctl.domain.ballistics import planned_flight
+    from flickctl.services.planning.planner import STEP2_DRAG_GAIN
+
+    land = float(plan.get("target_landing_m", plan["predicted_range_m"]))
+    if not plan.get("arm_carry_s"):
+        return land
+    k = plan["drag_k_per_m"] / STEP2_DRAG_GAIN
+    return float(planned_flight(h, r, plan["launch_c_m"], plan["arm_speed_mps"], k)[-1, 1])
 
 
 def _job(job: dict) -> dict:
@@ -308,9 +321,9 @@ def _step2_table(results) -> None:
     rows = [r for r in results if r["kind"] != "reach" and any("r_mae_nocarry" in t for t in r["table1"])]
     if not rows:
         return
-    print("\n## Step 2: the arm's carry (planner.ARM_CARRY_S), same throws\n")
-    print("Table I R MAE [cm], rows 2-7 mean (worst) and rows 6-7 mean: with the carry (the planner's step 2) | "
-          "without it (v*T with drag).\n")
+    print("\n## Step 2: the arm's carry and drag gain (planner.ARM_CARRY_S, STEP2_DRAG_GAIN), same throws\n")
+    print("Table I R MAE [cm], rows 2-7 mean (worst) and rows 6-7 mean: with them (the planner's step 2) | "
+          "without (the step 2 before: v*T with the first-order drag).\n")
     print("| cell | flicks | model | rows 2-7 with | rows 2-7 without | rows 6-7 with | rows 6-7 without |")
     print("|---|---|---|---|---|---|---|")
     for r in sorted(rows, key=lambda r: (r["part"] != "lab", r["n"], r["label"])):

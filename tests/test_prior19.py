@@ -27,18 +27,33 @@ def test_a_moving_arm_plan_lands_its_carry_further(lp, lab_model, monkeypatch):
     monkeypatch.setattr(planner, "ARM_CARRY_S", 0.0)
     without = make_plan(lp, "disc24", height=0.5, range_=0.5, arm_speed=1.0, model=lab_model, planner="model")
     assert with_carry["alpha_i_deg"] == without["alpha_i_deg"] and with_carry["alpha_f_deg"] == without["alpha_f_deg"]
-    assert with_carry["arm_carry_s"] == 0.017 and without["arm_carry_s"] == 0.0
+    assert with_carry["arm_carry_s"] == 0.023 and without["arm_carry_s"] == 0.0
     for key in ("predicted_range_m", "target_landing_m"):
-        assert with_carry[key] - without[key] == pytest.approx(1.0 * 0.017, abs=1e-9), key
+        assert with_carry[key] - without[key] == pytest.approx(1.0 * 0.023, abs=1e-9), key
     # arm still: no carry to add
     still = make_plan(lp, "disc24", height=0.5, range_=0.5, arm_speed=0.0, model=lab_model, planner="model")
     assert still["target_landing_m"] == pytest.approx(0.5, abs=1e-3)
 
 
+def test_the_moving_arm_drag_change_is_scaled(lp, lab_model, monkeypatch):
+    # the faster launch's extra drag, STEP2_DRAG_GAIN x the first-order estimate: the plan's k is the scaled one and
+    # its landing falls short of the unscaled plan's by (gain - 1) x the drag change
+    plan = make_plan(lp, "disc24", height=0.5, range_=0.5, arm_speed=1.0, model=lab_model, planner="model")
+    monkeypatch.setattr(planner, "STEP2_DRAG_GAIN", 1.0)
+    unscaled = make_plan(lp, "disc24", height=0.5, range_=0.5, arm_speed=1.0, model=lab_model, planner="model")
+    k = unscaled["drag_k_per_m"]
+    assert plan["drag_k_per_m"] == pytest.approx(1.25 * k, rel=1e-12)
+    h, r, c = 0.5, 0.5, plan["launch_c_m"]
+    change = float(ballistics.planned_flight(h, r, c, 1.0, k)[-1, 1]) - float(
+        ballistics.planned_flight(h, r, c, 1.0, 0.0)[-1, 1])
+    assert change < -0.02  # drag takes centimetres off a 1 m/s launch
+    assert plan["target_landing_m"] - unscaled["target_landing_m"] == pytest.approx(0.25 * change, abs=2e-4)
+
+
 def test_the_paper_rule_has_no_carry(lp, lab_model):
     plan = make_plan(lp, "disc24", height=0.5, range_=0.5, arm_speed=1.0, model=lab_model, planner="model",
                      drag=False)
-    assert plan["arm_carry_s"] == 0.0
+    assert plan["arm_carry_s"] == 0.0 and plan["drag_k_per_m"] == 0.0
     t = plan["flight_time_s"]
     assert plan["target_landing_m"] == pytest.approx(0.5 + 1.0 * t, abs=1e-3)  # the paper's R + v·T
 
@@ -67,6 +82,19 @@ def _bench():
     mod = importlib.util.module_from_spec(spec)
     spec.loader.exec_module(mod)
     return mod
+
+
+def test_bench_recomputes_the_step_2_before(lp, lab_model, monkeypatch):
+    # the bench's "without" column: where step 2 before prior19 (no carry, the unscaled drag) put the same flight
+    bench = _bench()
+    plan = make_plan(lp, "disc24", height=0.5, range_=0.5, arm_speed=1.0, model=lab_model, planner="model")
+    recomputed = bench._landing_before(plan, 0.5, 0.5)
+    monkeypatch.setattr(planner, "ARM_CARRY_S", 0.0)
+    monkeypatch.setattr(planner, "STEP2_DRAG_GAIN", 1.0)
+    before = make_plan(lp, "disc24", height=0.5, range_=0.5, arm_speed=1.0, model=lab_model, planner="model")
+    assert recomputed == pytest.approx(before["target_landing_m"], abs=1e-9)
+    assert bench._landing_before(before, 0.5, 0.5) == before["target_landing_m"]
+    assert plan["target_landing_m"] - before["target_landing_m"] > 0.01  # the two differ by ~1.3 cm at 1 m/s
 
 
 def test_bench_judges_the_same_throws_with_and_without_the_carry(capsys):

@@ -3,7 +3,8 @@
 Step 1: the finger parameters (α_i, α_f) come from the learned map f: (m, a, b, c) -> (α_i, α_f) of Eq. (2), for a
 target parabola whose apex clears the bar. Step 2: the flight time T of that parabola gives the arm speed that puts
 the landing point on the target, v_arm = (target range − R) / T in the paper (``drag=False``); by default the
-moving-arm launch's extra drag and the arm's carry during the flick (``ARM_CARRY_S``) are included.
+moving-arm launch's extra drag (``STEP2_DRAG_GAIN``) and the arm's carry during the flick (``ARM_CARRY_S``) are
+included.
 
 Step 1 is the ``FingerModel`` protocol (:mod:`flickctl.domain.finger_model`); the planner never invents finger
 parameters: without a model it reports them as not available.
@@ -109,18 +110,22 @@ def _drag_for(model: FingerModel, obj, profile: Profile, ai: float | None, af: f
     return object_drag(obj, phi)
 
 
-#: step 2's arm carry [s]: with the arm moving at v the object lands v·(T + ARM_CARRY_S) further than with the arm
-#: still (plus the faster launch's extra drag), not the paper's v·T. Measured in the lab's plant (disc24, scooped,
-#: the open table; dev seed 62000, 12 throws per point on common seeds, the arm at 0, 0.2, 0.5, 1.0 m/s at each of
-#: Table I's three commands; /work/notes/s9/prior19-figures.md): the landing's excess over the planned v·T with drag
-#: is 0.4-0.6 / 0.9-1.2 / 1.4-1.8 cm at 0.2 / 0.5 / 1.0 m/s, a least-squares carry of 14.8-19.2 ms per command,
-#: 17.1 ms pooled (residuals <= 0.25 cm). Its physics, each term measured in the plant: the flick is triggered at the
-#: flick point and the object leaves the blade 27-34 ms later (the PD swing; the release point moves v·t_r forward,
-#: +2.8-3.5 cm at 1 m/s, and the arm's speed reaches the object whole: its launch vx grows by 0.995·v), while the
-#: flight ends at the body's first touch-down, with its centre of mass 1-3 cm up, 3-10 ms before the vacuum T the
-#: planner counts. The changed cell (blade −15°) shows the same carry where its apex is on target (16.5-24 ms per
-#: command): the blade angle changes neither the swing's duration (33.6 against 33.7 ms) nor the speed transfer.
-ARM_CARRY_S = 0.017
+#: step 2's arm carry [s]: with the arm moving at v the object lands v·ARM_CARRY_S further than the paper's v·T
+#: (before drag), each term measured in the lab's plant (disc24/disc35 scooped on the open table, dev seeds 62000-
+#: 62700; /work/notes/s9/prior19-figures.md): the flick is triggered at the flick point and the object leaves the
+#: blade t_r = 27-44 ms later (the PD swing: 26.7 / 33.7 / 36.5 / 44.2 ms at Table I's rows 1 and 3-7 and at the
+#: bucket commands 24.8/-9.3 and 29.5/-10 deg), carried v·t_r further meanwhile (+2.8-6.5 cm at 1 m/s; the arm's speed
+#: reaches the object whole, its launch vx +0.995·v), and its flight ends at the body's first touch-down, its centre
+#: of mass 1-3 cm up, ΔT = 3-22 ms before the vacuum T the planner counts: t_r − ΔT = 23.4, 23.9, 22.2, 22.0 ms, one
+#: delay whatever the command (the flickctl planner's odds.DEFAULT_TAU_S is the same 0.023 s, from the tumble data).
+#: The changed cell (blade −15°) has the same t_r (33.6 against 33.7 ms).
+ARM_CARRY_S = 0.023
+#: step 2's drag change of the moving-arm launch, × the first-order estimate at the calibration flicks' drag: the
+#: plant's faster flights lose more. Fitted with the carry above fixed, by least squares on 12 lab points (the arm
+#: at 0.2/0.5/1.0 m/s at Table I's three commands and at the bucket plans' 0.87-1.20 m/s; each the landing's change
+#: from the arm still on 12 common seeds): 1.25, residuals ≤ 0.38 cm (rms 0.21; the carry alone, best at 13 ms,
+#: left 0.55 cm and missed the bucket plans by −0.4..−0.55 cm); the changed cell's 21 points (not fitted): rms 0.46.
+STEP2_DRAG_GAIN = 1.25
 
 
 def _landing(h: float, r: float, c: float, v: float, k: float, carry: float, samples: int = 160) -> np.ndarray:
@@ -478,7 +483,8 @@ def _plan_once(
         parabola = ballistics.parabola_from_height_range(h, r, c0)
         notes.append("finger parameters not available: no learned finger model (planner step 1) is loaded")
         plan = _step2(profile, object_name, obj, b, arm_speed, h, r, (h, r, 0.0), object_drag(obj) if drag else 0.0,
-                      notes, strict=True, carry=ARM_CARRY_S if drag else 0.0)
+                      notes, strict=True, carry=ARM_CARRY_S if drag else 0.0,
+                      drag_gain=STEP2_DRAG_GAIN if drag else 1.0)
         plan.parabola = parabola.as_dict()
         return plan
     parabola, ai, af = _consistent_step1(profile, model, obj.mass, h, r, c0)
@@ -517,7 +523,7 @@ def _plan_once(
             # a flight the model answers for must clear the bar; a target outside the calibrated flicks gets
             # its nearest flick planned, and a bar it cannot clear is reported, not refused
             plan = _step2(profile, object_name, obj, b, arm_speed, h, r, flight, k, notes, strict=inside or not last,
-                          carry=ARM_CARRY_S if drag else 0.0)
+                          carry=ARM_CARRY_S if drag else 0.0, drag_gain=STEP2_DRAG_GAIN if drag else 1.0)
         except PlanningError:
             if last:
                 raise
@@ -548,12 +554,15 @@ def warn_outside_box(plan: Plan, model: FingerModel | None, alpha_i: float | Non
 
 
 def _step2(profile: Profile, name: str, obj, b, arm_speed: float | None, h: float, r: float,
-           flight: tuple[float, float, float], k: float, notes: list[str], *, strict: bool, carry: float = 0.0) -> Plan:
+           flight: tuple[float, float, float], k: float, notes: list[str], *, strict: bool, carry: float = 0.0,
+           drag_gain: float = 1.0) -> Plan:
     """Step 2 on the flight (apex, stationary range, c) the command makes: arm speed (for a bucket), the planned
     path, bar clearance and bucket entry. ``strict``: a bucket flight that hits the bar is a PlanningError (else a
     note). (h, r) is the target, for the messages and the target landing. ``carry``: the arm's carry during the
-    flick [s] (:data:`ARM_CARRY_S`; 0 for the paper's v·T)."""
+    flick [s] (:data:`ARM_CARRY_S`; 0 for the paper's v·T); ``drag_gain`` scales the drag constant k of the moving-arm
+    launch's drag change (:data:`STEP2_DRAG_GAIN`; the plan's ``drag_k_per_m`` is the scaled k)."""
     arm = profile.arm
+    k = k * drag_gain
     h_e, r_e, c = flight
     t = ballistics.flight_time(h_e, c=c)
     if b is not None:
