@@ -12,10 +12,10 @@ from __future__ import annotations
 import logging
 import math
 import os
-import threading
 import time
 
 import pytest
+from _threads import fifo_permitted, in_thread
 
 from flickctl.hardware import arm as arm_mod
 from flickctl.hardware import realtime
@@ -49,35 +49,6 @@ class Controller:
 def make_arm(**kw) -> URArm:
     ctl = Controller()
     return URArm("h", FREQ, control_factory=lambda h, f: ctl, receive_factory=lambda h, f: ctl, io_thread=True, **kw)
-
-
-def in_thread(fn):
-    """Run ``fn`` in a thread of its own (so that the test process's main thread keeps its scheduling) and return
-    its result or raise its error."""
-    out: dict = {}
-
-    def run():
-        try:
-            out["value"] = fn()
-        except BaseException as e:  # handed to the test
-            out["error"] = e
-
-    t = threading.Thread(target=run)
-    t.start()
-    t.join(30)
-    assert not t.is_alive()
-    if "error" in out:
-        raise out["error"]
-    return out["value"]
-
-
-def fifo_permitted() -> bool:
-    def probe():
-        r = realtime.set_thread_fifo(1, "probe")
-        realtime.restore_thread(r)
-        return r.applied
-
-    return in_thread(probe)
 
 
 def refuse(monkeypatch) -> None:

@@ -22,9 +22,9 @@ import time
 from pathlib import Path
 
 import pytest
+from _threads import fifo_permitted, in_thread
 
 from flickctl.hardware import arm as arm_mod
-from flickctl.hardware import realtime
 from flickctl.hardware.arm import URArm
 
 FREQ = 500.0
@@ -51,34 +51,6 @@ class Controller:
             return None if name in ("waitPeriod", "disconnect", "stopScript") else True
 
         return method
-
-
-def _in_thread(fn):
-    """``fn`` in a thread of its own (the test process's main thread keeps its scheduling and CPUs)."""
-    out: dict = {}
-
-    def run():
-        try:
-            out["value"] = fn()
-        except BaseException as e:  # handed to the test
-            out["error"] = e
-
-    t = threading.Thread(target=run)
-    t.start()
-    t.join(60)
-    assert not t.is_alive()
-    if "error" in out:
-        raise out["error"]
-    return out["value"]
-
-
-def _fifo_permitted() -> bool:
-    def probe():
-        r = realtime.set_thread_fifo(1, "probe")
-        realtime.restore_thread(r)
-        return r.applied
-
-    return _in_thread(probe)
 
 
 def _compute(seconds: float) -> None:
@@ -114,12 +86,12 @@ def _sends_while_the_loop_computes(**kw) -> tuple[list[float], dict, float, floa
         sends = [t for t, _ in ctl.sent if t0 <= t <= t1]
         return [t0, *sends, t1], sched, interval_connected, interval_before
 
-    return _in_thread(scenario)
+    return in_thread(scenario)
 
 
 @pytest.mark.skipif(not hasattr(os, "sched_setaffinity"), reason="pinning threads to a CPU is Linux's")
 def test_the_io_thread_feeds_the_watchdog_while_the_loop_thread_computes():
-    if not _fifo_permitted():
+    if not fifo_permitted():
         pytest.skip("this host does not permit SCHED_FIFO (no CAP_SYS_NICE, no rtprio limit)")
     times, sched, interval, before = _sends_while_the_loop_computes()
     assert sched["arm I/O thread"] == "SCHED_FIFO priority 81", sched  # one above the loop's thread
@@ -144,7 +116,7 @@ def test_prepare_under_fifo_on_one_cpu_through_the_real_ur_rtde():
 
     from flickctl.hardware.emulated.fake_ur import FakeURProcess
 
-    if not _fifo_permitted():
+    if not fifo_permitted():
         pytest.skip("this host does not permit SCHED_FIFO (no CAP_SYS_NICE, no rtprio limit)")
     cpu = sorted(os.sched_getaffinity(0))[0]
     with FakeURProcess() as fake:
@@ -159,7 +131,7 @@ def test_prepare_under_fifo_on_one_cpu_through_the_real_ur_rtde():
                          for k, v in arm.scheduling.items()}
             return took, sched
 
-        took, sched = _in_thread(scenario)
+        took, sched = in_thread(scenario)
     assert sched["ur_rtde thread"] == "SCHED_FIFO priority 82", sched
     assert took < 1.0, f"prepare took {took:.1f} s"
 
@@ -282,11 +254,11 @@ def test_the_cell_s_sensor_has_its_reader_below_the_loop(lp, hw):
     from flickctl.hardware.cell import open_backend
     from flickctl.hardware.emulated.emulator import EmulatedCell
 
-    if not _fifo_permitted():
+    if not fifo_permitted():
         pytest.skip("this host does not permit SCHED_FIFO (no CAP_SYS_NICE, no rtprio limit)")
     real = open_backend(lp.profile, hw).sensor  # built, not connected
     assert real.reader_thread
-    assert _in_thread(real._thread_setup) == "CPU 0; SCHED_FIFO priority 79"  # what the reader thread will get
+    assert in_thread(real._thread_setup) == "CPU 0; SCHED_FIFO priority 79"  # what the reader thread will get
     lockstep = EmulatedCell(lp.profile, hw)
     try:
         assert not lockstep.make_backend().sensor.reader_thread
@@ -295,6 +267,6 @@ def test_the_cell_s_sensor_has_its_reader_below_the_loop(lp, hw):
     rt = EmulatedCell(lp.profile, hw, realtime=True)
     try:
         s = rt.make_backend().sensor
-        assert s.reader_thread and _in_thread(s._thread_setup) == "CPU 0; SCHED_FIFO priority 79"
+        assert s.reader_thread and in_thread(s._thread_setup) == "CPU 0; SCHED_FIFO priority 79"
     finally:
         rt.close()
