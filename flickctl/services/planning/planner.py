@@ -483,8 +483,7 @@ def _plan_once(
         parabola = ballistics.parabola_from_height_range(h, r, c0)
         notes.append("finger parameters not available: no learned finger model (planner step 1) is loaded")
         plan = _step2(profile, object_name, obj, b, arm_speed, h, r, (h, r, 0.0), object_drag(obj) if drag else 0.0,
-                      notes, strict=True, carry=ARM_CARRY_S if drag else 0.0,
-                      drag_gain=STEP2_DRAG_GAIN if drag else 1.0)
+                      notes, strict=True, drag=drag)
         plan.parabola = parabola.as_dict()
         return plan
     parabola, ai, af = _consistent_step1(profile, model, obj.mass, h, r, c0)
@@ -523,7 +522,7 @@ def _plan_once(
             # a flight the model answers for must clear the bar; a target outside the calibrated flicks gets
             # its nearest flick planned, and a bar it cannot clear is reported, not refused
             plan = _step2(profile, object_name, obj, b, arm_speed, h, r, flight, k, notes, strict=inside or not last,
-                          carry=ARM_CARRY_S if drag else 0.0, drag_gain=STEP2_DRAG_GAIN if drag else 1.0)
+                          drag=drag)
         except PlanningError:
             if last:
                 raise
@@ -554,15 +553,15 @@ def warn_outside_box(plan: Plan, model: FingerModel | None, alpha_i: float | Non
 
 
 def _step2(profile: Profile, name: str, obj, b, arm_speed: float | None, h: float, r: float,
-           flight: tuple[float, float, float], k: float, notes: list[str], *, strict: bool, carry: float = 0.0,
-           drag_gain: float = 1.0) -> Plan:
+           flight: tuple[float, float, float], k: float, notes: list[str], *, strict: bool, drag: bool = False) -> Plan:
     """Step 2 on the flight (apex, stationary range, c) the command makes: arm speed (for a bucket), the planned
     path, bar clearance and bucket entry. ``strict``: a bucket flight that hits the bar is a PlanningError (else a
-    note). (h, r) is the target, for the messages and the target landing. ``carry``: the arm's carry during the
-    flick [s] (:data:`ARM_CARRY_S`; 0 for the paper's v·T); ``drag_gain`` scales the drag constant k of the moving-arm
-    launch's drag change (:data:`STEP2_DRAG_GAIN`; the plan's ``drag_k_per_m`` is the scaled k)."""
+    note). (h, r) is the target, for the messages and the target landing. ``drag``: the arm's carry during the
+    flick (:data:`ARM_CARRY_S`) and the drag constant k of the moving-arm launch's drag change scaled by
+    :data:`STEP2_DRAG_GAIN` (the plan's ``drag_k_per_m`` is the scaled k); without, the paper's v·T."""
     arm = profile.arm
-    k = k * drag_gain
+    carry = ARM_CARRY_S if drag else 0.0
+    k = k * (STEP2_DRAG_GAIN if drag else 1.0)
     h_e, r_e, c = flight
     t = ballistics.flight_time(h_e, c=c)
     if b is not None:
