@@ -17,6 +17,7 @@ from ..support.provenance import provenance
 from .controller import ThrowController, ThrowParams, run_placed_flick, run_throw
 from .planning.planner import check_envelope
 from .planning.service import make_plan, planned_angles
+from .plots import planned_path
 
 DEFAULT_NOISE_FILE = Path("simulation") / "noise.yaml"
 
@@ -189,7 +190,7 @@ def run_throws(profile, object_name: str, alpha_i: float | None, alpha_f: float 
             raise PlanningError("the planner gave no finger parameters")
         alpha_i, alpha_f = planned_angles(lp, plan)
         arm_speed = plan["arm_speed_mps"]
-        predicted = _predicted_path(plan)
+        predicted = planned_path(plan)
     elif alpha_i is None or alpha_f is None:
         raise PlanningError("give --alpha-i and --alpha-f, or a target (--bucket, or --height/--range)")
     arm_speed = 0.0 if arm_speed is None else arm_speed
@@ -268,17 +269,6 @@ def _video_hook(recorder):
         recorder(backend.simulation(), state)
 
     return hook
-
-
-def _predicted_path(plan: dict) -> list[tuple[float, float]]:
-    from ..domain.ballistics import planned_flight
-
-    c = plan.get("launch_c_m")
-    c = float(plan["parabola"]["c"] if c is None else c)
-    path = planned_flight(plan["predicted_height_m"], plan["stationary_range_m"], c, plan["arm_speed_mps"],
-                          plan.get("drag_k_per_m", 0.0))
-    dx = plan["arm_speed_mps"] * plan.get("arm_carry_s", 0.0)  # step 2's carry (planner.ARM_CARRY_S)
-    return [(float(x) + dx, float(z)) for x, z in zip(path[:, 1], path[:, 2], strict=True)]
 
 
 def plant_settings(fidelity: str, **kw):
