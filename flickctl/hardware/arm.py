@@ -236,14 +236,11 @@ def _tcp_sockets() -> dict[int, socket.socket]:
     if fd_dir is None:
         return out
     dups: set[int] = set()  # this scan's own duplicates (the listing's own descriptor may come back as one)
-    inodes: set[int] = set()  # one entry per socket: another descriptor of one already listed is skipped
-    for name in sorted(os.listdir(fd_dir), key=lambda n: int(n) if n.isdigit() else -1):
+    for name in os.listdir(fd_dir):
         try:
             fd = int(name)
-            st = os.fstat(fd)
-            if fd in dups or not stat.S_ISSOCK(st.st_mode) or st.st_ino in inodes:
+            if fd in dups or not stat.S_ISSOCK(os.fstat(fd).st_mode):
                 continue
-            inodes.add(st.st_ino)
             dup = os.dup(fd)
         except (ValueError, OSError):
             continue  # not a descriptor number, or closed since the listing
