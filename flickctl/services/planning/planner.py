@@ -183,7 +183,12 @@ def _verified_command(model: FingerModel, profile: Profile, mass: float, ai: flo
     if f0 is None:
         return ai_c, af_c, math.nan, math.nan
     m0 = float(math.hypot(apex_weight * (f0[0, 0] - h), f0[0, 1] - r))
-    if m0 <= tol and abs(float(f0[0, 0]) - h) <= apex_tol:
+    # an answer outside the box says the target is outside the calibrated flicks (the plan's note: "commanding the
+    # nearest commandable flick"), so its clipped command is searched from, never kept for being within ``tol``: a
+    # 40-flick physics model's answer for Table I row 1 (0.30/0.30 m, past the box's corner), 19.96/4.61 deg clipped
+    # to 20.00/4.61, was kept at 0.95 cm on its look-up and flew 1.64 cm long (dev seed 400200; the corner 20/5, the
+    # look-up's nearest, flies 0.6-0.9 cm long: /work/notes/s12/prior22-figures.md)
+    if m0 <= tol and abs(float(f0[0, 0]) - h) <= apex_tol and (ai_c, af_c) == (ai, af):
         return ai_c, af_c, m0, m0
     assert flights is not None  # f0 came from it
     gi, gf, table = flights.forward_grid(mass, profile.finger.alpha_i_range, profile.finger.alpha_f_range)
