@@ -758,11 +758,14 @@ class URArm(Arm):
         latest data package: its timestamp is kept, and the period ends when the next package arrives (see
         :meth:`wait_period`)."""
         wall = time.perf_counter()
-        token = self._call(self._c, "initPeriod")
         ts: float | None = None
         if self._io is not None:
             ts = self._timestamp(wall)
             self._io.period_ts = ts
+        # ur_rtde's own period token only where its waitPeriod ends the period (inline, or no timestamp to wait on):
+        # with the I/O thread the package ends it, and the call (with the link probe before it) was 10-25 us of the
+        # loop's CPU a period for a token nobody read (/work/notes/s12/rt24-figures.md)
+        token = self._call(self._c, "initPeriod") if ts is None else None
         return _Period(token, wall, ts)
 
     @property

@@ -8,6 +8,7 @@ finger-frame motor angles of :mod:`flickctl.domain.kinematics`).
 
 from __future__ import annotations
 
+import functools
 import time
 from collections import deque
 from collections.abc import Callable
@@ -35,6 +36,11 @@ class AxisTelemetry:
 SENT_LOG_FRAMES = 4096
 """How many of the newest sent frames :attr:`FingerMotors.sent` keeps (about 4 s of a throw)."""
 
+_ENCODER, _TORQUES, _HEARTBEAT = 0, 1, 2
+"""The telemetry :meth:`FingerMotors.poll` unpacks itself (see there)."""
+_TELEMETRY_DLC = 8
+"""Get_Encoder_Estimates, Get_Torques and Heartbeat all carry 8 bytes (odrive_can.LAYOUTS)."""
+
 
 def _can_error_types() -> tuple[type[Exception], ...]:
     try:
@@ -42,6 +48,14 @@ def _can_error_types() -> tuple[type[Exception], ...]:
     except ImportError:
         return (OSError,)
     return (can.CanError, OSError)
+
+
+@functools.cache
+def _message_type():
+    """python-can's Message class (the hardware extra is optional: imported when a frame is first sent)."""
+    import can
+
+    return can.Message
 
 
 class FingerMotors:
@@ -59,14 +73,18 @@ class FingerMotors:
         self.sent: deque[tuple[int, bytes]] = deque(maxlen=SENT_LOG_FRAMES)
         self.decode_errors = 0
         self.flushed = 0
+        # the per-period frames' ids worked out once (poll, set_setpoint): the cyclic telemetry of our two axes by
+        # arbitration id -> (kind, node id, motor), and each axis's Set_Input_Pos id
+        self._telemetry_ids = {oc.arbitration_id(m.node_id, cmd): (kind, m.node_id, m) for m in self.motors
+                               for kind, cmd in ((_ENCODER, oc.CmdId.Get_Encoder_Estimates),
+                                                 (_TORQUES, oc.CmdId.Get_Torques), (_HEARTBEAT, oc.CmdId.Heartbeat))}
+        self._input_pos_ids = tuple(oc.arbitration_id(m.node_id, oc.CmdId.Set_Input_Pos) for m in self.motors)
 
     # -- bus -----------------------------------------------------------------------------------------------------
     def _send(self, frame: tuple[int, bytes], remote: bool = False) -> None:
-        import can
-
         arb, data = frame
-        msg = can.Message(arbitration_id=arb, data=data, is_extended_id=False, is_remote_frame=remote,
-                          dlc=8 if remote else len(data))
+        msg = _message_type()(arbitration_id=arb, data=data, is_extended_id=False, is_remote_frame=remote,
+                              dlc=8 if remote else len(data))
         try:
             self.bus.send(msg)
         except _can_error_types() as e:  # CanOperationError: "Transmit buffer full", no ACK, bus off; OSError: dead
@@ -91,13 +109,44 @@ class FingerMotors:
         return n
 
     def poll(self) -> int:
-        """Read every frame waiting on the bus (never blocks); returns how many telemetry frames were used."""
+        """Read every frame waiting on the bus (never blocks); returns how many telemetry frames were used.
+
+        The cyclic telemetry of our two axes (Get_Encoder_Estimates, Get_Torques, Heartbeat: six frames a period) is
+        unpacked here with odrive_can's layouts (``FLOAT_PAIR``, ``HEARTBEAT``: the same values as ``odrive_can.decode``,
+        tests/test_rt24.py), every other frame through ``odrive_can.decode``. Why: this runs in every control period,
+        and the message objects, the enum lookups and the checks of the general decoder were 3-4 us a frame of
+        the loop's CPU on this machine (tools/mb_poll.py, /work/notes/s12/rt24-figures.md)."""
         used = 0
+        fast = self._telemetry_ids
         while True:
             msg = self._recv()
             if msg is None:
                 return used
             if msg.is_remote_frame or msg.is_extended_id:
+                continue
+            known = fast.get(msg.arbitration_id)
+            if known is not None:
+                kind, node, motor = known
+                data = msg.data
+                if len(data) != _TELEMETRY_DLC:
+                    self.decode_errors += 1  # odrive_can.decode refuses a payload of the wrong length
+                    continue
+                tel = self.telemetry[node]
+                if kind == _ENCODER:
+                    pos, vel = oc.FLOAT_PAIR.unpack(data)
+                    tel.pos_rad = motor.angle_from_turns(pos)
+                    tel.vel_rad_s = motor.direction * oc.turns_to_rad(vel)
+                    tel.encoder_period = self.period
+                elif kind == _TORQUES:
+                    target, estimate = oc.FLOAT_PAIR.unpack(data)
+                    tel.torque_nm = motor.direction * estimate
+                    tel.torque_target_nm = motor.direction * target
+                else:
+                    error, state, _, _ = oc.HEARTBEAT.unpack(data)
+                    tel.axis_error = error
+                    tel.axis_state = state
+                    tel.heartbeat_period = self.period
+                used += 1
                 continue
             node, cmd = oc.split_arbitration_id(msg.arbitration_id)
             tel = self.telemetry.get(node)
@@ -180,5 +229,13 @@ class FingerMotors:
         self._gains = (kp, kd)
 
     def set_setpoint(self, angles: tuple[float, float]) -> None:
-        for m, a in zip(self.motors, angles, strict=True):
-            self._send(oc.set_input_pos(m.node_id, m.turns_from_angle(a), 0.0, 0.0))
+        """Set_Input_Pos to both axes, no feed-forward: the bytes of ``odrive_can.set_input_pos(node, turns, 0.0,
+        0.0)`` (tests/test_rt24.py), packed here with its layout: every period, and the general encoder's message
+        object and checks cost the loop about 3 us a frame (see :meth:`poll`)."""
+        for arb, m, a in zip(self._input_pos_ids, self.motors, angles, strict=True):
+            turns = oc.finite("input_pos_turns", m.turns_from_angle(a))
+            try:
+                data = oc.INPUT_POS.pack(turns, 0, 0)
+            except OverflowError:
+                raise ValueError(f"input_pos_turns={turns!r} is outside the float32 range") from None
+            self._send((arb, data))

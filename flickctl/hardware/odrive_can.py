@@ -409,7 +409,7 @@ def _cmd_name(cmd: int) -> str:
 # Field packing helpers
 
 
-def _finite(name: str, value: float) -> float:
+def finite(name: str, value: float) -> float:
     try:
         v = float(value)
     except (TypeError, ValueError):
@@ -420,7 +420,7 @@ def _finite(name: str, value: float) -> float:
 
 
 def _nonneg(name: str, value: float) -> float:
-    v = _finite(name, value)
+    v = finite(name, value)
     if v < 0.0:
         raise ValueError(f"{name} must be >= 0, got {v}")
     return v
@@ -435,8 +435,8 @@ def _f32(name: str, value: float) -> bytes:
 
 def _scaled_i16(name: str, value: float, counts_per_unit: float) -> int:
     """``round(value * counts_per_unit)`` as int16; a value that does not fit is an error, never wrapped."""
-    v = _finite(name, value)
-    scale = _finite(f"{name} scale", counts_per_unit)
+    v = finite(name, value)
+    scale = finite(f"{name} scale", counts_per_unit)
     if scale <= 0.0:
         raise ValueError(f"{name} scale must be > 0 counts per unit, got {scale}")
     scaled = v * scale
@@ -488,7 +488,7 @@ def _maybe(enum: type[IntEnum], value: int) -> int:
 
 FLOAT_PAIR = struct.Struct("<ff")  # two float32 (Get_Encoder_Estimates, Get_Torques, ...: _FloatPair)
 _II = struct.Struct("<II")
-_POS = struct.Struct("<fhh")
+INPUT_POS = struct.Struct("<fhh")  # Set_Input_Pos: f32 Input_Pos, i16 Vel_FF, i16 Torque_FF (FingerMotors.set_setpoint packs it)
 HEARTBEAT = struct.Struct("<IBBBx")  # Axis_Error u32, Axis_State u8, Procedure_Result u8, flags u8, pad
 _VERSION = struct.Struct("<8B")
 
@@ -745,11 +745,11 @@ class SetInputPos:
     def encode(
         self, *, vel_scale: float = DEFAULT_INPUT_VEL_SCALE, torque_scale: float = DEFAULT_INPUT_TORQUE_SCALE
     ) -> Frame:
-        pos = _finite("input_pos_turns", self.input_pos_turns)
+        pos = finite("input_pos_turns", self.input_pos_turns)
         vel = _scaled_i16("vel_ff_turns_s", self.vel_ff_turns_s, vel_scale)
         torque = _scaled_i16("torque_ff_nm", self.torque_ff_nm, torque_scale)
         try:
-            data = _POS.pack(pos, vel, torque)
+            data = INPUT_POS.pack(pos, vel, torque)
         except OverflowError:
             raise ValueError(f"input_pos_turns={pos!r} is outside the float32 range") from None
         return arbitration_id(self.node_id, self.CMD), data
@@ -764,7 +764,7 @@ class SetInputPos:
         torque_scale: float = DEFAULT_INPUT_TORQUE_SCALE,
     ) -> SetInputPos:
         node, raw = _payload(cls.CMD, arb, data)
-        pos, vel, torque = _POS.unpack(raw)
+        pos, vel, torque = INPUT_POS.unpack(raw)
         return cls(node, pos, vel / vel_scale, torque / torque_scale)
 
 
@@ -778,7 +778,7 @@ class SetInputVel(_FloatPair):
     torque_ff_nm: float = 0.0
 
     def _values(self) -> tuple[float, float]:
-        return _finite("input_vel_turns_s", self.input_vel_turns_s), _finite("torque_ff_nm", self.torque_ff_nm)
+        return finite("input_vel_turns_s", self.input_vel_turns_s), finite("torque_ff_nm", self.torque_ff_nm)
 
 
 @dataclass(frozen=True)
@@ -833,7 +833,7 @@ class _SingleFloat(abc.ABC):
 
     def encode(self) -> Frame:
         name = LAYOUTS[self.CMD].signals[0].name
-        v = (_nonneg if self._NONNEG else _finite)(name, self._value())
+        v = (_nonneg if self._NONNEG else finite)(name, self._value())
         return arbitration_id(self.node_id, self.CMD), _pad8(_f32(name, v))
 
     @classmethod
@@ -1147,7 +1147,7 @@ def odrive_gains_from_pd(kp_nm_per_rad: float, kd_nm_s_per_rad: float) -> tuple[
     gear of ratio N, joint gains are N² times the shaft gains). Kp >= 0 and Kd > 0 are required.
     """
     kp = _nonneg("kp_nm_per_rad", kp_nm_per_rad)
-    kd = _finite("kd_nm_s_per_rad", kd_nm_s_per_rad)
+    kd = finite("kd_nm_s_per_rad", kd_nm_s_per_rad)
     if kd <= 0.0:
         raise ValueError(f"kd_nm_s_per_rad must be > 0 (vel_gain = 2π·Kd, pos_gain = Kp/Kd), got {kd}")
     vel_gain = TAU * kd

@@ -179,9 +179,12 @@ def _devices_bus_type():
 
         def _recv_internal(self, timeout):
             try:
-                ready, _, _ = select.select([self._sock], [], [], timeout)
-                if not ready:
-                    return None, False
+                # a read that does not wait (the control loop's, every period: FingerMotors.poll) goes straight to
+                # the socket: a select first was one more system call for each of the period's frames
+                if timeout is None or timeout > 0:
+                    ready, _, _ = select.select([self._sock], [], [], timeout)
+                    if not ready:
+                        return None, False
                 packet = self._sock.recv(FRAME.size, socket.MSG_DONTWAIT)
             except BlockingIOError:
                 return None, False

@@ -1,0 +1,232 @@
+"""The host loop's per-period work, cheaper and the same (rt24).
+
+On the real-time emulated cell the host's 2 ms loop shares its CPU with ur_rtde's receive threads, the arm's I/O
+thread, the emulated drives and the fake UR controller, all above it; what the loop itself spends per period is
+time those threads take from its busiest periods (/work/notes/s12/rt24-figures.md). Cut, without the loop doing less
+than a cell's host: the cyclic CAN telemetry unpacked with odrive_can's layouts instead of its general decoder, the
+setpoint packed likewise, no select before a read of the emulated bus that does not wait, no ur_rtde period token
+where the controller's package ends the period, and the controller's per-period kinematics without the parts it
+does not use. These tests check that each gives the same values (the bits, for the controller shared with the
+simulator); the timing is bench/loop_timing.py's.
+"""
+
+from __future__ import annotations
+
+import math
+import random
+import select
+import socket
+import time
+from types import SimpleNamespace
+
+import numpy as np
+import pytest
+
+from flickctl.domain.port import CellState, Command
+from flickctl.domain.profile import load_profile
+from flickctl.hardware import odrive_can as oc
+from flickctl.hardware.arm import URArm
+from flickctl.hardware.config import load_hardware
+from flickctl.hardware.emulated import devices
+from flickctl.hardware.odrive import FingerMotors
+from flickctl.services.controller import ThrowController, ThrowParams
+
+HW = load_hardware("hardware/cell.yaml")
+
+
+class _ListBus:
+    """A python-can bus stand-in: recv hands out the queued messages, send records them."""
+
+    def __init__(self, messages=()):
+        self.queue = list(messages)
+        self.sent = []
+
+    def recv(self, timeout=None):
+        return self.queue.pop(0) if self.queue else None
+
+    def send(self, msg, timeout=None):
+        self.sent.append(msg)
+
+
+def _message(arb: int, data: bytes):
+    import can
+
+    return can.Message(arbitration_id=arb, data=data, is_extended_id=False)
+
+
+def _expected(frames, motors) -> dict[int, dict]:
+    """The telemetry odrive_can's general decoder gives for ``frames`` (the poll's rules, written out)."""
+    out: dict[int, dict] = {m.node_id: {} for m in motors}
+    for arb, data in frames:
+        node, _ = oc.split_arbitration_id(arb)
+        motor = next((m for m in motors if m.node_id == node), None)
+        if motor is None:
+            continue
+        try:
+            m = oc.decode(arb, data)
+        except ValueError:
+            continue
+        t = out[node]
+        if isinstance(m, oc.EncoderEstimates):
+            t.update(pos_rad=motor.angle_from_turns(m.pos_estimate_turns),
+                     vel_rad_s=motor.direction * oc.turns_to_rad(m.vel_estimate_turns_s), encoder_period=7)
+        elif isinstance(m, oc.Torques):
+            t.update(torque_nm=motor.direction * m.torque_estimate_nm,
+                     torque_target_nm=motor.direction * m.torque_target_nm)
+        elif isinstance(m, oc.Heartbeat):
+            t.update(axis_error=m.axis_error, axis_state=int(m.axis_state), heartbeat_period=7)
+    return out
+
+
+def test_the_polled_telemetry_is_what_odrive_cans_decoder_gives():
+    """Both axes' cyclic frames with random values (directions and offsets of both signs), a frame of the wrong
+    length, a frame of another command and one of a node that is not ours: the same readings, the same count of
+    decode errors, as the general decoder's."""
+    rng = random.Random(24)
+    motors = tuple(m.model_copy(update={"direction": d, "offset": o}) for m, d, o in
+                   zip(HW.motors, (1, -1), (0.3, -1.2), strict=True))
+    hw = HW.model_copy(update={"motors": motors})
+    frames = []
+    for _ in range(50):
+        for m in motors:
+            frames += [oc.EncoderEstimates(m.node_id, rng.uniform(-3, 3), rng.uniform(-50, 50)).encode(),
+                       oc.Torques(m.node_id, rng.uniform(-1, 1), rng.uniform(-1, 1)).encode(),
+                       oc.Heartbeat(m.node_id, rng.choice([0, int(oc.ODriveError.WATCHDOG_TIMER_EXPIRED)]),
+                                    rng.choice([1, 8, 77]), 0, False).encode()]
+    bad = (oc.arbitration_id(motors[0].node_id, oc.CmdId.Get_Torques), b"\x00" * 6)  # 6 bytes: refused
+    other = oc.Iq(motors[1].node_id, 0.5, 0.25).encode()  # another telemetry message: not used
+    stranger = oc.EncoderEstimates(9, 1.0, 1.0).encode()  # not one of our nodes
+    frames += [bad, other, stranger]
+    rng.shuffle(frames)
+    m = FingerMotors(_ListBus([_message(a, d) for a, d in frames]), hw)
+    m.period = 7
+    used = m.poll()
+    want = _expected(frames, motors)
+    assert used == 300
+    assert m.decode_errors == 1
+    for node, fields in want.items():
+        tel = m.telemetry[node]
+        for name, value in fields.items():
+            assert getattr(tel, name) == value, (node, name)
+
+
+def test_the_setpoint_frames_are_odrive_cans_set_input_pos_bytes():
+    rng = random.Random(7)
+    bus = _ListBus()
+    m = FingerMotors(bus, HW)
+    for _ in range(200):
+        angles = (rng.uniform(-4, 4), rng.uniform(-4, 4))
+        bus.sent.clear()
+        m.set_setpoint(angles)
+        want = [oc.set_input_pos(mm.node_id, mm.turns_from_angle(a), 0.0, 0.0) for mm, a in
+                zip(HW.motors, angles, strict=True)]
+        assert [(msg.arbitration_id, bytes(msg.data)) for msg in bus.sent] == want
+        assert list(m.sent)[-2:] == want
+    with pytest.raises(ValueError, match="input_pos_turns"):
+        m.set_setpoint((math.nan, 0.0))
+    with pytest.raises(ValueError, match="float32"):
+        m.set_setpoint((1e40, 0.0))
+
+
+def test_a_read_of_the_emulated_bus_that_does_not_wait_makes_no_select(monkeypatch):
+    """The loop's per-period read (timeout 0) goes straight to the socket; a read with a timeout still waits."""
+    a, b = socket.socketpair(socket.AF_UNIX, socket.SOCK_SEQPACKET)
+    cell = SimpleNamespace(devices=SimpleNamespace(pid=0, exit_reason=lambda: "gone"), can_tx_error=None)
+    bus = devices._devices_bus_type()(cell, a)
+    try:
+        arb, data = oc.Torques(0, 0.1, 0.2).encode()
+        b.send(devices._pack(arb, data))
+        real = select.select
+        calls = []
+
+        def counting(*args):
+            calls.append(args)
+            return real(*args)
+
+        monkeypatch.setattr(devices.select, "select", counting)
+        msg = bus.recv(timeout=0.0)
+        assert msg is not None and msg.arbitration_id == arb and bytes(msg.data) == data
+        assert bus.recv(timeout=0.0) is None
+        assert calls == []
+        t0 = time.perf_counter()
+        assert bus.recv(timeout=0.05) is None  # waits (with select) for the timeout
+        assert time.perf_counter() - t0 >= 0.04 and len(calls) >= 1
+    finally:
+        bus.shutdown()
+        a.close()
+        b.close()
+
+
+class _Controller:
+    """ur_rtde's two interfaces, scripted (a package every 5 ms of wall time), recording the control calls."""
+
+    def __init__(self, timestamps: bool = True):
+        self.t0 = time.perf_counter()
+        self.timestamps = timestamps
+        self.calls: list[str] = []
+
+    def getTimestamp(self) -> float:  # noqa: N802 - ur_rtde's name
+        if not self.timestamps:
+            raise RuntimeError("no data received yet")
+        return 0.002 * math.floor((time.perf_counter() - self.t0) / 0.005)
+
+    def __getattr__(self, name):
+        def method(*args):
+            self.calls.append(name)
+            if name in ("getActualTCPPose", "getActualTCPSpeed"):
+                return [0.0] * 6
+            return None if name in ("waitPeriod", "disconnect", "stopScript") else True
+
+        return method
+
+
+@pytest.mark.parametrize("timestamps", [True, False])
+def test_a_period_ended_by_the_controllers_package_takes_no_ur_rtde_period_token(timestamps):
+    """With the I/O thread the controller's next package ends the period, and ur_rtde's initPeriod token is never
+    read: no call for it. Where there is no timestamp to wait on, ur_rtde's waitPeriod ends the period, with the
+    token from initPeriod, as before."""
+    ctl = _Controller(timestamps)
+    arm = URArm("h", 200.0, control_factory=lambda h, f: ctl, receive_factory=lambda h, f: ctl, io_thread=True)
+    arm.connect()
+    try:
+        arm.prepare()
+        ctl.calls.clear()
+        for _ in range(5):
+            tok = arm.start_period()
+            arm.wait_period(tok)
+        periods = [c for c in ctl.calls if c in ("initPeriod", "waitPeriod")]
+    finally:
+        arm.disconnect()
+    assert periods == ([] if timestamps else ["initPeriod", "waitPeriod"] * 5)
+
+
+def _controller() -> ThrowController:
+    lp = load_profile("profiles/lab.yaml")
+    from flickctl.domain.setup import throw_setup
+
+    params = ThrowParams(math.radians(25), math.radians(-10), 0.85)
+    setup, far_x = throw_setup(lp.profile, "disc24", params.alpha_i, 0)
+    return ThrowController(lp.profile, params, setup, far_x)
+
+
+def test_the_controllers_fingertip_and_logged_angles_are_the_kinematics_bits():
+    """The controller is the simulator's too: its fingertip x and its logged (α, δ) are FiveBarKinematics.edge's x and
+    config_from_motors's, to the last bit, for floats and numpy floats (the plant's readings) alike."""
+    ctl = _controller()
+    kin = ctl.kin
+    rng = np.random.default_rng(24)
+    for k in range(3000):
+        t1, t2, x = rng.uniform(-3.5, 3.5), rng.uniform(-3.5, 3.5), rng.uniform(-0.6, 0.6)
+        pos = (float(t1), float(t2)) if k % 2 else (np.float64(t1), np.float64(t2))
+        s = CellState(0.1, float(x), 0.5, pos, (0.0, 0.0), (0.0, 0.0), None)
+        ex, _ = kin.edge(*pos)
+        assert ctl.tip_x(s) == x + float(ex)
+        c1, c2 = rng.uniform(-3.5, 3.5, 2)
+        cmd = Command(0.5, (np.float64(c1), np.float64(c2)) if k % 3 else (float(c1), float(c2)), 12.0, 0.1)
+        ctl.log.rows.clear()
+        ctl._log(s, 0.0, cmd)
+        row = ctl.log.rows[0]
+        a, d = kin.config_from_motors(*pos)
+        ca, cd = kin.config_from_motors(*cmd.setpoint)
+        assert (row.alpha, row.delta, row.cmd_alpha, row.cmd_delta) == (float(a), float(d), float(ca), float(cd))
+        assert all(type(v) is float for v in (row.alpha, row.delta, row.cmd_alpha, row.cmd_delta))
