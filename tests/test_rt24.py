@@ -230,3 +230,175 @@ def test_the_controllers_fingertip_and_logged_angles_are_the_kinematics_bits():
         ca, cd = kin.config_from_motors(*cmd.setpoint)
         assert (row.alpha, row.delta, row.cmd_alpha, row.cmd_delta) == (float(a), float(d), float(ca), float(cd))
         assert all(type(v) is float for v in (row.alpha, row.delta, row.cmd_alpha, row.cmd_delta))
+
+
+# -- the first-period ODrive watchdog trip (a heartbeat from before Clear_Errors) -----------------------------------
+
+class _Drives:
+    """The finger's two ODrives on a scripted CAN bus, cycling when the host's period waits for the controller's
+    package (:class:`_PackageArm`), as the real-time cell's drives do between two of the host's reads: each cycle
+    takes the host's frames, then sends each axis's encoder, torque and heartbeat frames. Two ways a cycle can go,
+    both seen in the real-time cell (rt24's trace of the host's CAN traffic, /work/notes/s12/rt24-figures.md): the
+    cycle in which a Clear_Errors arrives sends a heartbeat from before it took the clear (it was on its way
+    already), and a host period that ends before the drives' next cycle sees no cycle at all (``skip``)."""
+
+    def __init__(self, hw, pose):
+        self.hw = hw
+        self.pose = pose  # the motor angles the encoders report
+        self.inbox: list = []
+        self.outbox: list = []
+        self.state = {m.node_id: [int(oc.AxisState.IDLE), 0] for m in hw.motors}  # node -> [state, error]
+        self.skip = 0
+        self.refuse_clear = False  # a drive whose lapse stays (e.g. the clear never reaches it)
+
+    # the python-can bus
+    def send(self, msg, timeout=None):
+        self.inbox.append((msg.arbitration_id, bytes(msg.data)))
+
+    def recv(self, timeout=None):
+        return self.outbox.pop(0) if self.outbox else None
+
+    def shutdown(self):
+        pass
+
+    def cycle(self) -> None:
+        if self.skip:
+            self.skip -= 1
+            return
+        clearing = any(oc.split_arbitration_id(a)[1] == oc.CmdId.Clear_Errors for a, _ in self.inbox)
+        if clearing:  # this cycle's heartbeats were sent before the clear was taken
+            self._report()
+        for arb, data in self.inbox:
+            m = oc.decode(arb, data)
+            st = self.state[m.node_id]
+            if isinstance(m, oc.ClearErrors) and not self.refuse_clear:
+                st[1] = 0
+            elif isinstance(m, oc.SetAxisState) and not st[1]:
+                st[0] = int(m.requested_state)
+        self.inbox.clear()
+        if not clearing:
+            self._report()
+
+    def lapse(self) -> None:
+        """What the drives' watchdogs do when no setpoint comes after a throw: idle, WATCHDOG_TIMER_EXPIRED."""
+        for st in self.state.values():
+            st[:] = [int(oc.AxisState.IDLE), int(oc.ODriveError.WATCHDOG_TIMER_EXPIRED)]
+
+    def _report(self) -> None:
+        for m, angle in zip(self.hw.motors, self.pose, strict=True):
+            state, error = self.state[m.node_id]
+            for arb, data in (oc.EncoderEstimates(m.node_id, m.turns_from_angle(angle), 0.0).encode(),
+                              oc.Torques(m.node_id, 0.0, 0.0).encode(),
+                              oc.Heartbeat(m.node_id, error, state, 0, False).encode()):
+                self.outbox.append(_message(arb, data))
+
+
+class _PackageArm:
+    """An arm whose period ends on the controller's package; the drives cycle in each wait for it."""
+
+    def __init__(self, drives: _Drives):
+        self.drives = drives
+        self.t = 0.0
+        self.connected = False
+
+    def connect(self):
+        self.connected = True
+
+    def disconnect(self):
+        self.connected = False
+
+    def prepare(self):
+        pass
+
+    def start_period(self):
+        return None
+
+    def wait_period(self, token):
+        self.drives.cycle()
+        self.t += 0.002
+        return 0.002
+
+    def read(self):
+        from flickctl.hardware.arm import ArmState
+
+        return ArmState(0.0, 0.0, self.t)
+
+    def command_speed_x(self, v, a):
+        pass
+
+    def kick_watchdog(self):
+        pass
+
+    def stop(self, a):
+        pass
+
+    def healthy(self):
+        return True
+
+
+class _World:
+    realtime = True
+    flight = None
+
+    def reset(self, setup):
+        pass
+
+
+def _backend(drives: _Drives):
+    from flickctl.hardware.adapter import HardwareBackend
+
+    class _Sensor:
+        def open(self):
+            pass
+
+        def close(self):
+            pass
+
+        def poll(self):
+            return None
+
+    be = HardwareBackend(load_profile("profiles/lab.yaml").profile, HW, bus_factory=lambda: drives,
+                         arm=_PackageArm(drives), sensor=_Sensor(), world=_World())
+    be.connect()
+    drives.cycle()  # the configuration taken
+    return be
+
+
+def _setup():
+    from flickctl.domain.setup import throw_setup
+
+    return throw_setup(load_profile("profiles/lab.yaml").profile, "disc24", math.radians(25), 0)[0]
+
+
+def test_a_heartbeat_from_before_the_clear_does_not_stop_the_throw_in_its_first_period():
+    """Between two throws the drives' watchdogs lapse (no setpoints), and the next reset clears them. The heartbeat
+    of the drives' cycle that took the clear was sent before it, and reached the host after the clear; when the
+    throw's first period then ended before the drives' next cycle, the first check read that heartbeat and stopped
+    the throw on WATCHDOG_TIMER_EXPIRED (a real ODrive's cyclic heartbeat is as old). The reset reads until the
+    heartbeats show the clear."""
+    from flickctl.domain.port import SafetyStop
+
+    setup = _setup()
+    drives = _Drives(HW, setup.start_motor_pos)
+    be = _backend(drives)
+    drives.lapse()
+    be.reset(setup)
+    drives.skip = 1  # the throw's first period ends before the drives' next cycle
+    try:
+        be.step()
+    except SafetyStop as e:
+        pytest.fail(f"the throw stopped in its first period: {e.reason}")
+    drives.cycle()  # and the drives then run in closed loop, cleared
+    assert all(drives.state[m.node_id] == [int(oc.AxisState.CLOSED_LOOP_CONTROL), 0] for m in HW.motors)
+
+
+def test_a_lapse_the_clear_does_not_lift_refuses_the_throw_naming_the_drive():
+    from flickctl.errors import BackendError
+
+    setup = _setup()
+    drives = _Drives(HW, setup.start_motor_pos)
+    be = _backend(drives)
+    drives.lapse()
+    drives.refuse_clear = True
+    with pytest.raises(BackendError, match=r"node 0 \(proximal\), node 1 \(crank\): WATCHDOG_TIMER_EXPIRED still"):
+        be.reset(setup)

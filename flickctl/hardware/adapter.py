@@ -370,9 +370,10 @@ class HardwareBackend(Backend):
         latched, and refuses closed loop until Clear_Errors: every throw after the first on a connection then
         tripped at its first check (found by the real-time emulated cell, whose drives run on their own clock).
         That is the drive's watchdog doing its job, not a fault: an axis whose heartbeat reports exactly that error
-        is cleared here, before closed loop is switched on, and its readings are forgotten (the next frames show
-        the cleared state). Any other error is left for the watchdog's check, which trips on it as before.
-        Waits for a heartbeat of each axis (the encoder timeout's periods at most). True if it cleared one."""
+        is cleared here, before closed loop is switched on, and its readings are forgotten until a heartbeat shows
+        the cleared state. Any other error is left for the watchdog's check, which trips on it as before.
+        Waits for a heartbeat of each axis, and after a clear for one without the lapse (the encoder timeout's
+        periods at most each; a lapse still reported then raises a BackendError). True if it cleared one."""
         assert self.motors is not None
         tel = self.motors.telemetry
         self._await_telemetry(lambda t: t.heartbeat_period is not None)
@@ -382,9 +383,23 @@ class HardwareBackend(Backend):
             logger.info("node %d (%s): the drive's watchdog expired since the last throw (no setpoints between "
                         "throws): cleared", m.node_id, m.name)
             self.motors.clear_errors(m.node_id)
-        if lapsed:
-            self.motors.reset_telemetry()
-        return bool(lapsed)
+        if not lapsed:
+            return False
+        self.motors.reset_telemetry()
+        # and the readings from after the clear: a heartbeat the drive sent before it took Clear_Errors can reach us
+        # after it (the drive's cyclic frames of the cycle in which the clear arrived). Forgotten, it came back with
+        # the next read, still reporting the lapse, and when the drive's next heartbeat did not arrive before the
+        # throw's first check (the first period ends on the controller's next package, the drives' frames come
+        # mid-period), the check tripped on it: the real-time emulated cell's "throw stopped in its first period"
+        # (node 0 or node 1 WATCHDOG_TIMER_EXPIRED, 2 of 24 throw starts traced, /work/notes/s12/rt24-figures.md).
+        # So the heartbeats are read until each cleared axis reports the lapse gone.
+        if not self._await_telemetry(lambda t: t.heartbeat_period is not None and t.axis_error != expired):
+            still = ", ".join(f"node {m.node_id} ({m.name})" for m in lapsed
+                              if self.motors.telemetry[m.node_id].axis_error == expired)
+            raise BackendError(f"{still or 'a drive'}: WATCHDOG_TIMER_EXPIRED still reported "
+                               f"{self.hw.watchdog.encoder_timeout_periods} periods after Clear_Errors",
+                               field="motors")
+        return True
 
     def _ramp_finger(self, pose: tuple[float, float], start: tuple[float, float]) -> None:
         """Closed loop at the measured ``pose``, then the setpoint in a straight line (in motor angles, so also in
