@@ -111,11 +111,11 @@ class FingerMotors:
     def poll(self) -> int:
         """Read every frame waiting on the bus (never blocks); returns how many telemetry frames were used.
 
-        The cyclic telemetry of our two axes (Get_Encoder_Estimates, Get_Torques, Heartbeat: six frames a period) is
-        unpacked here with odrive_can's layouts (``FLOAT_PAIR``, ``HEARTBEAT``: the same values as ``odrive_can.decode``,
-        tests/test_rt24.py), every other frame through ``odrive_can.decode``. Why: this runs in every control period,
-        and the message objects, the enum lookups and the checks of the general decoder were 3-4 us a frame of
-        the loop's CPU on this machine (tools/mb_poll.py, /work/notes/s12/rt24-figures.md)."""
+        The cyclic telemetry of our two axes (Get_Encoder_Estimates, Get_Torques, Heartbeat: six frames a period)
+        is unpacked here with odrive_can's layouts (``FLOAT_PAIR``, ``HEARTBEAT``: the same values as
+        ``odrive_can.decode``, tests/test_rt24.py), every other frame through ``odrive_can.decode``. Why: this runs
+        in every control period, and the message objects, the enum lookups and the checks of the general decoder
+        were 3-4 us a frame of the loop's CPU on this machine (/work/notes/s12/rt24-figures.md)."""
         used = 0
         fast = self._telemetry_ids
         while True:

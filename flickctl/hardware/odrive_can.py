@@ -488,7 +488,7 @@ def _maybe(enum: type[IntEnum], value: int) -> int:
 
 FLOAT_PAIR = struct.Struct("<ff")  # two float32 (Get_Encoder_Estimates, Get_Torques, ...: _FloatPair)
 _II = struct.Struct("<II")
-INPUT_POS = struct.Struct("<fhh")  # Set_Input_Pos: f32 Input_Pos, i16 Vel_FF, i16 Torque_FF (FingerMotors.set_setpoint packs it)
+INPUT_POS = struct.Struct("<fhh")  # Set_Input_Pos: f32 pos, i16 Vel_FF, i16 Torque_FF (FingerMotors.set_setpoint)
 HEARTBEAT = struct.Struct("<IBBBx")  # Axis_Error u32, Axis_State u8, Procedure_Result u8, flags u8, pad
 _VERSION = struct.Struct("<8B")
 
