@@ -402,3 +402,53 @@ def test_a_lapse_the_clear_does_not_lift_refuses_the_throw_naming_the_drive():
     drives.refuse_clear = True
     with pytest.raises(BackendError, match=r"node 0 \(proximal\), node 1 \(crank\): WATCHDOG_TIMER_EXPIRED still"):
         be.reset(setup)
+
+
+def test_the_receive_interface_subscribes_to_what_the_arm_reads(monkeypatch):
+    """URArm's receive interface asks the controller for the three outputs it reads, not ur_rtde's default of every
+    output (about 1,180 bytes a package at 500 Hz, parsed on the host's CPU): on a cell (ur_rtde's own class) and on
+    the emulated cell (URLink's factory)."""
+    import rtde_receive
+
+    from flickctl.hardware import arm as arm_mod
+    from flickctl.hardware.emulated.ur_link import URLink
+
+    made = []
+
+    class _Receive:
+        def __init__(self, *args):
+            made.append(args)
+
+        def __getattr__(self, name):
+            return lambda *a: True
+
+    link = URLink(lockstep=True)
+    try:
+        monkeypatch.setattr(rtde_receive, "RTDEReceiveInterface", _Receive)
+        ctl = _Controller()
+        arm = URArm("h", 500.0, control_factory=lambda h, f: ctl, io_thread=False)
+        arm.connect()
+        arm.disconnect()
+        link.receive_factory(link.host, 500.0)
+    finally:
+        monkeypatch.undo()
+        link.close()
+    want = list(arm_mod.RECEIVE_VARIABLES)
+    assert made == [("h", 500.0, want), (link.host, 500.0, want)]
+
+
+def test_the_fake_ur_serves_the_arms_recipe():
+    """The fake controller answers ur_rtde's receive interface with the arm's three outputs."""
+    from flickctl.hardware.emulated.ur_link import URLink
+
+    link = URLink(lockstep=True)
+    try:
+        r = link.receive_factory(link.host, 500.0)
+        for _ in range(3):
+            link.cycle_begin()
+            link.cycle_end()
+        pose, speed, t = r.getActualTCPPose(), r.getActualTCPSpeed(), r.getTimestamp()
+        r.disconnect()
+    finally:
+        link.close()
+    assert len(pose) == 6 and len(speed) == 6 and t > 0.0

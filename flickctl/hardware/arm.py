@@ -509,7 +509,8 @@ class URArm(Arm):
             except ImportError as exc:
                 raise BackendError(MISSING_EXTRA, field="--backend") from exc
             control = control or rtde_control.RTDEControlInterface
-            receive = receive or rtde_receive.RTDEReceiveInterface
+            receive = receive or (lambda host, frequency: rtde_receive.RTDEReceiveInterface(
+                host, frequency, list(RECEIVE_VARIABLES)))
         return control, receive
 
     def connect(self) -> None:
@@ -994,6 +995,15 @@ class URArm(Arm):
             raise self._error(method, f"returned {len(out)} values, expected 6 (no data received yet?)")
         return out
 
+
+RECEIVE_VARIABLES = ("timestamp", "actual_TCP_pose", "actual_TCP_speed")
+"""The receive interface's output recipe: what :meth:`URArm.read` and the package wait read (``getTimestamp``,
+``getActualTCPPose``, ``getActualTCPSpeed``). ur_rtde's default (no variables) subscribes to every output the
+controller has, about 1,180 bytes a package at 500 Hz (strace of its receive thread), each parsed by ur_rtde's
+receive thread; these three are 108.
+Measured against the fake UR (its own process, 3 s each, alternating, /work/notes/s12/rt24-figures.md): ur_rtde's
+receive thread 146-192 -> 131-157 us of CPU per 2 ms, the fake's cycle thread 110-131 -> 60-95 us. On the
+emulated cell both run on the host loop's CPU above it; on a cell, ur_rtde's thread does."""
 
 IO_STALL_S = 0.008
 """A control call still running after this long counts as stalled (4 periods at 500 Hz: within the 5-period budget

@@ -133,11 +133,15 @@ class URLink:
         return _Interface(self, iface)
 
     def receive_factory(self, hostname: str, frequency: float = -1.0, *args: Any) -> _Interface:
+        """ur_rtde's receive interface to the fake; with no further arguments, subscribed to what URArm reads
+        (arm.RECEIVE_VARIABLES), as URArm's own factory does on a cell."""
         import rtde_receive  # noqa: PLC0415
+
+        from flickctl.hardware.arm import RECEIVE_VARIABLES
 
         self._check_refused("RTDEReceiveInterface")
         with self._free_running():
-            iface = rtde_receive.RTDEReceiveInterface(self.host, frequency, *args)
+            iface = rtde_receive.RTDEReceiveInterface(self.host, frequency, *(args or (list(RECEIVE_VARIABLES),)))
         self._receive = iface
         return _Interface(self, iface)
 
