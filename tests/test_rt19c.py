@@ -289,11 +289,11 @@ def test_an_interrupted_request_breaks_the_link_with_the_reason(lp, hw, monkeypa
 
         monkeypatch.setattr(conn, "poll", interrupted, raising=False)
         with pytest.raises(KeyboardInterrupt):
-            cell.object_in_flight()
+            cell.cycle_figures()  # a request (object_in_flight reads the world's published flag since rt24)
         monkeypatch.undo()
         with pytest.raises(BackendError, match=r"link to the emulated cell's devices process is broken: a request "
-                                               r"\('in_flight'\) was interrupted"):
-            cell.object_in_flight()
+                                               r"\('figures'\) was interrupted"):
+            cell.cycle_figures()
     finally:
         cell.close()
     assert not cell.devices.alive

@@ -13,6 +13,7 @@ simulator); the timing is bench/loop_timing.py's.
 from __future__ import annotations
 
 import math
+import os
 import random
 import select
 import socket
@@ -452,3 +453,47 @@ def test_the_fake_ur_serves_the_arms_recipe():
     finally:
         link.close()
     assert len(pose) == 6 and len(speed) == 6 and t > 0.0
+
+
+def test_the_host_reads_whether_the_object_is_in_flight_without_a_request_to_the_devices_process(monkeypatch):
+    """From a throw's end until the object lands, the host's loop asks every period whether it is in flight; the
+    world publishes it after each step and the host reads it there, with no request (a request's answer waited for
+    the devices process's GIL, held through each plant step). A devices process that has exited is still named."""
+    from flickctl.errors import BackendError
+    from flickctl.hardware.emulated.emulator import EmulatedCell
+
+    cell = EmulatedCell(load_profile("profiles/lab.yaml").profile, HW, realtime=True)
+    try:
+        assert cell.object_in_flight() is None  # no throw set up yet
+        cell.reset(_setup())
+        asked = []
+        real = cell.devices.request
+
+        def request(op, *args, **kw):
+            asked.append(op)
+            return real(op, *args, **kw)
+
+        monkeypatch.setattr(cell.devices, "request", request)
+        assert cell.object_in_flight() is False  # held at the throw's start, on the finger
+        assert asked == []
+        cell.devices.kill()
+        deadline = time.monotonic() + 10.0
+        while cell.devices.alive and time.monotonic() < deadline:
+            time.sleep(0.01)
+        with pytest.raises(BackendError, match=r"devices process \(pid \d+\) was killed by SIGKILL"):
+            cell.object_in_flight()
+    finally:
+        cell.close()
+
+
+def test_the_in_flight_byte_round_trips():
+    flag = devices._InFlight.create()
+    other = devices._InFlight(os.dup(flag.fd))  # the devices process's mapping of the same memfd
+    try:
+        assert flag.read() is None
+        for v in (True, False, None, True):
+            other.write(v)
+            assert flag.read() is v
+    finally:
+        other.close()
+        flag.close()

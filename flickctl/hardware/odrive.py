@@ -131,21 +131,21 @@ class FingerMotors:
                 if len(data) != _TELEMETRY_DLC:
                     self.decode_errors += 1  # odrive_can.decode refuses a payload of the wrong length
                     continue
-                tel = self.telemetry[node]
+                axis = self.telemetry[node]
                 if kind == _ENCODER:
                     pos, vel = oc.FLOAT_PAIR.unpack(data)
-                    tel.pos_rad = motor.angle_from_turns(pos)
-                    tel.vel_rad_s = motor.direction * oc.turns_to_rad(vel)
-                    tel.encoder_period = self.period
+                    axis.pos_rad = motor.angle_from_turns(pos)
+                    axis.vel_rad_s = motor.direction * oc.turns_to_rad(vel)
+                    axis.encoder_period = self.period
                 elif kind == _TORQUES:
                     target, estimate = oc.FLOAT_PAIR.unpack(data)
-                    tel.torque_nm = motor.direction * estimate
-                    tel.torque_target_nm = motor.direction * target
+                    axis.torque_nm = motor.direction * estimate
+                    axis.torque_target_nm = motor.direction * target
                 else:
                     error, state, _, _ = oc.HEARTBEAT.unpack(data)
-                    tel.axis_error = error
-                    tel.axis_state = state
-                    tel.heartbeat_period = self.period
+                    axis.axis_error = error
+                    axis.axis_state = state
+                    axis.heartbeat_period = self.period
                 used += 1
                 continue
             node, cmd = oc.split_arbitration_id(msg.arbitration_id)

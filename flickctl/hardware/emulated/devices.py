@@ -20,7 +20,8 @@ most deadlines. So ``EmulatedCell(..., realtime=True)`` is a :class:`RealtimeCel
 * **the host process** keeps the real drivers (FingerMotors over python-can, URArm over the real ur_rtde to the fake
   UR, IRSensor on the pty) and thin adapters: :class:`DevicesBus`, a python-can bus whose frames cross to the
   drives over a SOCK_SEQPACKET socket pair (one packet per frame), and the world the backend asks (``reset(setup)``,
-  ``object_in_flight()``, ``flight``: requests over a control connection to the devices process).
+  ``flight``: requests over a control connection to the devices process; ``object_in_flight()``: a byte the world
+  publishes after each step, :class:`_InFlight`).
 
 Between a throw's reset and the host's first speed command the world holds at the throw's start (the drives keep
 reporting it), as a cell's arm at the end of its run-up holds its speed until the throw's first command; until the
@@ -206,7 +207,7 @@ class DevicesProcess:
     Requests come from one thread at a time (a lock keeps them whole); each waits for its answer while watching the
     process, so a process that died is a :class:`BackendError` naming its exit, never a hang."""
 
-    def __init__(self, init: dict, *, ctrl: socket.socket, child_fds: tuple[int, int, int]):
+    def __init__(self, init: dict, *, ctrl: socket.socket, child_fds: tuple[int, ...]):
         from multiprocessing.connection import Connection
 
         self._lock = threading.Lock()
@@ -422,6 +423,7 @@ class RealtimeCell(EmulatedCell):
         self._closed = False
         self.devices: Any = None
         self.rtde: Any = None
+        self._in_flight: _InFlight | None = None
         pairs = []
         try:
             ctrl_host, ctrl_child = socket.socketpair(socket.AF_UNIX, socket.SOCK_STREAM)
@@ -446,8 +448,10 @@ class RealtimeCell(EmulatedCell):
                     "rt_priority": None if p is None else max(p - DEVICES_PRIORITY_BELOW, 1),
                     "drives_rt_priority": above, "cpus": self.world_cpus, "drives_cpus": self.host_cpus,
                     "drives_epoch": epoch + DRIVES_PHASE_S}
+            self._in_flight = _InFlight.create()
             self.devices = DevicesProcess(init, ctrl=ctrl_host,
-                                          child_fds=(ctrl_child.fileno(), can_child.fileno(), link_dev.fileno()))
+                                          child_fds=(ctrl_child.fileno(), can_child.fileno(), link_dev.fileno(),
+                                                     self._in_flight.fd))
             if self.keep_awake and self.world_cpus:
                 self.world_awake = KeepAwake(self.world_cpus)
         except BaseException:
@@ -489,8 +493,15 @@ class RealtimeCell(EmulatedCell):
         self._gen += 1
 
     def object_in_flight(self):
+        """The world's object in flight (its last step; :class:`_InFlight` says why not a request); a devices
+        process that has exited is a BackendError naming it, as a request would be."""
         self._gen += 1
-        return self.devices.request("in_flight")
+        flag = self._in_flight
+        if flag is None:
+            raise BackendError("the emulated cell is closed")
+        if not self.devices.alive:
+            raise BackendError(self.devices.exit_reason())
+        return flag.read()
 
     def _flight_snapshot(self):
         if self._flight is None or self._flight[0] != self._gen:
@@ -516,6 +527,9 @@ class RealtimeCell(EmulatedCell):
         sock = getattr(self, "_can_sock", None)
         if sock is not None:
             sock.close()
+        if self._in_flight is not None:
+            self._in_flight.close()
+            self._in_flight = None
 
     def close(self) -> None:
         if self._closed:
@@ -526,6 +540,40 @@ class RealtimeCell(EmulatedCell):
 
 # ----------------------------------------------------------------------------------------------------------------------
 # the devices' side (the child process)
+
+
+class _InFlight:
+    """Whether the world's object is in flight, as the world last stepped it: one byte of a memfd the host creates
+    and the devices process maps (0 no throw set up yet, 1 no, 2 yes), written by the world after each reset and
+    step, read by the host with no request. Why: the host asks it every period from a throw's end until the object
+    lands (``drive``'s ``finished``), and as a request its answer waited for the devices process's GIL, which the
+    world's plant step holds: 0.75 ms of the host's period on average in those periods, up to a whole step
+    (bench/loop_timing.py, /work/notes/s12/rt24-figures.md). A single byte needs no sequence lock."""
+
+    SIZE = 1
+
+    def __init__(self, fd: int):
+        import mmap
+
+        self.fd = fd
+        self.mem = mmap.mmap(fd, self.SIZE)
+
+    @classmethod
+    def create(cls) -> _InFlight:
+        fd = os.memfd_create("flickctl-in-flight")  # close-on-exec: pass_fds hands it to the devices process
+        os.ftruncate(fd, cls.SIZE)
+        return cls(fd)
+
+    def write(self, in_flight: bool | None) -> None:
+        self.mem[0] = 0 if in_flight is None else 2 if in_flight else 1
+
+    def read(self) -> bool | None:
+        v = self.mem[0]
+        return None if v == 0 else v == 2
+
+    def close(self) -> None:
+        self.mem.close()
+        os.close(self.fd)
 
 
 class _Shared:
@@ -757,10 +805,10 @@ class _DevicesWorld:
       fake UR commands, publish the TCP to the fake (one round trip) and the new state to the drives. Behind by more
       than :data:`MAX_BEHIND_S`, it drops the backlog (it runs slower than real time, it does not run in bursts);
     * **the control connection** (:meth:`_control_loop`): the host's requests, answered at once where they read what
-      the world published (``in_flight``, ``figures``, ``go``), or handed to the world thread between two steps where
+      the world published (``figures``, ``go``), or handed to the world thread between two steps where
       they touch the plant (``reset``, ``flight``)."""
 
-    def __init__(self, init: dict, can_sock: socket.socket, link: socket.socket):
+    def __init__(self, init: dict, can_sock: socket.socket, link: socket.socket, in_flight: _InFlight):
         from multiprocessing.connection import Connection
 
         from flickctl.hardware.realtime import pin_process
@@ -806,6 +854,7 @@ class _DevicesWorld:
         self.go_at: float | None = None
         self.steps = 0  # plant steps since the go
         self.in_flight: bool | None = None
+        self._in_flight = in_flight  # published for the host (_InFlight)
         self.speed_seen = False
         self.arm_speed = 0.0
         self.dropped_cycles = 0
@@ -837,6 +886,7 @@ class _DevicesWorld:
         self.plant.disconnect()
         self.link.close()
         self.shared.close()
+        self._in_flight.close()
 
     # -- the control connection's thread ---------------------------------------------------------------------------
     def _reply(self, conn, op: str, value: Any) -> None:
@@ -881,9 +931,6 @@ class _DevicesWorld:
             self.running = True
             self._wake.set()
 
-    def op_in_flight(self):
-        return self.in_flight
-
     def op_figures(self) -> dict:
         c = list(self.cycles)
         _, frames = self.shared.counters()
@@ -903,6 +950,7 @@ class _DevicesWorld:
         self.speed_seen = False
         self.arm_speed = float(setup.tcp_v0)
         self.in_flight = self.plant.object_in_flight()
+        self._in_flight.write(self.in_flight)
         self.cycles.clear()
         self.dropped_cycles = 0
         self._link(state.tcp_x, state.tcp_v)
@@ -947,6 +995,7 @@ class _DevicesWorld:
         self._link(state.tcp_x, state.tcp_v)
         self.link_s = time.perf_counter() - t0
         self.in_flight = self.plant.object_in_flight()
+        self._in_flight.write(self.in_flight)
         self.state = state
 
     def _run_jobs(self) -> None:
@@ -1040,16 +1089,17 @@ def _child_main(argv: list[str]) -> int:
 
     if argv and argv[0] == "--drives":
         return _drives_main(argv[1:])
-    ctrl_fd, can_fd, link_fd = (int(a) for a in argv)
+    ctrl_fd, can_fd, link_fd, flag_fd = (int(a) for a in argv)
     conn = Connection(ctrl_fd)
     can_sock = socket.socket(fileno=can_fd)
     link = socket.socket(fileno=link_fd)
+    in_flight = _InFlight(flag_fd)
     try:
         init = conn.recv()
     except EOFError:
         return 0
     try:
-        world = _DevicesWorld(init, can_sock, link)
+        world = _DevicesWorld(init, can_sock, link, in_flight)
     except Exception as e:
         conn.send(("error", f"{type(e).__name__}: {e}"))
         return 1
