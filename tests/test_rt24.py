@@ -22,6 +22,8 @@ from types import SimpleNamespace
 
 import numpy as np
 import pytest
+from test_hardware_limits import SilentSensor
+from test_rt19_link import _Recording
 
 from flickctl.domain.port import CellState, Command
 from flickctl.domain.profile import load_profile
@@ -158,27 +160,18 @@ def test_a_read_of_the_emulated_bus_that_does_not_wait_makes_no_select(monkeypat
         b.close()
 
 
-class _Controller:
-    """ur_rtde's two interfaces, scripted (a package every 5 ms of wall time), recording the control calls."""
+class _Controller(_Recording):
+    """ur_rtde's two interfaces, scripted (test_rt19_link's), recording the control calls; ``timestamps`` False: the
+    receive interface has none to give."""
 
     def __init__(self, timestamps: bool = True):
-        self.t0 = time.perf_counter()
+        super().__init__()
         self.timestamps = timestamps
-        self.calls: list[str] = []
 
     def getTimestamp(self) -> float:  # noqa: N802 - ur_rtde's name
         if not self.timestamps:
             raise RuntimeError("no data received yet")
-        return 0.002 * math.floor((time.perf_counter() - self.t0) / 0.005)
-
-    def __getattr__(self, name):
-        def method(*args):
-            self.calls.append(name)
-            if name in ("getActualTCPPose", "getActualTCPSpeed"):
-                return [0.0] * 6
-            return None if name in ("waitPeriod", "disconnect", "stopScript") else True
-
-        return method
+        return super().getTimestamp()
 
 
 @pytest.mark.parametrize("timestamps", [True, False])
@@ -348,18 +341,8 @@ class _World:
 def _backend(drives: _Drives):
     from flickctl.hardware.adapter import HardwareBackend
 
-    class _Sensor:
-        def open(self):
-            pass
-
-        def close(self):
-            pass
-
-        def poll(self):
-            return None
-
     be = HardwareBackend(load_profile("profiles/lab.yaml").profile, HW, bus_factory=lambda: drives,
-                         arm=_PackageArm(drives), sensor=_Sensor(), world=_World())
+                         arm=_PackageArm(drives), sensor=SilentSensor(), world=_World())
     be.connect()
     drives.cycle()  # the configuration taken
     return be
