@@ -136,8 +136,11 @@ def test_every_frame_and_speed_is_inside_the_limits(setpoint, kp, kd, v, tcp_x):
     assert speed >= -math.sqrt(2 * a * max(0.0, tcp_x - lim.tcp_x[0])) - 1e-12
     assert accel <= a
     assert sent.arm_velocity == speed  # the port returns what it really sent
-    if any(abs(x - y) > 1e-9 for x, y in zip(sent.setpoint, setpoint, strict=True)) or sent.kp != kp or speed != v:
-        assert be.clips  # ...and logs every clip
+    # ...and logs every clip of more than 1e-12 (Backend._log_clip's rule: hypothesis found v = 5e-324 clipped to 0 at
+    # the workspace's end, which the port rightly does not log and this check required, on main too)
+    if any(abs(x - y) > 1e-9 for x, y in zip(sent.setpoint, setpoint, strict=True)) or abs(sent.kp - kp) > 1e-12 \
+            or abs(speed - v) > 1e-12:
+        assert be.clips
 
 
 def test_configure_sends_the_limits():
