@@ -391,7 +391,7 @@ class HardwareBackend(Backend):
         # the next read, still reporting the lapse, and when the drive's next heartbeat did not arrive before the
         # throw's first check (the first period ends on the controller's next package, the drives' frames come
         # mid-period), the check tripped on it: the real-time emulated cell's "throw stopped in its first period"
-        # (node 0 or node 1 WATCHDOG_TIMER_EXPIRED, 2 of 24 throw starts traced, /work/notes/s12/rt24-figures.md).
+        # (node 0 or node 1 WATCHDOG_TIMER_EXPIRED, 2 of 21 throw starts traced, /work/notes/s12/rt24-figures.md).
         # So the heartbeats are read until each cleared axis reports the lapse gone.
         if not self._await_telemetry(lambda t: t.heartbeat_period is not None and t.axis_error != expired):
             still = ", ".join(f"node {m.node_id} ({m.name})" for m in lapsed

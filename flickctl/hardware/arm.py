@@ -764,8 +764,9 @@ class URArm(Arm):
             ts = self._timestamp(wall)
             self._io.period_ts = ts
         # ur_rtde's own period token only where its waitPeriod ends the period (inline, or no timestamp to wait on):
-        # with the I/O thread the package ends it, and the call (with the link probe before it) was 10-25 us of the
-        # loop's CPU a period for a token nobody read (/work/notes/s12/rt24-figures.md)
+        # with the I/O thread the package ends it, and the call (with the link probe before it) was 35 us of the
+        # loop's CPU a period (start_period 51 -> 15 us, profiled) for a token nobody read
+        # (/work/notes/s12/rt24-figures.md)
         token = self._call(self._c, "initPeriod") if ts is None else None
         return _Period(token, wall, ts)
 

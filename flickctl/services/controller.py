@@ -135,7 +135,7 @@ class ThrowController:
         """TCP x + the blade edge's x (:meth:`FiveBarKinematics.edge`'s x: the same operations on the same numbers,
         so the same bits, tests/test_rt24.py), without the edge's z, which the controller does not use. Why not
         ``edge`` itself: it runs in every period of a real-time cell's 2 ms loop, where edge's z and its array
-        conversions were half of the call's 30 us (/work/notes/s12/rt24-figures.md)."""
+        conversions were most of the call's 32 us of CPU (9 us without, profiled: /work/notes/s12/rt24-figures.md)."""
         t1, t2 = s.motor_pos
         return s.tcp_x + float(self._l1 * np.cos(t1) + self._edge_r * np.cos(t2 + self._edge_g))
 

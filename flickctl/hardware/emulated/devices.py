@@ -547,8 +547,8 @@ class _InFlight:
     and the devices process maps (0 no throw set up yet, 1 no, 2 yes), written by the world after each reset and
     step, read by the host with no request. Why: the host asks it every period from a throw's end until the object
     lands (``drive``'s ``finished``), and as a request its answer waited for the devices process's GIL, which the
-    world's plant step holds: 0.75 ms of the host's period on average in those periods, up to a whole step
-    (bench/loop_timing.py, /work/notes/s12/rt24-figures.md). A single byte needs no sequence lock."""
+    world's plant step holds: 0.37 and 0.75 ms of the host's period per call on average (two profiled runs), up to a
+    whole step (/work/notes/s12/rt24-figures.md). A single byte needs no sequence lock."""
 
     SIZE = 1
 
