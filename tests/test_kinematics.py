@@ -16,7 +16,7 @@ from flickctl.domain.profile import Finger, load_profile
 LAB = Path(__file__).resolve().parents[1] / "profiles" / "lab.yaml"
 FINGER = load_profile(LAB).profile.finger
 KIN = FiveBarKinematics.from_finger(FINGER)
-R_TIP, GAMMA = KIN._tip_vector()
+R_TIP, GAMMA = KIN._tip
 
 angles = st.floats(min_value=-math.pi, max_value=math.pi)
 

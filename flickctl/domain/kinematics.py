@@ -20,6 +20,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
+from functools import cached_property
 
 import numpy as np
 
@@ -51,9 +52,17 @@ class FiveBarKinematics:
         theta2 = np.asarray(theta2)
         return -theta2 - self.blade_angle, theta2 - np.asarray(theta1)
 
+    def config_from_motor_floats(self, theta1: float, theta2: float) -> tuple[float, float]:
+        """:meth:`config_from_motors` for one pair of floats: the same two subtractions (numpy's float64 is IEEE
+        double, so the same bits) without its array conversions, for the controller's every-period log of a 2 ms
+        real-time loop."""
+        return float(-theta2 - self.blade_angle), float(theta2 - theta1)
+
     # --- forward kinematics ---------------------------------------------------------------------------------------
-    def _tip_vector(self):
-        """The elbow->edge vector expressed in the distal link's frame: length R at angle γ from the distal line."""
+    @cached_property
+    def _tip(self) -> tuple[float, float]:
+        """The elbow->edge vector expressed in the distal link's frame: length R at angle γ from the distal line
+        (worked out once: the geometry is frozen)."""
         zx = self.distal + self.blade_length * math.cos(self.blade_angle)
         zz = self.blade_length * math.sin(self.blade_angle)
         return math.hypot(zx, zz), math.atan2(zz, zx)
@@ -67,16 +76,24 @@ class FiveBarKinematics:
 
     def edge(self, theta1, theta2):
         """Position (x, z) of the blade's leading edge in the finger frame."""
-        r, g = self._tip_vector()
+        r, g = self._tip
         ex, ez = self.elbow(theta1)
         return ex + r * np.cos(np.asarray(theta2) + g), ez + r * np.sin(np.asarray(theta2) + g)
+
+    def edge_x(self, theta1: float, theta2: float) -> float:
+        """The leading edge's x for one pair of floats: :meth:`edge`'s x by the same operations on the same numbers
+        (the same bits), without its z and array conversions. The 500 Hz controller calls it every period: on the
+        real-time emulated cell ``edge`` took 32 us of CPU a call there, this 9 (profiled:
+        /work/notes/s12/rt24-figures.md)."""
+        r, g = self._tip
+        return float(self.l1 * np.cos(theta1) + r * np.cos(theta2 + g))
 
     def edge_from_config(self, alpha, delta):
         return self.edge(*self.motors_from_config(alpha, delta))
 
     def jacobian(self, theta1: float, theta2: float) -> np.ndarray:
         """d(edge x, z)/d(θ1, θ2)."""
-        r, g = self._tip_vector()
+        r, g = self._tip
         return np.array(
             [
                 [-self.l1 * math.sin(theta1), -r * math.sin(theta2 + g)],
@@ -90,7 +107,7 @@ class FiveBarKinematics:
 
         The finger is a 2R arm with links l1 and R (elbow->edge) whose relative angle is θ2 + γ − θ1.
         """
-        r, g = self._tip_vector()
+        r, g = self._tip
         d2 = x * x + z * z
         c = (d2 - self.l1**2 - r**2) / (2 * self.l1 * r)
         if not -1.0 <= c <= 1.0:

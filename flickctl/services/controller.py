@@ -22,8 +22,6 @@ import math
 from dataclasses import dataclass, field
 from enum import Enum
 
-import numpy as np
-
 from ..domain.kinematics import FiveBarKinematics
 from ..domain.port import CONTROL_PERIOD, Backend, CellState, Command, SafetyStop, ThrowSetup
 from ..domain.profile import Profile
@@ -102,9 +100,6 @@ class ThrowController:
         self.profile = profile
         self.p = params
         self.kin = FiveBarKinematics.from_finger(profile.finger)
-        # the constants of the per-period kinematics (tip_x, _log), worked out once
-        self._l1, self._blade_angle = self.kin.l1, self.kin.blade_angle
-        self._edge_r, self._edge_g = self.kin._tip_vector()
         f = profile.finger
         self.alpha_s = self.kin.alpha_s(params.alpha_i, f.delta_i, f.delta_s)
         self.sp_i = self.kin.motors_from_config(params.alpha_i, f.delta_i)
@@ -132,12 +127,9 @@ class ThrowController:
 
     # -- helpers --------------------------------------------------------------------------------------------------
     def tip_x(self, s: CellState) -> float:
-        """TCP x + the blade edge's x (:meth:`FiveBarKinematics.edge`'s x: the same operations on the same numbers,
-        so the same bits, tests/test_rt24.py), without the edge's z, which the controller does not use. Why not
-        ``edge`` itself: it runs in every period of a real-time cell's 2 ms loop, where edge's z and its array
-        conversions were most of the call's 32 us of CPU (9 us without, profiled: /work/notes/s12/rt24-figures.md)."""
-        t1, t2 = s.motor_pos
-        return s.tcp_x + float(self._l1 * np.cos(t1) + self._edge_r * np.cos(t2 + self._edge_g))
+        """TCP x + the blade edge's x (:meth:`FiveBarKinematics.edge_x`: the float path of ``edge``, same bits,
+        tests/test_rt24.py; it runs in every period of a real-time cell's 2 ms loop)."""
+        return s.tcp_x + self.kin.edge_x(*s.motor_pos)
 
     def _arm_profile_to_flick(self, s: CellState, tip_x: float) -> float:
         """Speed command that brings the fingertip to the flick point (x = 0) at v_arm under the acceleration limit.
@@ -243,15 +235,12 @@ class ThrowController:
         return cmd
 
     def _log(self, s: CellState, tip: float, cmd: Command) -> None:
-        # (α, δ) of the measured and the commanded motor angles: FiveBarKinematics.config_from_motors's two
-        # subtractions, on floats (numpy's float64 is IEEE double: the same bits, tests/test_rt24.py), without its
-        # array conversions (every period; see tip_x)
-        b = self._blade_angle
-        t1, t2 = s.motor_pos
-        c1, c2 = cmd.setpoint
-        self.log.rows.append(LogRow(s.t, self.state.value, s.tcp_x, s.tcp_v, tip, float(-t2 - b), float(t2 - t1),
-                                    cmd.arm_velocity, float(-c2 - b), float(c2 - c1), cmd.kp, s.motor_torque[0],
-                                    s.motor_torque[1], s.proximity))
+        # (α, δ) of the measured and the commanded motor angles, by the float path of config_from_motors (same
+        # bits, tests/test_rt24.py; every period, see tip_x)
+        a, d = self.kin.config_from_motor_floats(*s.motor_pos)
+        ca, cd = self.kin.config_from_motor_floats(*cmd.setpoint)
+        self.log.rows.append(LogRow(s.t, self.state.value, s.tcp_x, s.tcp_v, tip, a, d, cmd.arm_velocity, ca, cd,
+                                    cmd.kp, s.motor_torque[0], s.motor_torque[1], s.proximity))
 
 
 class PlacedFlickController(ThrowController):
