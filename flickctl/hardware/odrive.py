@@ -148,30 +148,15 @@ class FingerMotors:
                     axis.heartbeat_period = self.period
                 used += 1
                 continue
-            node, cmd = oc.split_arbitration_id(msg.arbitration_id)
-            tel = self.telemetry.get(node)
-            if tel is None:
+            # any other frame of our axes (replies, errors): decoded only to count the malformed ones; the cyclic
+            # telemetry the controller reads is all in the table above
+            node, _ = oc.split_arbitration_id(msg.arbitration_id)
+            if node not in self.telemetry:
                 continue
             try:
-                m = oc.decode(msg.arbitration_id, bytes(msg.data))
+                oc.decode(msg.arbitration_id, bytes(msg.data))
             except ValueError:
                 self.decode_errors += 1
-                continue
-            motor = self._motor(node)
-            if isinstance(m, oc.EncoderEstimates):
-                tel.pos_rad = motor.angle_from_turns(m.pos_estimate_turns)
-                tel.vel_rad_s = motor.direction * oc.turns_to_rad(m.vel_estimate_turns_s)
-                tel.encoder_period = self.period
-                used += 1
-            elif isinstance(m, oc.Torques):
-                tel.torque_nm = motor.direction * m.torque_estimate_nm
-                tel.torque_target_nm = motor.direction * m.torque_target_nm
-                used += 1
-            elif isinstance(m, oc.Heartbeat):
-                tel.axis_error = m.axis_error
-                tel.axis_state = int(m.axis_state)
-                tel.heartbeat_period = self.period
-                used += 1
 
     def reset_telemetry(self) -> None:
         """Forget every reading (a new throw's pose must come from a fresh encoder frame)."""
@@ -184,9 +169,6 @@ class FingerMotors:
                 tel.encoder_period -= offset
             if tel.heartbeat_period is not None:
                 tel.heartbeat_period -= offset
-
-    def _motor(self, node: int) -> Motor:
-        return self.motors[0] if self.motors[0].node_id == node else self.motors[1]
 
     # -- commands ------------------------------------------------------------------------------------------------
     def configure(self) -> None:
