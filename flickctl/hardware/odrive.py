@@ -212,12 +212,7 @@ class FingerMotors:
 
     def set_setpoint(self, angles: tuple[float, float]) -> None:
         """Set_Input_Pos to both axes, no feed-forward: the bytes of ``odrive_can.set_input_pos(node, turns, 0.0,
-        0.0)`` (tests/test_rt24.py), packed here with its layout: every period, and the general encoder's message
+        0.0)`` (tests/test_rt24.py), packed here by its packer: every period, and the general encoder's message
         object and checks cost the loop about 3 us a frame (see :meth:`poll`)."""
         for arb, m, a in zip(self._input_pos_ids, self.motors, angles, strict=True):
-            turns = oc.finite("input_pos_turns", m.turns_from_angle(a))
-            try:
-                data = oc.INPUT_POS.pack(turns, 0, 0)
-            except OverflowError:
-                raise ValueError(f"input_pos_turns={turns!r} is outside the float32 range") from None
-            self._send((arb, data))
+            self._send((arb, oc.pack_input_pos(oc.finite("input_pos_turns", m.turns_from_angle(a)), 0, 0)))

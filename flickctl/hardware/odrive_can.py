@@ -732,6 +732,15 @@ class SetControllerMode:
         return cls(node, _maybe(ControlMode, control), _maybe(InputMode, inp))
 
 
+def pack_input_pos(pos_turns: float, vel_ff: int, torque_ff: int) -> bytes:
+    """Set_Input_Pos's payload from a finite position [turn] and the two scaled int16 feed-forwards; a position past
+    float32's range is an error, never packed as inf (:meth:`SetInputPos.encode`, ``FingerMotors.set_setpoint``)."""
+    try:
+        return INPUT_POS.pack(pos_turns, vel_ff, torque_ff)
+    except OverflowError:
+        raise ValueError(f"input_pos_turns={pos_turns!r} is outside the float32 range") from None
+
+
 @dataclass(frozen=True)
 class SetInputPos:
     """Set_Input_Pos (0x0C): f32 position [turn], i16 Vel_FF, i16 Torque_FF (default 0.001 turn/s, 0.001 Nm)."""
@@ -748,11 +757,7 @@ class SetInputPos:
         pos = finite("input_pos_turns", self.input_pos_turns)
         vel = _scaled_i16("vel_ff_turns_s", self.vel_ff_turns_s, vel_scale)
         torque = _scaled_i16("torque_ff_nm", self.torque_ff_nm, torque_scale)
-        try:
-            data = INPUT_POS.pack(pos, vel, torque)
-        except OverflowError:
-            raise ValueError(f"input_pos_turns={pos!r} is outside the float32 range") from None
-        return arbitration_id(self.node_id, self.CMD), data
+        return arbitration_id(self.node_id, self.CMD), pack_input_pos(pos, vel, torque)
 
     @classmethod
     def decode(
