@@ -50,7 +50,7 @@ import subprocess
 import sys
 import threading
 import time
-from typing import Any
+from typing import Any, Self
 
 from flickctl.errors import BackendError
 from flickctl.hardware.emulated.emulator import EmulatedCell
@@ -542,15 +542,13 @@ class RealtimeCell(EmulatedCell):
 # the devices' side (the child process)
 
 
-class _InFlight:
-    """Whether the world's object is in flight, as the world last stepped it: one byte of a memfd the host creates
-    and the devices process maps (0 no throw set up yet, 1 no, 2 yes), written by the world after each reset and
-    step, read by the host with no request. Why: the host asks it every period from a throw's end until the object
-    lands (``drive``'s ``finished``), and as a request its answer waited for the devices process's GIL, which the
-    world's plant step holds: 0.37 and 0.75 ms of the host's period per call on average (two profiled runs), up to a
-    whole step (/work/notes/s12/rt24-figures.md). A single byte needs no sequence lock."""
+class _MemBlock:
+    """A block of shared memory between the emulated cell's processes: a memfd of ``SIZE`` bytes, mapped. The
+    creator makes it (:meth:`create`; the descriptor is close-on-exec, so only the process it is handed to by
+    ``pass_fds`` maps it too) and the other side maps the descriptor it was given (``cls(fd)``)."""
 
-    SIZE = 1
+    SIZE: int
+    NAME: str
 
     def __init__(self, fd: int):
         import mmap
@@ -559,10 +557,26 @@ class _InFlight:
         self.mem = mmap.mmap(fd, self.SIZE)
 
     @classmethod
-    def create(cls) -> _InFlight:
-        fd = os.memfd_create("flickctl-in-flight")  # close-on-exec: pass_fds hands it to the devices process
+    def create(cls) -> Self:
+        fd = os.memfd_create(cls.NAME)
         os.ftruncate(fd, cls.SIZE)
         return cls(fd)
+
+    def close(self) -> None:
+        self.mem.close()
+        os.close(self.fd)
+
+
+class _InFlight(_MemBlock):
+    """Whether the world's object is in flight, as the world last stepped it: one byte of a memfd the host creates
+    and the devices process maps (0 no throw set up yet, 1 no, 2 yes), written by the world after each reset and
+    step, read by the host with no request. Why: the host asks it every period from a throw's end until the object
+    lands (``drive``'s ``finished``), and as a request its answer waited for the devices process's GIL, which the
+    world's plant step holds: 0.37 and 0.75 ms of the host's period per call on average (two profiled runs), up to a
+    whole step (/work/notes/s12/rt24-figures.md). A single byte needs no sequence lock."""
+
+    SIZE = 1
+    NAME = "flickctl-in-flight"  # the host creates it; pass_fds hands it to the devices process
 
     def write(self, in_flight: bool | None) -> None:
         self.mem[0] = 0 if in_flight is None else 2 if in_flight else 1
@@ -571,12 +585,8 @@ class _InFlight:
         v = self.mem[0]
         return None if v == 0 else v == 2
 
-    def close(self) -> None:
-        self.mem.close()
-        os.close(self.fd)
 
-
-class _Shared:
+class _Shared(_MemBlock):
     """The block the world and the drives share (a memfd both map): the world's states, written by the world after
     each plant step into a ring of :data:`STATE_SLOTS` with their count (the drives report them in order:
     :data:`REPORT_BACKLOG` says why); the axes' commands (closed loop, setpoint, gains), written by the drives after
@@ -591,26 +601,15 @@ class _Shared:
     RING = 8192  # the drives' last 16 s of cycles
     SIZE = WRITTEN.size + STATE_SLOTS * STATE.size + AXES.size + COUNTERS.size + RING * 8
 
-    def __init__(self, fd: int):
-        import mmap
+    NAME = "flickctl-devices"  # the devices process creates it; pass_fds hands it to the drives process only
 
-        self.fd = fd
-        self.mem = mmap.mmap(fd, self.SIZE)
+    def __init__(self, fd: int):
+        super().__init__(fd)
         self._states_at = self.WRITTEN.size
         self._axes_at = self._states_at + self.STATE_SLOTS * self.STATE.size
         self._counters_at = self._axes_at + self.AXES.size
         self._ring_at = self._counters_at + self.COUNTERS.size
         self._written = 0  # the writer's count (the world's side)
-
-    @classmethod
-    def create(cls) -> _Shared:
-        fd = os.memfd_create("flickctl-devices")  # close-on-exec: pass_fds hands it to the drives process only
-        os.ftruncate(fd, cls.SIZE)
-        return cls(fd)
-
-    def close(self) -> None:
-        self.mem.close()
-        os.close(self.fd)
 
     def _write(self, st: struct.Struct, at: int, values: tuple) -> None:
         (seq,) = struct.unpack_from("<Q", self.mem, at)
