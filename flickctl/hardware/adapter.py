@@ -36,7 +36,7 @@ from ..errors import BackendError
 from . import odrive_can as oc
 from .arm import ArmState
 from .config import HardwareConfig
-from .odrive import AxisTelemetry, FingerMotors
+from .odrive import AxisTelemetry, FingerMotors, can_errors
 
 logger = logging.getLogger(__name__)
 
@@ -68,20 +68,11 @@ class ConnectError(BackendError):
         super().__init__(reason, field=field)
 
 
-def _can_errors() -> tuple[type[Exception], ...]:
-    """python-can's error family (``can.CanError``: CanOperationError, CanInitializationError, ...), if installed."""
-    try:
-        import can  # the hardware extra is optional: imported here
-    except ImportError:
-        return ()
-    return (can.CanError,)
-
-
 def _device_errors() -> tuple[type[Exception], ...]:
     """What a device of the cell raises when it fails: our BackendError (URArm and IRSensor wrap ur_rtde's and
     pyserial's errors in it), python-can's CanError family, OSError (serial.SerialException is one; a dead
     SocketCAN interface raises one) and RuntimeError (ur_rtde's own failures)."""
-    return (BackendError, OSError, RuntimeError, *_can_errors())
+    return (BackendError, OSError, RuntimeError, *can_errors())
 
 
 def _run_guarded(context: str, steps: list[tuple[str, Callable[[], object]]]) -> list[str]:
@@ -166,7 +157,7 @@ class HardwareBackend(Backend):
         can = self.hw.can
         # python-can raises CanError subclasses (CanInitializationError, CanInterfaceNotImplementedError) or OSError
         # for a dead or missing bus, and ValueError for a configuration it cannot use
-        bus_errors: tuple[type[Exception], ...] = (*_can_errors(), OSError, ValueError)
+        bus_errors: tuple[type[Exception], ...] = (*can_errors(), OSError, ValueError)
         try:
             bus = self._bus_factory()
         except ImportError:

@@ -42,12 +42,19 @@ _TELEMETRY_DLC = 8
 """Get_Encoder_Estimates, Get_Torques and Heartbeat all carry 8 bytes (odrive_can.LAYOUTS)."""
 
 
-def _can_error_types() -> tuple[type[Exception], ...]:
+def can_errors() -> tuple[type[Exception], ...]:
+    """python-can's error family (``can.CanError``: CanOperationError, CanInitializationError, ...), if installed
+    (the hardware extra is optional: imported here)."""
     try:
         import can
     except ImportError:
-        return (OSError,)
-    return (can.CanError, OSError)
+        return ()
+    return (can.CanError,)
+
+
+def _bus_errors() -> tuple[type[Exception], ...]:
+    """What a send or a receive on the bus raises: python-can's errors, and OSError for a dead interface."""
+    return (*can_errors(), OSError)
 
 
 @functools.cache
@@ -87,7 +94,8 @@ class FingerMotors:
                               dlc=8 if remote else len(data))
         try:
             self.bus.send(msg)
-        except _can_error_types() as e:  # CanOperationError: "Transmit buffer full", no ACK, bus off; OSError: dead
+        # CanOperationError: "Transmit buffer full", no ACK, bus off; OSError: a dead interface
+        except _bus_errors() as e:
             node, cmd = oc.split_arbitration_id(arb)
             raise BackendError(f"CAN send to node {node} (command 0x{cmd:02X}) failed: {type(e).__name__}: {e}",
                                field="can") from e
@@ -96,7 +104,7 @@ class FingerMotors:
     def _recv(self):
         try:
             return self.bus.recv(timeout=0.0)
-        except _can_error_types() as e:
+        except _bus_errors() as e:
             raise BackendError(f"CAN receive failed: {type(e).__name__}: {e}", field="can") from e
 
     def flush(self) -> int:
